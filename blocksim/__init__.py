@@ -1,0 +1,48 @@
+"""blocksim: block-diagram simulation for control engineering.
+
+The data path, one module per step::
+
+    YAML  --blocksim.format-->  Diagram (blocksim.model)
+          --blocksim.compile--> Plan --blocksim.solvers--> Result (blocksim.result)
+
+Public API: :class:`Diagram`, :func:`load`, :func:`simulate`,
+:func:`compile_diagram`, :class:`Result`, :func:`block_types`, and the error
+classes.
+"""
+
+from .blocks.base import Block, block_types, register
+from .compile import compile_diagram
+from .errors import (AlgebraicLoopError, BlocksimError, DiagramError, ExpressionError,
+                     NonFiniteError, OptionError, ParameterError, SimulationError)
+from .model import Diagram
+from .result import Result
+from .simulate import simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Diagram", "load", "simulate", "compile_diagram", "Result", "Block", "block_types",
+    "register", "BlocksimError", "DiagramError", "ParameterError", "ExpressionError",
+    "AlgebraicLoopError", "OptionError", "SimulationError", "NonFiniteError",
+]
+
+
+def load(path, *, variants=(), overrides=None):
+    """Load a diagram file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A YAML diagram file.
+    variants : sequence of str
+        Named parameter overrides of the file, applied in order.
+    overrides : dict, optional
+        Parameter name -> value, applied last.
+
+    Returns
+    -------
+    Diagram
+    """
+    from .format.loader import load_file
+
+    return load_file(path, variants=variants, overrides=overrides)

@@ -1,0 +1,349 @@
+"""The block contract and the registry of block types.
+
+A block *describes* a dynamic system; it holds no simulation state. The
+compiled plan owns the state vector, the signal buffer and each block's
+per-run ``work`` memory (see :meth:`Block.start`), like Drake's split of
+System and Context.
+
+Life of a block
+---------------
+1. ``Block(**params)`` checks the parameters (:class:`ParameterError` names
+   the offending parameter) and declares its ports with
+   :meth:`Block.declare_ports`. A width of ``None`` means "inherited":
+   resolved from what is connected.
+2. :meth:`Block.output_widths` is asked, possibly several times with partial
+   knowledge, to propagate widths through the diagram; :meth:`Block.configure`
+   then receives the final widths, checks them, and fixes the number of
+   continuous states and their initial value.
+3. At run time the plan calls, with ``x`` the block's slice of the global
+   state vector, ``u`` a tuple of input arrays (one per input port, in
+   declaration order) and ``y`` a tuple of output arrays to fill in place:
+
+   - :meth:`output` ``(t, x, u, y, work)``: outputs at time ``t``;
+   - :meth:`derivative` ``(t, x, u, dx, work)``: ``dx = dx/dt`` in place;
+   - :meth:`on_sample` ``(t, tick, u, work)``: a sample hit of a discrete
+     block, called in sorted order just before :meth:`output` (inputs with
+     direct feedthrough are current);
+   - :meth:`on_update` ``(t, tick, u, work)``: after every output of the
+     sample hit is known (discrete state update ``x[k+1] = f(x[k], u[k])``);
+   - :meth:`on_step` ``(t, x, u, work)``: after every accepted solver step,
+     with all signals at ``t`` known (delay buffers).
+
+A block whose dynamics are linear and time-invariant returns its matrices
+from :meth:`linear_model`; the compiler may then fuse it with its linear
+neighbours into one sparse operation. Its :meth:`output` and
+:meth:`derivative` must still work (the unfused reference path).
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import DiagramError, ParameterError
+
+__all__ = [
+    "Param",
+    "LinearModel",
+    "Block",
+    "register",
+    "block_types",
+    "get_block_type",
+    "REQUIRED",
+]
+
+
+class _Required:
+    def __repr__(self):
+        return "REQUIRED"
+
+
+REQUIRED = _Required()
+"""Sentinel default of a parameter that must be given."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """Declaration of one block parameter.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name as written in YAML and Python.
+    default : object
+        Default value, or :data:`REQUIRED`.
+    doc : str
+        One line: meaning, unit and shape.
+    kind : str
+        ``"number"``, ``"vector"``, ``"matrix"``, ``"int"``, ``"str"``,
+        ``"bool"``, ``"expr"`` (a safe expression source), ``"callable"``
+        or ``"any"``; used by the documentation and the JSON schema.
+    """
+
+    name: str
+    default: Any = REQUIRED
+    doc: str = ""
+    kind: str = "any"
+
+    @property
+    def required(self):
+        return self.default is REQUIRED
+
+
+@dataclass
+class LinearModel:
+    """Matrices of a linear time-invariant block.
+
+    ``x' = A x + B u``, ``y = C x + D u``, where ``u`` stacks the input ports
+    and ``y`` stacks the output ports in declaration order. Shapes:
+    ``A (n, n)``, ``B (n, m)``, ``C (p, n)``, ``D (p, m)``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+
+    def __post_init__(self):
+        self.A = np.atleast_2d(np.asarray(self.A, dtype=float))
+        self.B = np.asarray(self.B, dtype=float)
+        self.C = np.asarray(self.C, dtype=float)
+        self.D = np.asarray(self.D, dtype=float)
+
+
+_REGISTRY: dict[str, type] = {}
+
+
+def register(cls):
+    """Class decorator: add a block class to the registry under its name.
+
+    The type name is ``cls.type_name`` when set on the class itself, else
+    the class name.
+    """
+    name = cls.__dict__.get("type_name", cls.__name__)
+    if name in _REGISTRY and _REGISTRY[name] is not cls:
+        raise ValueError(f"block type {name!r} registered twice")
+    cls.type_name = name
+    _REGISTRY[name] = cls
+    return cls
+
+
+def _load_library():
+    # Importing the family modules runs their @register decorators.
+    from . import library  # noqa: F401
+
+
+def block_types():
+    """All registered block types, as a dict sorted by type name."""
+    _load_library()
+    return dict(sorted(_REGISTRY.items()))
+
+
+def get_block_type(name):
+    """The block class registered as ``name``.
+
+    Raises
+    ------
+    DiagramError
+        Unknown type, with a did-you-mean suggestion.
+    """
+    types = block_types()
+    try:
+        return types[name]
+    except KeyError:
+        raise DiagramError(f"unknown block type {name!r}" + did_you_mean(name, types)) from None
+
+
+def did_you_mean(word, candidates):
+    """``"; did you mean 'x'?"`` for the closest candidate, or ``""``."""
+    close = difflib.get_close_matches(str(word), list(candidates), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+class Block:
+    """Base class of every block type. See the module docstring.
+
+    Subclasses set ``parameters`` (a tuple of :class:`Param`), implement
+    :meth:`setup` to check parameters and declare ports, and the runtime
+    methods they need.
+
+    Attributes
+    ----------
+    params : dict
+        Parameter values after defaults were filled in.
+    inputs, outputs : dict of str to int or None
+        Port name -> width, in declaration order; ``None`` until resolved.
+    declared_inputs, declared_outputs : dict of str to int or None
+        The widths as declared by :meth:`setup`, before resolution.
+    n_states : int
+        Number of continuous states.
+    x0 : ndarray, shape (n_states,)
+        Initial continuous state.
+    sample_time : tuple of (float, float) or None
+        ``(period, offset)`` in seconds for a discrete block.
+    max_step : float or None
+        Largest solver step this block tolerates (e.g. a transport delay).
+    """
+
+    type_name: ClassVar[str] = "Block"
+    parameters: ClassVar[tuple] = ()
+    #: Outputs depend on nothing (no inputs, states or time): evaluated once.
+    constant_output: ClassVar[bool] = False
+    #: The signals connected to this block's inputs are logged (a scope).
+    logs_inputs: ClassVar[bool] = False
+
+    def __init__(self, **params):
+        declared = {p.name: p for p in self.parameters}
+        for key in params:
+            if key not in declared:
+                raise ParameterError(
+                    f"unknown parameter of {self.type_name}" + did_you_mean(key, declared),
+                    param=key)
+        values = {}
+        for p in self.parameters:
+            if p.name in params:
+                values[p.name] = params[p.name]
+            elif p.required:
+                raise ParameterError(f"{self.type_name} needs this parameter ({p.doc})",
+                                     param=p.name)
+            else:
+                values[p.name] = p.default
+        self.params = values
+        self.declare_ports()
+        self.n_states = 0
+        self.x0 = np.zeros(0)
+        self.sample_time = None
+        self.max_step = None
+        self._feedthrough: set | None = None
+        self.setup()
+
+    # -- description -------------------------------------------------------
+    def setup(self):
+        """Check ``self.params`` and declare ports. Override."""
+
+    def declare_ports(self, inputs=(), outputs=()):
+        """Declare ports as ``{name: width}`` mappings or name sequences."""
+        self.declared_inputs = (dict(inputs) if isinstance(inputs, dict)
+                                else {n: None for n in inputs})
+        self.declared_outputs = (dict(outputs) if isinstance(outputs, dict)
+                                 else {n: None for n in outputs})
+        self.inputs = dict(self.declared_inputs)
+        self.outputs = dict(self.declared_outputs)
+
+    def set_feedthrough(self, pairs):
+        """Declare which ``(input, output)`` pairs have direct feedthrough."""
+        self._feedthrough = {tuple(p) for p in pairs}
+
+    def feedthrough(self):
+        """Set of ``(input, output)`` port pairs with direct feedthrough.
+
+        Default: the pairs given to :meth:`set_feedthrough`; else derived
+        from the ``D`` matrix of :meth:`linear_model`; else every pair.
+        """
+        if self._feedthrough is not None:
+            return set(self._feedthrough)
+        lin = self.linear_model()
+        if lin is not None:
+            pairs = set()
+            ri = self._row_offsets(self.outputs)
+            ci = self._row_offsets(self.inputs)
+            for o, (r0, r1) in ri.items():
+                for i, (c0, c1) in ci.items():
+                    if np.any(lin.D[r0:r1, c0:c1] != 0):
+                        pairs.add((i, o))
+            return pairs
+        return {(i, o) for i in self.inputs for o in self.outputs}
+
+    @staticmethod
+    def _row_offsets(ports):
+        offsets, k = {}, 0
+        for name, w in ports.items():
+            offsets[name] = (k, k + (w or 0))
+            k += w or 0
+        return offsets
+
+    def output_widths(self, in_widths):
+        """Output widths given the input widths known so far.
+
+        Parameters
+        ----------
+        in_widths : dict of str to int or None
+            Width of the signal connected to each input, ``None`` if unknown.
+
+        Returns
+        -------
+        dict of str to int or None
+            Default: the declared widths; an undeclared (``None``) output
+            takes the width of the first input when all known inputs agree.
+        """
+        known = [w for w in in_widths.values() if w is not None]
+        inherited = known[0] if known and len(set(known)) == 1 else None
+        return {name: (w if w is not None else inherited)
+                for name, w in self.declared_outputs.items()}
+
+    def expected_input_widths(self):
+        """Declared input widths (``None`` accepts any width)."""
+        return dict(self.declared_inputs)
+
+    def configure(self, in_widths, out_widths):
+        """Receive the final port widths; check them, size the states.
+
+        Override to check widths (raise :class:`DiagramError` with ``port=``)
+        or to size states from them. Called once by the compiler.
+        """
+        self.inputs = dict(in_widths)
+        self.outputs = dict(out_widths)
+
+    def linear_model(self):
+        """:class:`LinearModel` of an LTI block, or ``None`` (the default)."""
+        return None
+
+    def breakpoints(self, t0, t_final):
+        """Times in ``(t0, t_final]`` where this block's output jumps.
+
+        The solver lands exactly on each and restarts there. Default: none.
+        """
+        return ()
+
+    # -- run time -----------------------------------------------------------
+    def start(self, t0):
+        """Fresh per-run memory (``work``) handed to the runtime methods."""
+        return None
+
+    def output(self, t, x, u, y, work):
+        """Write the outputs at time ``t`` into the arrays of ``y``."""
+
+    def derivative(self, t, x, u, dx, work):
+        """Write ``dx/dt`` into ``dx`` (shape ``(n_states,)``)."""
+
+    def on_sample(self, t, tick, u, work):
+        """Sample hit number ``tick`` of a discrete block, before its output."""
+
+    def on_update(self, t, tick, u, work):
+        """Discrete state update after all outputs of the sample hit."""
+
+    def on_step(self, t, x, u, work):
+        """Called after each accepted solver step (e.g. delay buffers)."""
+
+    # Introspection used by the compiler to skip no-op hooks.
+    def has_hook(self, name):
+        """Whether this block overrides the runtime hook ``name``."""
+        return getattr(type(self), name) is not getattr(Block, name)
+
+    # -- helpers for subclasses ---------------------------------------------
+    def param_error(self, name, message):
+        """A :class:`ParameterError` about parameter ``name``."""
+        return ParameterError(message, param=name)
+
+    def port_error(self, port, message):
+        """A :class:`DiagramError` about port ``port``."""
+        return DiagramError(message, port=port)
+
+
+def summary_line(cls):
+    """First line of a block class's docstring."""
+    doc = (cls.__doc__ or "").strip()
+    return doc.splitlines()[0] if doc else ""

@@ -1,0 +1,85 @@
+"""Parameter conversion helpers shared by block classes.
+
+Each helper turns a user value into the numpy form a block needs and raises
+:class:`~blocksim.errors.ParameterError` naming the parameter when it cannot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = ["as_float", "as_vector", "as_matrix", "as_positive", "as_int"]
+
+
+def _array(name, value):
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"expected a number or an array of numbers, got {value!r}",
+                             param=name) from None
+    return arr
+
+
+def as_float(name, value, *, finite=True):
+    """A Python float from a scalar (or a one-element array)."""
+    arr = _array(name, value)
+    if arr.size != 1:
+        raise ParameterError(f"expected a scalar, got shape {arr.shape}", param=name)
+    v = float(arr.reshape(()))
+    if finite and not np.isfinite(v):
+        raise ParameterError(f"must be finite, got {v}", param=name)
+    return v
+
+
+def as_positive(name, value, *, allow_zero=False):
+    """A float > 0 (or >= 0 with ``allow_zero``)."""
+    v = as_float(name, value)
+    if v < 0 or (v == 0 and not allow_zero):
+        raise ParameterError(f"must be {'>= 0' if allow_zero else '> 0'}, got {v}", param=name)
+    return v
+
+
+def as_int(name, value, *, minimum=None):
+    """An int (a float with an integral value is accepted)."""
+    v = as_float(name, value)
+    if v != int(v):
+        raise ParameterError(f"expected an integer, got {v}", param=name)
+    v = int(v)
+    if minimum is not None and v < minimum:
+        raise ParameterError(f"must be >= {minimum}, got {v}", param=name)
+    return v
+
+
+def as_vector(name, value, *, size=None, finite=True):
+    """A 1-D float array; scalars become length 1."""
+    arr = np.atleast_1d(_array(name, value))
+    if arr.ndim != 1:
+        raise ParameterError(f"expected a vector, got shape {arr.shape}", param=name)
+    if size is not None and arr.size != size:
+        raise ParameterError(f"expected {size} elements, got {arr.size}", param=name)
+    if finite and not np.all(np.isfinite(arr)):
+        raise ParameterError("must be finite", param=name)
+    return arr.copy()
+
+
+def as_matrix(name, value, *, shape=None, finite=True):
+    """A 2-D float array; a scalar is 1x1, a vector a row unless ``shape`` says."""
+    arr = _array(name, value)
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    elif arr.ndim == 1:
+        if shape is not None and shape[1] == 1 and arr.size == shape[0]:
+            arr = arr.reshape(-1, 1)
+        else:
+            arr = arr.reshape(1, -1)
+    if arr.ndim != 2:
+        raise ParameterError(f"expected a matrix, got shape {arr.shape}", param=name)
+    if shape is not None:
+        want = tuple(s if s is not None else arr.shape[k] for k, s in enumerate(shape))
+        if arr.shape != want:
+            raise ParameterError(f"expected shape {want}, got {arr.shape}", param=name)
+    if finite and not np.all(np.isfinite(arr)):
+        raise ParameterError("must be finite", param=name)
+    return arr.copy()

@@ -1,0 +1,93 @@
+"""The port graph: direct-feedthrough dependencies, algebraic loops, sorted order.
+
+Nodes are ports written ``block.port``. A wire gives an edge from an output
+port to an input port; a direct-feedthrough pair of a block gives an edge from
+its input port to its output port. An output can be computed once every node
+before it is: a topological order of this graph is the evaluation order, and
+its strongly connected components are the algebraic loops.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+from ..errors import AlgebraicLoopError
+from ..model import PortRef
+
+__all__ = ["port_graph", "algebraic_loops", "output_dependencies", "MAX_CYCLES"]
+
+MAX_CYCLES = 20
+"""Most cycles spelled out per strongly connected component."""
+
+
+def port_graph(diagram, drivers):
+    """The directed port graph as a :class:`networkx.DiGraph`.
+
+    Node attributes: ``kind`` (``"in"`` or ``"out"``), ``block``, ``port``.
+    """
+    import networkx as nx
+
+    g = nx.DiGraph()
+    for name in sorted(diagram.blocks):
+        block = diagram.blocks[name]
+        for p in block.inputs:
+            g.add_node(f"{name}.{p}", kind="in", block=name, port=p)
+        for p in block.outputs:
+            g.add_node(f"{name}.{p}", kind="out", block=name, port=p)
+        for i, o in sorted(block.feedthrough()):
+            g.add_edge(f"{name}.{i}", f"{name}.{o}")
+    for dst, src in sorted(drivers.items()):
+        g.add_edge(str(src), str(dst))
+    return g
+
+
+def algebraic_loops(g):
+    """Every algebraic loop of port graph ``g``, deterministically ordered.
+
+    Returns
+    -------
+    list of list of str
+        One list per cycle (at most :data:`MAX_CYCLES` per strongly connected
+        component), rotated to start at its smallest output port.
+    """
+    import networkx as nx
+
+    cycles = []
+    for comp in nx.strongly_connected_components(g):
+        if len(comp) < 2:
+            continue
+        sub = g.subgraph(comp)
+        found = []
+        for cyc in itertools.islice(nx.simple_cycles(sub), MAX_CYCLES):
+            outs = [k for k, n in enumerate(cyc) if g.nodes[n]["kind"] == "out"]
+            k = min(outs, key=lambda j: cyc[j])
+            found.append(cyc[k:] + cyc[:k])
+        cycles.extend(sorted(found))
+    return sorted(cycles, key=lambda c: (c[0], len(c), c))
+
+
+def check_loops(diagram, drivers):
+    """Raise :class:`AlgebraicLoopError` listing every loop; return the graph."""
+    g = port_graph(diagram, drivers)
+    loops = algebraic_loops(g)
+    if loops:
+        raise AlgebraicLoopError(loops, file=diagram.source)
+    return g
+
+
+def output_dependencies(diagram, drivers):
+    """For each output port, the output ports it needs computed first.
+
+    Returns
+    -------
+    dict of PortRef to list of PortRef
+        Output port -> sources of its block's inputs that feed it directly.
+    """
+    deps = {}
+    for name in sorted(diagram.blocks):
+        block = diagram.blocks[name]
+        ft = block.feedthrough()
+        for o in block.outputs:
+            deps[PortRef(name, o)] = sorted({drivers[PortRef(name, i)]
+                                             for i in block.inputs if (i, o) in ft})
+    return deps

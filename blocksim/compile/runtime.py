@@ -1,0 +1,258 @@
+"""Run-time context of a plan: the buffers, block memories and the hot path.
+
+The context holds everything that changes during a run (Drake's Context):
+the buffer ``[states | signals]``, the derivative vector, every block's
+``work`` memory and the sample-hit tick counters. Its :meth:`Context.rhs` is
+what solvers integrate; :meth:`Context.major` is called at every accepted
+time point. No array is allocated per call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import BlocksimError, NonFiniteError, SimulationError
+from ..model import PortRef
+
+__all__ = ["Context"]
+
+
+def _block_step(fn, x, u, y, work):
+    def step(t):
+        fn(t, x, u, y, work)
+    return step
+
+
+def _linear_step(apply):
+    def step(t):
+        apply()
+    return step
+
+
+class Context:
+    """Mutable state of one run of a :class:`~blocksim.compile.plan.Plan`.
+
+    Attributes
+    ----------
+    t0 : float
+        Start time, s.
+    buf : ndarray, shape (n_states + n_signals,)
+        States followed by signals; ``x`` and ``s`` are views of it.
+    dx : ndarray, shape (n_states,)
+        Derivative written by :meth:`rhs`.
+    seg_end : float
+        Next breakpoint: evaluations at or past it see the left limit.
+    """
+
+    def __init__(self, plan, t0):
+        self.plan = plan
+        self.t0 = float(t0)
+        d = plan.diagram
+        ns = plan.n_states
+        self.buf = np.zeros(ns + plan.n_signals)
+        self.x = self.buf[:ns]
+        self.s = self.buf[ns:]
+        self.dx = np.zeros(ns)
+        self.x[:] = plan.x0
+        self.seg_end = np.inf
+        self.seg_end_minus = np.inf
+        self.works = {n: d.blocks[n].start(self.t0) for n in sorted(d.blocks)}
+        self.ticks = {}
+        for n in plan.sampled:
+            period, offset = d.blocks[n].sample_time
+            self.ticks[n] = max(0, int(np.ceil((self.t0 - offset) / period - 1e-9)))
+        self.n_rhs = 0
+
+        blocks = d.blocks
+        self._views = {}
+        for name in sorted(blocks):
+            b = blocks[name]
+            sx = plan.state_slices[name]
+            u = tuple(self.s[plan.signal_slices[plan.drivers[PortRef(name, p)]]]
+                      for p in b.inputs)
+            y = tuple(self.s[plan.signal_slices[PortRef(name, p)]] for p in b.outputs)
+            self._views[name] = (self.x[sx], u, y, self.dx[sx])
+
+        # Output pass: one callable per stage; constant blocks run once, here.
+        self._steps = []
+        self._stage_block = []
+        constants = []
+        for idx, st in enumerate(plan.stages):
+            if st.kind == "linear":
+                op, r0, r1 = plan.batch_ops[idx]
+                self._steps.append(_linear_step(op.bind(self.buf, self.s[r0:r1])))
+                self._stage_block.append(None)
+                continue
+            b = blocks[st.block]
+            x, u, y, _ = self._views[st.block]
+            step = _block_step(b.output, x, u, y, self.works[st.block])
+            if b.constant_output:
+                constants.append((st.block, step))
+                continue
+            self._steps.append(step)
+            self._stage_block.append(st.block)
+        self._guard("output", lambda: [step(self.t0) for _, step in constants],
+                    [n for n, _ in constants])
+
+        # Derivative pass: the fused states in one product, then the others.
+        nf = plan.n_fused_states
+        self._deriv_linear = plan.deriv_op.bind(self.buf, self.dx[:nf])
+        self._dsteps, self._dblocks = [], []
+        for name in sorted(blocks):
+            if name in plan.models or blocks[name].n_states == 0:
+                continue
+            x, u, _, dx = self._views[name]
+            self._dsteps.append(_block_step(blocks[name].derivative, x, u, dx, self.works[name]))
+            self._dblocks.append(name)
+
+        self._on_step = [(n, blocks[n]) for n in sorted(blocks) if blocks[n].has_hook("on_step")]
+
+    # -- the hot path -------------------------------------------------------------
+    def outputs(self, t):
+        """Compute every signal at time ``t`` from the current states."""
+        for step in self._steps:
+            step(t)
+
+    def derivatives(self, t):
+        """Write ``dx/dt`` into :attr:`dx` (signals must be current)."""
+        self._deriv_linear()
+        for step in self._dsteps:
+            step(t)
+        return self.dx
+
+    def rhs(self, t, y):
+        """``dx/dt`` at ``(t, y)``: the function a solver integrates.
+
+        Returns :attr:`dx` itself (overwritten by the next call).
+        """
+        if t >= self.seg_end:
+            t = self.seg_end_minus
+        self.n_rhs += 1
+        self.x[:] = y
+        try:
+            for step in self._steps:
+                step(t)
+            self._deriv_linear()
+            for step in self._dsteps:
+                step(t)
+        except BlocksimError:
+            raise
+        except Exception as exc:  # a block failed: say which one
+            raise self._blame(t, exc) from exc
+        return self.dx
+
+    def set_segment(self, t_end):
+        """Declare the next breakpoint ``t_end``."""
+        self.seg_end = t_end
+        self.seg_end_minus = np.nextafter(t_end, -np.inf)
+
+    # -- accepted points ------------------------------------------------------------
+    def due_hits(self, t, tol):
+        """``[(block, tick)]`` of discrete blocks with a sample hit at ``t``."""
+        hits = []
+        blocks = self.plan.diagram.blocks
+        for name in self.plan.sampled:
+            period, offset = blocks[name].sample_time
+            k = self.ticks[name]
+            if offset + k * period <= t + tol:
+                hits.append((name, k))
+        return hits
+
+    def next_hit(self, after, tol):
+        """Earliest sample-hit time strictly after ``after`` (``inf`` if none)."""
+        blocks = self.plan.diagram.blocks
+        best = np.inf
+        for name in self.plan.sampled:
+            period, offset = blocks[name].sample_time
+            k = self.ticks[name]
+            t = offset + k * period
+            while t <= after + tol:
+                k += 1
+                t = offset + k * period
+            best = min(best, t)
+        return best
+
+    def major(self, t, y, hits=()):
+        """Make every signal current at an accepted time point.
+
+        Runs sample hits (``on_sample`` in sorted order before the block's
+        output, ``on_update`` after all outputs) and ``on_step`` hooks.
+        """
+        self.x[:] = y
+        try:
+            if not hits:
+                self.outputs(t)
+            else:
+                self._outputs_with_hits(t, hits)
+            for name, b in self._on_step:
+                x, u, _, _ = self._views[name]
+                b.on_step(t, x, u, self.works[name])
+            blocks = self.plan.diagram.blocks
+            for name, tick in hits:
+                blocks[name].on_update(t, tick, self._views[name][1], self.works[name])
+                self.ticks[name] = tick + 1
+        except BlocksimError:
+            raise
+        except Exception as exc:
+            raise self._blame(t, exc) from exc
+
+    def _outputs_with_hits(self, t, hits):
+        blocks = self.plan.diagram.blocks
+        pending = dict(hits)
+        for step, name in zip(self._steps, self._stage_block):
+            if name in pending:
+                blocks[name].on_sample(t, pending.pop(name), self._views[name][1],
+                                       self.works[name])
+            step(t)
+        for name, tick in pending.items():
+            blocks[name].on_sample(t, tick, self._views[name][1], self.works[name])
+
+    # -- diagnosis ----------------------------------------------------------------
+    def check_finite(self, t):
+        """Raise :class:`NonFiniteError` naming where a NaN/Inf first appears."""
+        if np.isfinite(self.buf).all():
+            return
+        plan = self.plan
+        for st in plan.stages:
+            for ref in st.ports:
+                vals = self.s[plan.signal_slices[ref]]
+                if not np.isfinite(vals).all():
+                    sx = self.x[plan.state_slices[ref.block]]
+                    also = " (its state is non-finite too)" if not np.isfinite(sx).all() else ""
+                    raise NonFiniteError(f"non-finite value {_bad(vals)} at t = {t:.10g}{also}",
+                                         block=ref.block, port=ref.port, time=t)
+        for name, sl in plan.state_slices.items():
+            if not np.isfinite(self.x[sl]).all():
+                raise NonFiniteError(f"non-finite state {_bad(self.x[sl])} at t = {t:.10g}",
+                                     block=name, port="state", time=t)
+
+    def _guard(self, what, fn, names):
+        try:
+            fn()
+        except BlocksimError:
+            raise
+        except Exception as exc:
+            who = names[0] if len(names) == 1 else None
+            raise SimulationError(f"{what} failed: {exc}", block=who, time=self.t0) from exc
+
+    def _blame(self, t, exc):
+        """Re-run the passes one block at a time to find the one that raised."""
+        blocks = self.plan.diagram.blocks
+        for step, name in zip(self._steps, self._stage_block):
+            try:
+                step(t)
+            except Exception:
+                return SimulationError(f"output failed at t = {t:.10g}: "
+                                       f"{type(exc).__name__}: {exc}", block=name, time=t)
+        for step, name in zip(self._dsteps, self._dblocks):
+            try:
+                step(t)
+            except Exception:
+                return SimulationError(f"derivative failed at t = {t:.10g}: "
+                                       f"{type(exc).__name__}: {exc}", block=name, time=t)
+        return SimulationError(f"failed at t = {t:.10g}: {type(exc).__name__}: {exc}", time=t)
+
+
+def _bad(vals):
+    bad = vals[~np.isfinite(vals)]
+    return str(bad[0]) if bad.size else "?"

@@ -1,0 +1,148 @@
+"""Error types of blocksim.
+
+Every error a user can cause carries where it happened: the file, line and
+column of the YAML node (when the diagram came from a file), the block, and the
+port or parameter. ``str(err)`` renders all of it on one line, e.g.::
+
+    plant.yaml:12:5: block 'sat', parameter 'lower': lower (2) > upper (1)
+
+The CLI prints that line and exits non-zero; it never shows a traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BlocksimError",
+    "DiagramError",
+    "ParameterError",
+    "ExpressionError",
+    "OptionError",
+    "AlgebraicLoopError",
+    "SimulationError",
+    "NonFiniteError",
+]
+
+
+class BlocksimError(Exception):
+    """Base class of every error blocksim raises on purpose.
+
+    Parameters
+    ----------
+    message : str
+        What went wrong and what was expected.
+    file : str, optional
+        Diagram file the error refers to.
+    line, column : int, optional
+        1-based position in ``file``.
+    block : str, optional
+        Name of the block concerned (dotted path inside subsystems).
+    port : str, optional
+        Port of ``block`` concerned.
+    param : str, optional
+        Parameter of ``block`` concerned.
+    """
+
+    def __init__(self, message, *, file=None, line=None, column=None,
+                 block=None, port=None, param=None):
+        super().__init__(message)
+        self.message = message
+        self.file = file
+        self.line = line
+        self.column = column
+        self.block = block
+        self.port = port
+        self.param = param
+
+    def located(self, *, file=None, line=None, column=None, block=None,
+                port=None, param=None):
+        """Fill in location fields that are still unknown; return ``self``."""
+        for key, value in (("file", file), ("line", line), ("column", column),
+                           ("block", block), ("port", port), ("param", param)):
+            if getattr(self, key) is None and value is not None:
+                setattr(self, key, value)
+        return self
+
+    def location(self):
+        """The ``file:line:column`` prefix, or ``''`` when unknown."""
+        if self.file is None:
+            return ""
+        text = str(self.file)
+        if self.line is not None:
+            text += f":{self.line}"
+            if self.column is not None:
+                text += f":{self.column}"
+        return text
+
+    def __str__(self):
+        parts = []
+        where = self.location()
+        if where:
+            parts.append(where)
+        subject = []
+        if self.block is not None:
+            subject.append(f"block '{self.block}'")
+        if self.port is not None:
+            subject.append(f"port '{self.port}'")
+        if self.param is not None:
+            subject.append(f"parameter '{self.param}'")
+        if subject:
+            parts.append(", ".join(subject))
+        parts.append(self.message)
+        return ": ".join(parts)
+
+
+class DiagramError(BlocksimError):
+    """The diagram is invalid: bad file, unknown block or port, bad wiring."""
+
+
+class ParameterError(DiagramError):
+    """A block parameter is missing, of the wrong shape, or out of range."""
+
+
+class ExpressionError(DiagramError):
+    """An expression is malformed, refused by the safe evaluator, or failed."""
+
+
+class AlgebraicLoopError(DiagramError):
+    """Direct-feedthrough cycles make the diagram unsolvable by ordering.
+
+    Attributes
+    ----------
+    cycles : list of list of str
+        Each cycle as the sequence of ``block.port`` names it passes through,
+        starting at an output port; the last input feeds the first output.
+    """
+
+    def __init__(self, cycles, **where):
+        self.cycles = cycles
+        lines = [" -> ".join(c) for c in cycles]
+        if len(lines) == 1:
+            message = "algebraic loop: " + lines[0]
+        else:
+            message = f"{len(lines)} algebraic loops:\n  " + "\n  ".join(lines)
+        super().__init__(message, **where)
+
+
+class OptionError(BlocksimError):
+    """A simulation option is invalid (unknown solver, ``dt <= 0``, ...)."""
+
+
+class SimulationError(BlocksimError):
+    """The run failed: a solver diverged, a block raised, a step was refused.
+
+    Attributes
+    ----------
+    result : blocksim.Result or None
+        What was computed up to the failure, marked incomplete.
+    time : float or None
+        Simulation time of the failure in seconds.
+    """
+
+    def __init__(self, message, *, result=None, time=None, **where):
+        super().__init__(message, **where)
+        self.result = result
+        self.time = time
+
+
+class NonFiniteError(SimulationError):
+    """A NaN or Inf appeared in a signal or state."""

@@ -1,0 +1,253 @@
+"""The diagram model: named blocks, connections between ports, named signals.
+
+A :class:`Diagram` is what the YAML loader produces and what Python users
+build by hand; both paths give equal objects. It is flat: subsystems are
+expanded by the loader into dotted block names (``plant.H``). The model knows
+nothing of solvers; :func:`blocksim.compile.compile_diagram` turns a valid
+diagram into an executable plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .blocks.base import Block, did_you_mean, get_block_type
+from .errors import BlocksimError, DiagramError
+
+__all__ = ["PortRef", "Connection", "Diagram"]
+
+
+@dataclass(frozen=True, order=True)
+class PortRef:
+    """A port of a block, written ``block.port``."""
+
+    block: str
+    port: str
+
+    def __str__(self):
+        return f"{self.block}.{self.port}"
+
+
+@dataclass(frozen=True)
+class Connection:
+    """A wire from an output port to an input port.
+
+    ``where`` (file, line, column of its source text) is ignored by equality.
+    """
+
+    src: PortRef
+    dst: PortRef
+    where: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __str__(self):
+        return f"{self.src} -> {self.dst}"
+
+
+class Diagram:
+    """A block diagram.
+
+    Parameters
+    ----------
+    name : str
+        Diagram name (used in messages and file names).
+    description : str
+        Free text.
+    simulation : dict, optional
+        Default options for :func:`blocksim.simulate` (``t_final``,
+        ``solver``, ``dt``, ``rtol``, ``atol``, ``max_step``,
+        ``output_interval``).
+    source : str, optional
+        File the diagram was loaded from (for error locations).
+
+    Examples
+    --------
+    >>> import blocksim
+    >>> d = blocksim.Diagram("lag")
+    >>> d.add("r", "Step", time=0.0)
+    >>> d.add("g", "TransferFunction", num=[1], den=[1, 1])
+    >>> d.connect("r.out", "g.in")
+    >>> d.name_signal("y", "g.out")
+    >>> res = blocksim.simulate(d, t_final=5.0)
+    """
+
+    def __init__(self, name="diagram", description="", simulation=None, source=None):
+        self.name = name
+        self.description = description
+        self.simulation = dict(simulation or {})
+        self.source = source
+        self.blocks: dict[str, Block] = {}
+        self.connections: list[Connection] = []
+        self.signals: dict[str, PortRef] = {}
+        self.where: dict[tuple, dict] = {}
+
+    # -- building -----------------------------------------------------------
+    def add(self, name, block, *, where=None, **params):
+        """Add a block.
+
+        Parameters
+        ----------
+        name : str
+            Unique block name; dots separate subsystem levels.
+        block : str or Block
+            A registered type name (then ``params`` are its parameters) or a
+            block instance.
+        where : dict, optional
+            ``file``, ``line``, ``column`` of the definition, for errors.
+
+        Returns
+        -------
+        Block
+            The block instance.
+        """
+        where = where or {}
+        if not isinstance(name, str) or not name or name.startswith(".") or name.endswith("."):
+            raise DiagramError(f"invalid block name {name!r}", **_loc(where))
+        if name in self.blocks:
+            raise DiagramError("duplicate block name", block=name, **_loc(where))
+        try:
+            if isinstance(block, Block):
+                if params:
+                    raise DiagramError("parameters given with a block instance")
+                inst = block
+            else:
+                inst = get_block_type(block)(**params)
+        except BlocksimError as err:
+            raise err.located(block=name, **_loc(where))
+        self.blocks[name] = inst
+        self.where[("block", name)] = where
+        return inst
+
+    def connect(self, src, dst, *, where=None):
+        """Wire output port ``src`` to input port ``dst`` (``"block.port"``).
+
+        A reference without a port (``"gain"``) means the block's only port.
+        """
+        conn = Connection(self._ref(src, "output", where), self._ref(dst, "input", where),
+                          where or {})
+        self.connections.append(conn)
+        return conn
+
+    def name_signal(self, name, port, *, where=None):
+        """Give the output port ``port`` the signal name ``name``."""
+        where = where or {}
+        if name in self.signals:
+            raise DiagramError(f"duplicate signal name {name!r}", **_loc(where))
+        self.signals[name] = self._ref(port, "output", where)
+        self.where[("signal", name)] = where
+
+    def _ref(self, text, kind, where):
+        if isinstance(text, PortRef):
+            text = str(text)
+        where = where or {}
+        if not isinstance(text, str) or not text.strip():
+            raise DiagramError(f"expected 'block.port', got {text!r}", **_loc(where))
+        text = text.strip()
+        if text in self.blocks:
+            return self._default_port(text, kind, where)
+        block, dot, port = text.rpartition(".")
+        if not dot:
+            raise DiagramError(f"unknown block {text!r}" + did_you_mean(text, self.blocks),
+                               **_loc(where))
+        if block not in self.blocks:
+            raise DiagramError(f"unknown block {block!r} in {text!r}"
+                               + did_you_mean(block, self.blocks), **_loc(where))
+        ports = self._ports(block, kind)
+        if port not in ports:
+            raise DiagramError(
+                f"unknown {kind} port {port!r} (it has {_listing(ports)})"
+                + did_you_mean(port, ports), block=block, port=port, **_loc(where))
+        return PortRef(block, port)
+
+    def _ports(self, block, kind):
+        b = self.blocks[block]
+        return b.outputs if kind == "output" else b.inputs
+
+    def _default_port(self, block, kind, where):
+        ports = list(self._ports(block, kind))
+        if len(ports) != 1:
+            raise DiagramError(f"has {len(ports)} {kind} ports ({_listing(ports)}): name one",
+                               block=block, **_loc(where))
+        return PortRef(block, ports[0])
+
+    # -- checking -----------------------------------------------------------
+    def driver_of(self):
+        """Map each connected input :class:`PortRef` to its source port.
+
+        Raises
+        ------
+        DiagramError
+            Two sources drive one input.
+        """
+        drivers = {}
+        for c in self.connections:
+            if c.dst in drivers:
+                raise DiagramError(
+                    f"input has two sources: {drivers[c.dst]} and {c.src}",
+                    block=c.dst.block, port=c.dst.port, **_loc(c.where))
+            drivers[c.dst] = c.src
+        return drivers
+
+    def validate(self):
+        """Check the wiring: every input driven exactly once.
+
+        Widths and algebraic loops are checked by the compiler.
+
+        Raises
+        ------
+        DiagramError
+            Naming the block and port at fault.
+        """
+        drivers = self.driver_of()
+        for name in sorted(self.blocks):
+            for port in self.blocks[name].inputs:
+                if PortRef(name, port) not in drivers:
+                    raise DiagramError("input is not connected", block=name, port=port,
+                                       **_loc(self.where.get(("block", name), {})))
+        return drivers
+
+    def signal_name(self, ref):
+        """Signal name of output port ``ref``: its alias, else ``block.port``."""
+        for name, r in self.signals.items():
+            if r == ref:
+                return name
+        return str(ref)
+
+    # -- comparison -----------------------------------------------------------
+    def to_dict(self):
+        """A plain description (types, parameters, wires, signals) for comparison."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "simulation": dict(self.simulation),
+            "blocks": {n: {"type": b.type_name, "params": {k: _plain(v) for k, v in b.params.items()}}
+                       for n, b in sorted(self.blocks.items())},
+            "connections": sorted((str(c.src), str(c.dst)) for c in self.connections),
+            "signals": {k: str(v) for k, v in sorted(self.signals.items())},
+        }
+
+    def __eq__(self, other):
+        return isinstance(other, Diagram) and self.to_dict() == other.to_dict()
+
+    def __repr__(self):
+        return (f"<Diagram {self.name!r}: {len(self.blocks)} blocks, "
+                f"{len(self.connections)} connections>")
+
+
+def _plain(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _listing(names):
+    return ", ".join(repr(n) for n in names) or "none"
+
+
+def _loc(where):
+    return {k: where[k] for k in ("file", "line", "column") if where.get(k) is not None}

@@ -1,0 +1,162 @@
+"""Simulation results: logged signals and states over time, and their export."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+__all__ = ["Result", "Recorder"]
+
+
+class Recorder:
+    """Preallocated log of chosen buffer entries at output times.
+
+    Parameters
+    ----------
+    index : ndarray of int
+        Buffer positions recorded at each time (signals, then states).
+    capacity : int
+        Rows allocated up front; the log doubles when full.
+    """
+
+    def __init__(self, index, capacity):
+        self.index = np.asarray(index, dtype=np.intp)
+        self.capacity = max(int(capacity), 16)
+        self.t = np.empty(self.capacity)
+        self.data = np.empty((self.capacity, self.index.size))
+        self.n = 0
+
+    def add(self, t, buf):
+        """Record ``buf[index]`` at time ``t``."""
+        if self.n == self.capacity:
+            self.capacity *= 2
+            self.t = np.resize(self.t, self.capacity)
+            data = np.empty((self.capacity, self.index.size))
+            data[:self.n] = self.data[:self.n]
+            self.data = data
+        self.t[self.n] = t
+        np.take(buf, self.index, out=self.data[self.n])
+        self.n += 1
+
+
+class Result:
+    """Outcome of :func:`blocksim.simulate`.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Output times, s.
+    signals : dict of str to ndarray
+        Logged signal name -> values, shape ``(n,)`` for width 1 else
+        ``(n, width)``.
+    states : ndarray, shape (n, n_states)
+        Continuous states at the output times.
+    state_names : list of str
+        ``block`` or ``block[i]`` per state column.
+    complete : bool
+        ``False`` when the run stopped early on an error.
+    error : str or None
+        The message of that error.
+    stats : dict
+        ``solver``, ``steps`` (accepted), ``rhs_evaluations``,
+        ``wall_time`` (s), ``blocks``, ``states``.
+    """
+
+    def __init__(self, t, signals, states, state_names, *, complete=True, error=None,
+                 stats=None):
+        self.t = t
+        self.signals = signals
+        self.states = states
+        self.state_names = state_names
+        self.complete = complete
+        self.error = error
+        self.stats = dict(stats or {})
+
+    def __getitem__(self, name):
+        return self.signals[name]
+
+    def __contains__(self, name):
+        return name in self.signals
+
+    def __repr__(self):
+        state = "complete" if self.complete else f"incomplete ({self.error})"
+        return (f"<Result {len(self.t)} points, t in [{self.t[0] if len(self.t) else 0:g}, "
+                f"{self.t[-1] if len(self.t) else 0:g}], signals {list(self.signals)}, {state}>")
+
+    # -- tables -----------------------------------------------------------------
+    def columns(self, signals=None):
+        """Header and matrix of the CSV layout.
+
+        Parameters
+        ----------
+        signals : sequence of str, optional
+            Signal names to include (default all, in logging order).
+
+        Returns
+        -------
+        header : list of str
+            ``t``, then one column per signal (``name[i]`` for element i
+            of a vector signal).
+        table : ndarray, shape (n, len(header))
+        """
+        names = list(self.signals) if signals is None else list(signals)
+        header, cols = ["t"], [self.t]
+        for name in names:
+            v = self.signals[name]
+            if v.ndim == 1:
+                header.append(name)
+                cols.append(v)
+            else:
+                for i in range(v.shape[1]):
+                    header.append(f"{name}[{i}]")
+                    cols.append(v[:, i])
+        return header, np.column_stack(cols)
+
+    def to_csv(self, path, signals=None):
+        """Write the CSV (header ``t,...``) atomically to ``path``."""
+        header, table = self.columns(signals)
+
+        def write(f):
+            f.write(",".join(header) + "\n")
+            np.savetxt(f, table, delimiter=",", fmt="%.17g")
+        _atomic_write(path, write, text=True)
+
+    def to_npz(self, path, signals=None):
+        """Write ``t``, each signal and ``states`` to an ``.npz`` atomically."""
+        names = list(self.signals) if signals is None else list(signals)
+        arrays = {"t": self.t, "states": self.states,
+                  "state_names": np.array(self.state_names, dtype=str)}
+        arrays.update({f"signal:{n}": self.signals[n] for n in names})
+
+        def write(f):
+            np.savez(f, **arrays)
+        _atomic_write(path, write, text=False)
+
+    def to_dataframe(self, signals=None):
+        """The CSV table as a ``pandas.DataFrame`` indexed by ``t`` (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_dataframe needs pandas: pip install pandas") from None
+        header, table = self.columns(signals)
+        return pd.DataFrame(table[:, 1:], index=pd.Index(table[:, 0], name="t"),
+                            columns=header[1:])
+
+
+def _atomic_write(path, write, *, text):
+    """Write through a temporary file in the same folder, then rename."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".blocksim-", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w" if text else "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise

@@ -1,0 +1,79 @@
+"""Fixed-step explicit Runge-Kutta methods over preallocated arrays.
+
+Each method advances ``x' = f(t, x)`` by one step ``h`` given ``k1 = f(t, x)``
+(the driver already has it from the accepted point). ``f`` may return the
+same array on every call; the methods copy what they keep.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["FIXED_METHODS", "Euler", "Heun", "RK4"]
+
+
+class Euler:
+    """Forward Euler, order 1: ``x + h k1``."""
+
+    order = 1
+
+    def __init__(self, n):
+        self.n = n
+
+    def step(self, f, t, x, h, k1, out):
+        """Write the state at ``t + h`` into ``out``."""
+        np.multiply(k1, h, out=out)
+        out += x
+
+
+class Heun:
+    """Heun's method (explicit trapezoid), order 2."""
+
+    order = 2
+
+    def __init__(self, n):
+        self.k2 = np.zeros(n)
+        self.tmp = np.zeros(n)
+
+    def step(self, f, t, x, h, k1, out):
+        tmp, k2 = self.tmp, self.k2
+        np.multiply(k1, h, out=tmp)
+        tmp += x
+        np.copyto(k2, f(t + h, tmp))
+        np.add(k1, k2, out=out)
+        out *= 0.5 * h
+        out += x
+
+
+class RK4:
+    """The classical fourth-order Runge-Kutta method."""
+
+    order = 4
+
+    def __init__(self, n):
+        self.k2 = np.zeros(n)
+        self.k3 = np.zeros(n)
+        self.tmp = np.zeros(n)
+
+    def step(self, f, t, x, h, k1, out):
+        tmp, k2, k3 = self.tmp, self.k2, self.k3
+        half = 0.5 * h
+        np.multiply(k1, half, out=tmp)
+        tmp += x
+        np.copyto(k2, f(t + half, tmp))
+        np.multiply(k2, half, out=tmp)
+        tmp += x
+        np.copyto(k3, f(t + half, tmp))
+        np.multiply(k3, h, out=tmp)
+        tmp += x
+        k4 = f(t + h, tmp)
+        # out = x + h/6 (k1 + 2 k2 + 2 k3 + k4)
+        np.add(k2, k3, out=tmp)
+        tmp *= 2.0
+        tmp += k1
+        tmp += k4
+        np.multiply(tmp, h / 6.0, out=out)
+        out += x
+
+
+FIXED_METHODS = {"euler": Euler, "heun": Heun, "rk4": RK4}

@@ -1,0 +1,1 @@
+"""Command-line front end of blocksim (installed as ``blocksim_cli``)."""
