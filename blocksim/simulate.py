@@ -9,7 +9,7 @@ from .solvers.driver import Options, run
 __all__ = ["simulate"]
 
 _OPTION_NAMES = ("t_final", "t0", "solver", "dt", "rtol", "atol", "max_step",
-                 "output_interval", "log_states")
+                 "output_interval", "log_states", "progress")
 
 
 def simulate(diagram, *, fuse=True, **options):
@@ -38,6 +38,9 @@ def simulate(diagram, *, fuse=True, **options):
         every step.
     log_states : bool
         Also record the continuous states (default True).
+    progress : callable, optional
+        ``progress(t, t_final)`` is called every 256 accepted steps and once
+        at the end (for progress bars).
     fuse : bool
         Fold linear blocks into sparse operations (default True).
 

@@ -159,7 +159,11 @@ def get_block_type(name):
 
 def did_you_mean(word, candidates):
     """``"; did you mean 'x'?"`` for the closest candidate, or ``""``."""
-    close = difflib.get_close_matches(str(word), list(candidates), n=1)
+    candidates = [str(c) for c in candidates]
+    folded = {c.lower(): c for c in candidates}
+    if str(word).lower() in folded:
+        return f"; did you mean {folded[str(word).lower()]!r}?"
+    close = difflib.get_close_matches(str(word), candidates, n=1)
     return f"; did you mean {close[0]!r}?" if close else ""
 
 

@@ -40,6 +40,7 @@ class Options:
     max_step: float | None = None
     output_interval: float | None = None
     log_states: bool = True
+    progress: object = None
 
     def check(self):
         """Raise :class:`OptionError` for an invalid combination."""
@@ -59,6 +60,8 @@ class Options:
             if v is not None and (not isinstance(v, (int, float)) or not v > 0
                                   or not math.isfinite(v)):
                 raise OptionError(f"{name} must be a finite number > 0, got {v!r}")
+        if self.progress is not None and not callable(self.progress):
+            raise OptionError("progress must be a callable progress(t, t_final)")
         if self.solver in FIXED_METHODS and self.dt is None:
             raise OptionError(f"solver {self.solver!r} is fixed-step: give dt")
         if self.solver in FIXED_METHODS and self.output_interval is not None:
@@ -97,12 +100,16 @@ def run(plan, opts):
              "states": plan.n_states}
     error = None
     try:
-        if opts.solver in FIXED_METHODS:
-            _run_fixed(plan, ctx, opts, rec, stats)
-        else:
-            _run_adaptive(plan, ctx, opts, rec, stats)
+        # Overflow and NaN are reported by check_finite with block and port.
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            if opts.solver in FIXED_METHODS:
+                _run_fixed(plan, ctx, opts, rec, stats)
+            else:
+                _run_adaptive(plan, ctx, opts, rec, stats)
     except BlocksimError as err:
         error = err
+    if error is None and opts.progress is not None:
+        opts.progress(opts.t_final, opts.t_final)
     stats["rhs_evaluations"] = ctx.n_rhs
     stats["wall_time"] = time.perf_counter() - t_start
     result = _result(plan, rec, opts, stats, error)
@@ -154,6 +161,18 @@ def _accept(ctx, rec, t, x, hits, record):
         rec.add(t, ctx.buf)
 
 
+class _Progress:
+    """Calls ``progress(t, t_final)`` every 256 accepted steps and at the end."""
+
+    def __init__(self, callback, t_final):
+        self.callback, self.t_final, self.count = callback, t_final, 0
+
+    def tick(self, t):
+        self.count += 1
+        if self.callback is not None and not self.count & 255:
+            self.callback(t, self.t_final)
+
+
 def _run_fixed(plan, ctx, opts, rec, stats):
     dt, t0 = float(opts.dt), opts.t0
     snap = 1e-9 * dt
@@ -170,6 +189,7 @@ def _run_fixed(plan, ctx, opts, rec, stats):
     ctx.set_segment(t_event)
     np.copyto(k1, ctx.derivatives(t))
     n_final = round((opts.t_final - t0) / dt)
+    progress = _Progress(opts.progress, opts.t_final)
     while t < opts.t_final - snap:
         t_grid = t0 + (n + 1) * dt if n + 1 < n_final else opts.t_final
         if t_event < t_grid - snap:
@@ -183,12 +203,13 @@ def _run_fixed(plan, ctx, opts, rec, stats):
         stats["steps"] += 1
         hits = ctx.due_hits(t, snap) if t >= t_event - snap else ()
         last = t >= opts.t_final - snap
-        _accept(ctx, rec, t, x, hits, last or (on_grid and (opts.output_interval is None
-                                                            or n % stride == 0)))
+        every = opts.output_interval is None
+        _accept(ctx, rec, t, x, hits, last or every or (on_grid and n % stride == 0))
         if t >= t_event - snap:
             t_event = events.next_after(t)
             ctx.set_segment(t_event)
         np.copyto(k1, ctx.derivatives(t))
+        progress.tick(t)
 
 
 class _NoStates:
@@ -215,6 +236,7 @@ def _run_adaptive(plan, ctx, opts, rec, stats):
     _accept(ctx, rec, t, x, ctx.due_hits(t, tol), True)
     k_out = 1  # index of the next output time t0 + k_out * interval
     h = None
+    progress = _Progress(opts.progress, opts.t_final)
     while t < opts.t_final - tol:
         t_bound = events.next_after(t)
         ctx.set_segment(t_bound)
@@ -250,6 +272,7 @@ def _run_adaptive(plan, ctx, opts, rec, stats):
                 k_out += 1
             _accept(ctx, rec, t_new, solver.y, ctx.due_hits(t_new, tol) if at_bound else (),
                     record)
+            progress.tick(t_new)
         t = solver.t
         x = np.array(solver.y)
         h = None if h is None else min(h, max_step)
