@@ -109,6 +109,9 @@ class Plan:
         self.sampled = sorted(n for n, b in blocks.items() if b.sample_time is not None)
         steps = [blocks[n].max_step for n in sorted(blocks) if blocks[n].max_step]
         self.max_step = min(steps) if steps else None
+        # Blocks the run-time context calls one by one (the fused ones it never calls).
+        self.called = [n for n in sorted(blocks) if n not in models]
+        self._with_breakpoints = [n for n in sorted(blocks) if blocks[n].has_hook("breakpoints")]
 
     # -- fused linear algebra ---------------------------------------------------
     def _cols_of_input(self, name, port):
@@ -215,7 +218,7 @@ class Plan:
     def breakpoints(self, t0, t_final):
         """Sorted, unique discontinuity times of all blocks in ``(t0, t_final]``."""
         times = set()
-        for name in sorted(self.diagram.blocks):
+        for name in self._with_breakpoints:
             for t in self.diagram.blocks[name].breakpoints(t0, t_final):
                 t = float(t)
                 if t0 < t <= t_final:

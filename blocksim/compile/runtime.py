@@ -56,7 +56,7 @@ class Context:
         self.x[:] = plan.x0
         self.seg_end = np.inf
         self.seg_end_minus = np.inf
-        self.works = {n: d.blocks[n].start(self.t0) for n in sorted(d.blocks)}
+        self.works = {n: d.blocks[n].start(self.t0) for n in plan.called}
         self.ticks = {}
         for n in plan.sampled:
             period, offset = d.blocks[n].sample_time
@@ -65,7 +65,7 @@ class Context:
 
         blocks = d.blocks
         self._views = {}
-        for name in sorted(blocks):
+        for name in plan.called:
             b = blocks[name]
             sx = plan.state_slices[name]
             u = tuple(self.s[plan.signal_slices[plan.drivers[PortRef(name, p)]]]
@@ -98,14 +98,14 @@ class Context:
         nf = plan.n_fused_states
         self._deriv_linear = plan.deriv_op.bind(self.buf, self.dx[:nf])
         self._dsteps, self._dblocks = [], []
-        for name in sorted(blocks):
-            if name in plan.models or blocks[name].n_states == 0:
+        for name in plan.called:
+            if blocks[name].n_states == 0:
                 continue
             x, u, _, dx = self._views[name]
             self._dsteps.append(_block_step(blocks[name].derivative, x, u, dx, self.works[name]))
             self._dblocks.append(name)
 
-        self._on_step = [(n, blocks[n]) for n in sorted(blocks) if blocks[n].has_hook("on_step")]
+        self._on_step = [(n, blocks[n]) for n in plan.called if blocks[n].has_hook("on_step")]
 
     # -- the hot path -------------------------------------------------------------
     def outputs(self, t):
