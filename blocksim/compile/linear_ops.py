@@ -35,19 +35,21 @@ class LinearOp:
         self.csr = m
 
     def bind(self, buf, out):
-        """A zero-argument callable computing ``out[:] = M @ buf``.
+        """A callable ``apply(t=None)`` computing ``out[:] = M @ buf``.
 
-        ``buf`` and ``out`` must stay the same arrays for the callable's life.
+        ``t`` is ignored (it lets the callable stand in the output pass
+        beside block stages). ``buf`` and ``out`` must stay the same arrays
+        for the callable's life.
         """
         if self.nnz == 0:
-            def apply():
+            def apply(t=None):
                 out.fill(0.0)
             return apply
         if self.dense is not None:
             dense, view = self.dense, buf[self.c0:self.c1]
             dot = np.dot
 
-            def apply():
+            def apply(t=None):
                 dot(dense, view, out=out)
             return apply
         from scipy.sparse._sparsetools import csr_matvec
@@ -56,7 +58,7 @@ class LinearOp:
         rows, cols = m.shape
         indptr, indices, data = m.indptr, m.indices, m.data
 
-        def apply():
+        def apply(t=None):
             out.fill(0.0)
             csr_matvec(rows, cols, indptr, indices, data, buf, out)
         return apply

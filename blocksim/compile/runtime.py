@@ -23,12 +23,6 @@ def _block_step(fn, x, u, y, work):
     return step
 
 
-def _linear_step(apply):
-    def step(t):
-        apply()
-    return step
-
-
 class Context:
     """Mutable state of one run of a :class:`~blocksim.compile.plan.Plan`.
 
@@ -80,7 +74,7 @@ class Context:
         for idx, st in enumerate(plan.stages):
             if st.kind == "linear":
                 op, r0, r1 = plan.batch_ops[idx]
-                self._steps.append(_linear_step(op.bind(self.buf, self.s[r0:r1])))
+                self._steps.append(op.bind(self.buf, self.s[r0:r1]))
                 self._stage_block.append(None)
                 continue
             b = blocks[st.block]
