@@ -1,0 +1,1 @@
+"""Diagram file formats: loading, saving and the safe expression evaluator."""
