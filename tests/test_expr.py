@@ -333,6 +333,7 @@ SAMPLES = {
     "polymul": ("polymul([1, 1], [1, -1])", [1, 0, -1]),
     "polyadd": ("polyadd([1, 1], [1])", [1, 2]),
     "polysub": ("polysub([1, 1], [1, 1, 1])", [-1, 0, 0]),
+    "polytrim": ("polytrim([1e-16, 0, 2, 1])", [2, 1]),
     "polyval": ("polyval([1, 0, -1], 3)", 8),
     "polyder": ("polyder([1, 1, 1, 1], m=2)", [6, 2]),
     "polyint": ("polyint([3, 2], k=5)", [1.5, 2, 5]),

@@ -520,6 +520,13 @@ def _polyadd(a, b):
                                 _poly1d_arg(b, "polyadd()")))
 
 
+def _polytrim(p, tol):
+    arr = _floatify(np.atleast_1d(np.asarray(_poly1d_arg(p, "polytrim()"), dtype=float)))
+    big = np.max(np.abs(arr)) if arr.size else 0.0
+    keep = np.flatnonzero(np.abs(arr) > float(tol) * big)
+    return arr[keep[0]:] if keep.size else arr[-1:]
+
+
 def _polysub(a, b):
     return _floatify(np.polysub(_poly1d_arg(a, "polysub()"),
                                 _poly1d_arg(b, "polysub()")))
@@ -697,6 +704,9 @@ _fn("pinv", np.linalg.pinv, "A", "Moore-Penrose pseudo-inverse")
 _fn("polymul", _polymul, "a, b", "product of two polynomials")
 _fn("polyadd", _polyadd, "a, b", "sum of two polynomials")
 _fn("polysub", _polysub, "a, b", "difference a - b of two polynomials")
+_fn("polytrim", lambda p, tol=1e-10: _polytrim(p, tol), "p, tol=1e-10",
+    "p without leading coefficients of magnitude <= tol * max|p| (round-off "
+    "of ss2tf); keeps at least one coefficient")
 _fn("polyval", _polyval, "p, x", "polynomial p evaluated at x, elementwise")
 _fn("polyder", _polyder, "p, m=1", "m-th derivative of polynomial p")
 _fn("polyint", _polyint, "p, m=1, k=None",
