@@ -1,0 +1,390 @@
+"""Parameter scopes, value resolution and variants of diagram files.
+
+A diagram file (and each subsystem in it) has its own *scope*: the ordered
+``parameters:`` mapping. Values are evaluated top to bottom, each seeing only
+the parameters above it; the result is the environment in which block
+parameters and simulation settings are evaluated.
+
+Before evaluation, *layers* may replace definitions (later layers win):
+
+1. the variants chosen at run time, in the order given;
+2. the ``overrides`` mapping of :func:`blocksim.load` (e.g. the CLI's ``-p``);
+3. for a subsystem: the ``parameters:`` of the block that instantiates it,
+   evaluated in the *parent's* scope.
+
+A replaced definition keeps its position, so parameters below it are
+recomputed from the new value (change ``theta_hat`` in a variant and the
+compensator derived from it follows).
+
+How a string is read
+--------------------
+* In ``parameters:`` and in the bindings of a subsystem block every string is
+  an expression (:mod:`blocksim.format.expr`).
+* In a block entry, it depends on the ``kind`` of the block parameter
+  (:class:`blocksim.blocks.base.Param`):
+
+  - ``number``, ``vector``, ``matrix``, ``int``, ``bool``: a string is a
+    load-time expression; inside a list, each string element is one;
+  - ``str``, ``expr`` (runtime expression source, evaluated by the block
+    during the run, never at load), ``path`` (a file name, resolved relative
+    to the file that names it): a string is taken literally;
+  - ``constants``: a mapping name -> value whose strings are expressions
+    (named constants of a block's runtime expressions);
+  - anything else (``any`` ...): a string is literal unless it starts with
+    ``=``, then the rest is a load-time expression (also inside lists and
+    mappings).
+
+  A leading ``=`` is accepted wherever expressions are read, so ``"=2*k"``
+  is an expression in every numeric place.
+"""
+
+from __future__ import annotations
+
+import keyword
+import os
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..blocks.base import did_you_mean
+from ..errors import BlocksimError, ExpressionError, ParameterError
+from . import expr as _expr
+
+__all__ = [
+    "NUMERIC_KINDS",
+    "LITERAL_KINDS",
+    "PATH_KINDS",
+    "MAPPING_KINDS",
+    "Definition",
+    "Scope",
+    "check_name",
+    "evaluate_expression",
+    "parameter_value",
+    "block_value",
+    "to_plain",
+    "string_is_expression",
+]
+
+#: Param kinds whose string values are load-time expressions.
+NUMERIC_KINDS = frozenset({"number", "vector", "matrix", "int", "bool"})
+#: Param kinds whose string values are taken literally.
+LITERAL_KINDS = frozenset({"str", "expr", "path"})
+#: Param kinds naming a file, resolved relative to the including file.
+PATH_KINDS = frozenset({"path"})
+#: Param kinds holding a mapping name -> number (constants of block expressions).
+MAPPING_KINDS = frozenset({"constants"})
+
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
+#: Most elements of an array written as a YAML list in a parameter.
+MAX_LIST_ELEMENTS = _expr.MAX_ELEMENTS
+
+
+def _loc(where):
+    return {k: where[k] for k in ("file", "line", "column") if where and where.get(k) is not None}
+
+
+def check_name(name, where, what="parameter"):
+    """Refuse a parameter name that expressions could not use unambiguously."""
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ParameterError(
+            f"invalid {what} name {name!r}: expected a letter followed by letters, digits "
+            f"or '_' (like 'k' or 'theta_hat')", **_loc(where))
+    if keyword.iskeyword(name) or name in ("True", "False", "None"):
+        raise ParameterError(f"invalid {what} name {name!r}: it is a Python keyword",
+                             **_loc(where))
+    if name in _expr.FUNCTIONS:
+        raise ParameterError(f"invalid {what} name {name!r}: it is a function of the "
+                             f"expression language", **_loc(where))
+    if name in _expr.CONSTANTS:
+        raise ParameterError(f"invalid {what} name {name!r}: it is a built-in constant "
+                             f"({_expr.CONSTANTS[name]!r})", **_loc(where))
+
+
+# ---------------------------------------------------------------------------
+# Values
+# ---------------------------------------------------------------------------
+
+def normalize(value, where=None, what="value"):
+    """The form a parameter takes in the environment of expressions.
+
+    Python and numpy scalars become Python ``bool``/``int``/``float``; lists,
+    tuples and arrays become float ``ndarray`` (so ``2*v`` works on a vector
+    written ``[1, 2]``).
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ParameterError(
+                f"{what} must be a number or a rectangular array of numbers "
+                f"(every row of a matrix the same length), got {_short(value)}",
+                **_loc(where)) from None
+        if arr.ndim == 0:
+            return float(arr)
+        return arr
+    if value is None:
+        raise ParameterError(f"{what} has no value (null)", **_loc(where))
+    raise ParameterError(f"{what} must be a number, a boolean or an array of numbers, "
+                         f"got {type(value).__name__} {_short(value)}", **_loc(where))
+
+
+def to_plain(value):
+    """Arrays and numpy scalars as plain Python lists and numbers."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [to_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: to_plain(v) for k, v in value.items()}
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _short(value, limit=60):
+    text = repr(to_plain(value))
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def string_is_expression(kind, text):
+    """Whether the string ``text`` given for a parameter of ``kind`` is evaluated."""
+    if kind in NUMERIC_KINDS:
+        return True
+    if kind in LITERAL_KINDS:
+        return False
+    return text.lstrip().startswith("=")
+
+
+def evaluate_expression(source, env, where=None, *, what="expression", later=()):
+    """Evaluate a load-time expression over the parameters in ``env``.
+
+    Parameters
+    ----------
+    source : str
+        The expression; one leading ``=`` is ignored.
+    env : dict
+        Parameter name -> value visible here.
+    where : dict
+        ``file``/``line``/``column`` of the YAML value, for errors.
+    what : str
+        What is being evaluated, for messages.
+    later : mapping of str to dict
+        Parameters defined below this one (name -> where), to explain a
+        forward reference.
+
+    Raises
+    ------
+    ExpressionError
+        Located at ``where``.
+    """
+    text = source.strip()
+    if text.startswith("="):
+        text = text[1:].strip()
+    try:
+        compiled = _expr.compile_expr(text)
+        missing = sorted(n for n in compiled.names if n not in env)
+        if missing:
+            name = missing[0]
+            if name in later:
+                line = later[name].get("line")
+                at = f" (line {line})" if line else ""
+                raise ExpressionError(
+                    f"{what} {text!r} uses {name!r}, which is defined later{at}; a parameter "
+                    f"can use only the parameters above it")
+            raise ExpressionError(
+                f"{what} {text!r}: unknown name {name!r}"
+                + (did_you_mean(name, env) or
+                   (f" (known parameters: {', '.join(sorted(env))})" if env
+                    else " (no parameters are defined here)")))
+        value = compiled.evaluate(env)
+    except BlocksimError as err:
+        if isinstance(err, ExpressionError) and not err.message.startswith(what):
+            err.message = f"{what} {text!r}: {err.message}"
+            err.args = (err.message,)
+        raise _relocate(err, where)
+    return value
+
+
+def _relocate(err, where):
+    """Point ``err`` at ``where`` unless it already has a line."""
+    if where and err.line is None:
+        err.file = err.file or where.get("file")
+        err.line = where.get("line")
+        err.column = where.get("column")
+    return err
+
+
+def _evaluate_tree(value, env, where, what, later, strings_are_expressions):
+    """Evaluate expression strings in a YAML value (scalars and nested lists)."""
+    if isinstance(value, str):
+        if strings_are_expressions:
+            return evaluate_expression(value, env, where, what=what, later=later)
+        return value
+    if isinstance(value, (list, tuple)):
+        marks = getattr(value, "item_where", None)
+        out = []
+        for i, item in enumerate(value):
+            w = marks[i] if marks else where
+            out.append(_evaluate_tree(item, env, w, what, later, strings_are_expressions))
+        return out
+    if isinstance(value, dict):
+        raise ParameterError(f"{what}: expected a number, a list or an expression string, "
+                             f"got a mapping", **_loc(where))
+    return value
+
+
+def parameter_value(value, env, where, *, name, later=()):
+    """Value of a ``parameters:`` entry: strings are expressions."""
+    what = f"parameter {name!r}"
+    raw = _evaluate_tree(value, env, where, what, later, True)
+    return normalize(raw, where, what)
+
+
+def block_value(value, kind, env, where, *, block, param, base_dir=None):
+    """Value passed to a block constructor for a parameter of ``kind``.
+
+    Strings are evaluated or kept by the rules in the module docstring;
+    arrays become plain lists; ``path`` strings are resolved against
+    ``base_dir``. A mapping is accepted only by ``constants`` parameters
+    (name -> number, strings are expressions) and by kinds outside the
+    numeric and literal ones (``any``: the ``=`` rule applies to its values).
+    """
+    try:
+        if isinstance(value, dict):
+            if kind in NUMERIC_KINDS or kind in LITERAL_KINDS:
+                expected = "a number, a list or an expression string" \
+                    if kind in NUMERIC_KINDS else "a string"
+                raise ParameterError(f"expected {expected}, got a mapping", **_loc(where))
+            mode = "numeric" if kind in MAPPING_KINDS else "eq"
+        elif kind in MAPPING_KINDS and value is not None:
+            raise ParameterError("expected a mapping of names to numbers or expressions, "
+                                 "such as {k: 2, m: \"2*m0\"}", **_loc(where))
+        elif kind in NUMERIC_KINDS:
+            mode = "numeric"
+        elif kind in LITERAL_KINDS:
+            if isinstance(value, str) and kind in PATH_KINDS:
+                return resolve_path(value, base_dir)
+            return to_plain(value)
+        else:
+            mode = "eq"
+        result = _block_tree(value, mode, env, where)
+    except BlocksimError as err:
+        raise err.located(block=block, param=param)
+    result = to_plain(result)
+    if kind == "int" and isinstance(result, float) and result.is_integer():
+        result = int(result)
+    if kind == "bool" and isinstance(result, (int, float)) and not isinstance(result, bool) \
+            and result in (0, 1):
+        result = bool(result)
+    return result
+
+
+def _block_tree(value, mode, env, where):
+    """Evaluate the expression strings of a block parameter value.
+
+    ``mode``: ``"numeric"`` (every string is an expression) or ``"eq"``
+    (only strings starting with ``=``).
+    """
+    if isinstance(value, str):
+        if mode == "numeric" or value.lstrip().startswith("="):
+            return evaluate_expression(value, env, where)
+        return value
+    if isinstance(value, list):
+        marks = getattr(value, "item_where", None)
+        return [_block_tree(v, mode, env, marks[i] if marks else where)
+                for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        marks = getattr(value, "value_where", None)
+        return {k: _block_tree(v, mode, env, marks[k] if marks else where)
+                for k, v in value.items()}
+    return value
+
+
+def resolve_path(text, base_dir):
+    """``text`` relative to ``base_dir`` (absolute paths and ``~`` unchanged)."""
+    path = os.path.expanduser(text)
+    if base_dir is not None and not os.path.isabs(path):
+        path = os.path.normpath(os.path.join(base_dir, path))
+    return path
+
+
+# ---------------------------------------------------------------------------
+# Scopes and layers
+# ---------------------------------------------------------------------------
+
+@dataclass
+class Definition:
+    """One parameter definition: its raw YAML value and where it came from.
+
+    ``evaluated`` is true for a value already computed elsewhere (a
+    subsystem binding, evaluated in the parent's scope).
+    """
+
+    value: object
+    where: dict = field(default_factory=dict)
+    origin: str = "file"
+    evaluated: bool = False
+
+
+class Scope:
+    """The ordered parameters of one diagram or subsystem.
+
+    Parameters
+    ----------
+    label : str
+        How messages name the scope (``"file"``, ``"subsystem 'plant'"``).
+    """
+
+    def __init__(self, label="file"):
+        self.label = label
+        self.defs: dict[str, Definition] = {}
+        self.values: dict[str, object] = {}
+
+    def define(self, name, value, where):
+        """Add a definition from the ``parameters:`` section."""
+        check_name(name, where)
+        self.defs[name] = Definition(value, where)
+
+    def override(self, name, value, where=None, *, origin, evaluated=False, hint=""):
+        """Replace the definition of an existing parameter (a layer).
+
+        Raises
+        ------
+        ParameterError
+            ``name`` is not a parameter of this scope.
+        """
+        if name not in self.defs:
+            known = (f" (it has {', '.join(repr(n) for n in self.defs)})" if self.defs
+                     else " (it has no parameters)")
+            raise ParameterError(
+                f"{origin} sets unknown parameter {name!r}: the {self.label} declares no such "
+                f"parameter" + (did_you_mean(name, self.defs) or known) + hint,
+                **_loc(where))
+        self.defs[name] = Definition(value, where or self.defs[name].where, origin, evaluated)
+
+    def resolve(self):
+        """Evaluate every definition in order; return ``{name: value}``."""
+        env = {}
+        names = list(self.defs)
+        for k, name in enumerate(names):
+            d = self.defs[name]
+            if d.value is None:
+                raise ParameterError(
+                    f"parameter {name!r} of the {self.label} has no value (null): it must be "
+                    f"given by a variant, an override or, for a subsystem, the block's "
+                    f"'parameters:'", **_loc(d.where))
+            if d.evaluated:
+                value = normalize(d.value, d.where, f"parameter {name!r}")
+            else:
+                later = {n: self.defs[n].where for n in names[k + 1:]}
+                value = parameter_value(d.value, env, d.where, name=name, later=later)
+            env[name] = value
+        self.values = env
+        return env
