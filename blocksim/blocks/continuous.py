@@ -1,15 +1,19 @@
-"""Continuous-time linear blocks."""
+"""Continuous-time blocks: linear systems, integrators, filters, delays, ODEs."""
 
 from __future__ import annotations
 
+import keyword
+from bisect import bisect_right
+
 import numpy as np
 
-from ..errors import DiagramError
-from .base import REQUIRED, Param, register
-from .checks import as_matrix, as_vector
+from ..errors import DiagramError, ExpressionError, ParameterError
+from .base import REQUIRED, Block, Param, register
+from .checks import as_int, as_matrix, as_positive, as_vector
 from .linear import LinearBlock, tf_to_ss
 
-__all__ = ["TransferFunction", "StateSpace", "Integrator"]
+__all__ = ["TransferFunction", "StateSpace", "Integrator", "Derivative", "Delay",
+           "NonlinearSystem", "EvaluationError"]
 
 
 @register
@@ -110,9 +114,10 @@ class StateSpace(LinearBlock):
         self.set_model(A, B, C, D, x0)
 
 
+
 @register
 class Integrator(LinearBlock):
-    """Integrator ``y = x``, ``x' = u``.
+    """Integrator ``y = x``, ``x' = u``, with optional limits that hold the state.
 
     Ports
     -----
@@ -121,20 +126,68 @@ class Integrator(LinearBlock):
 
     Parameters
     ----------
-    x0 : float or array_like
-        Initial state; a scalar is broadcast to the width.
+    x0 : float or array_like, default 0
+        Initial state (unit of ``in`` times s); a scalar is broadcast to the
+        width. Must lie within ``[lower, upper]``.
+    lower, upper : float or array_like, default -inf, +inf
+        Limits of the state, elementwise; scalars broadcast; ``lower <= upper``.
+
+    States
+    ------
+    ``w`` states, the integrals, starting at ``x0``.
 
     Feedthrough
     -----------
     None (the output is the state).
+
+    Notes
+    -----
+    Without finite limits the block is linear and the compiler may fuse it.
+    With limits it is not: the state is *held* at a limit, i.e. the
+    derivative of an element is 0 while it is at (or beyond) ``upper`` and
+    the input is positive, or at (or beyond) ``lower`` and the input is
+    negative; otherwise it is ``u``. The output is the state clipped to the
+    limits.
+
+    The engine has no zero-crossing location, so the step that reaches a
+    limit may carry the solver's state past it (by at most that step's
+    increment). After every accepted step the block records that excess in
+    its per-run memory and subtracts it from then on, so the held value is
+    exactly the limit and the output leaves the limit as soon as the input
+    reverses. The logged raw state (``res.states``) includes the excess; the
+    output is the limited integral.
     """
 
-    parameters = (Param("x0", 0.0, "initial state", "vector"),)
+    parameters = (
+        Param("x0", 0.0, "initial state", "vector"),
+        Param("lower", -np.inf, "lower limit of the state (-inf: none)", "vector"),
+        Param("upper", np.inf, "upper limit of the state (+inf: none)", "vector"),
+    )
 
     def setup(self):
         self.x0_param = as_vector("x0", self.params["x0"])
-        w = self.x0_param.size if self.x0_param.size > 1 else None
+        lo = as_vector("lower", self.params["lower"], finite=False)
+        hi = as_vector("upper", self.params["upper"], finite=False)
+        if np.any(np.isnan(lo)):
+            raise self.param_error("lower", "must not be NaN")
+        if np.any(np.isnan(hi)):
+            raise self.param_error("upper", "must not be NaN")
+        sizes = {a.size for a in (self.x0_param, lo, hi) if a.size > 1}
+        if len(sizes) > 1:
+            raise self.param_error("x0", "x0, lower and upper must have equal widths or be "
+                                   f"scalars, got sizes {self.x0_param.size}, {lo.size}, "
+                                   f"{hi.size}")
+        try:
+            bad = np.any(lo > hi)
+        except ValueError:  # pragma: no cover - sizes checked above
+            bad = True
+        if bad:
+            raise self.param_error("lower", f"lower ({_show(lo)}) > upper ({_show(hi)})")
+        self.lower_param, self.upper_param = lo, hi
+        self.limited = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
+        w = sizes.pop() if sizes else None
         self.declare_ports(inputs={"in": w}, outputs={"out": w})
+        self.set_feedthrough([])
 
     def output_widths(self, in_widths):
         return {"out": self.declared_outputs["out"] or in_widths.get("in")}
@@ -142,9 +195,528 @@ class Integrator(LinearBlock):
     def configure(self, in_widths, out_widths):
         super().configure(in_widths, out_widths)
         w = out_widths["out"]
-        x0 = self.x0_param if self.x0_param.size == w else np.full(w, self.x0_param[0])
+        x0, lo, hi = (a if a.size == w else np.full(w, a[0])
+                      for a in (self.x0_param, self.lower_param, self.upper_param))
         if x0.size != w:
             raise DiagramError(f"x0 has {self.x0_param.size} elements, input width is {w}",
                                port="in")
+        if self.limited:
+            if np.any(x0 < lo) or np.any(x0 > hi):
+                raise self.param_error("x0", f"initial state {_show(x0)} is outside the "
+                                       f"limits [{_show(lo)}, {_show(hi)}]")
+            self.lower, self.upper = lo, hi
+            self._has_lo = bool(np.any(np.isfinite(lo)))
+            self._has_hi = bool(np.any(np.isfinite(hi)))
+            self._model = None
+            self.n_states = w
+            self.x0 = x0.astype(float)
+            return
         eye = np.eye(w)
         self.set_model(np.zeros((w, w)), eye, eye, np.zeros((w, w)), x0)
+
+    def linear_model(self):
+        return None if self.limited else self._model
+
+    def start(self, t0):
+        # Excess of the solver's state over the limited integral (see Notes).
+        return np.zeros(self.n_states) if self.limited else None
+
+    def on_step(self, t, x, u, work):
+        if work is not None:
+            z = x - work
+            work += z - np.clip(z, self.lower, self.upper)
+
+    def output(self, t, x, u, y, work):
+        if self.limited:
+            out = y[0]
+            np.subtract(x, work, out=out)
+            np.clip(out, self.lower, self.upper, out=out)
+        else:
+            y[0][:] = x
+
+    def derivative(self, t, x, u, dx, work):
+        dx[:] = u[0]
+        if self.limited:
+            z = x - work
+            if self._has_hi:
+                dx[(z >= self.upper) & (dx > 0.0)] = 0.0
+            if self._has_lo:
+                dx[(z <= self.lower) & (dx < 0.0)] = 0.0
+
+
+@register
+class Derivative(LinearBlock):
+    """Filtered derivative ``s / (tau s + 1)``, elementwise.
+
+    Ports
+    -----
+    in : any width ``w``.
+    out : width ``w``.
+
+    Parameters
+    ----------
+    tau : float, default 0.01
+        Filter time constant in s, > 0. The filter differentiates well below
+        ``1/tau`` rad/s and its gain levels off at ``1/tau`` above; 0.01 s
+        suits signals up to about 10 rad/s. The paper uses 0.1 s.
+
+    States
+    ------
+    ``w`` states ``w_i`` with ``w_i' = (u_i - w_i) / tau``, zero initial
+    state; the output is ``(u - w) / tau``.
+
+    Feedthrough
+    -----------
+    ``in -> out`` (a biproper filter).
+
+    Notes
+    -----
+    Because the initial state is zero, the output at ``t0`` is
+    ``u(t0) / tau``: a non-zero initial input gives an initial spike that
+    decays with time constant ``tau`` (the response of ``s/(tau s + 1)`` to a
+    step of height ``u(t0)``). The block is linear and may be fused.
+    """
+
+    parameters = (Param("tau", 0.01, "filter time constant, s (> 0)", "number"),)
+
+    def setup(self):
+        self.tau = as_positive("tau", self.params["tau"])
+        self.declare_ports(inputs=["in"], outputs=["out"])
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        w = in_widths["in"]
+        eye = np.eye(w) / self.tau
+        self.set_model(-eye, eye, -eye, eye)
+
+
+class _DelayMemory:
+    """Per-run history of a :class:`Delay`: accepted times and inputs."""
+
+    __slots__ = ("t", "v", "n", "k", "t_switch", "initial", "j0", "bw", "extrapolations")
+
+    def __init__(self, capacity, width, t_switch, initial):
+        self.t = np.empty(capacity)
+        self.v = np.empty((capacity, width))
+        self.n = 0              # points stored in t[:n], v[:n]
+        self.k = 0              # cursor: interval of the last lookup
+        self.t_switch = t_switch
+        self.initial = initial
+        self.j0 = -1            # stencil start of the cached weights bw
+        self.bw = np.zeros(0)
+        self.extrapolations = 0
+
+
+@register
+class Delay(Block):
+    """Transport delay ``e^{-tau s}``: ``y(t) = u(t - tau)`` (Simulink's Transport Delay).
+
+    Ports
+    -----
+    in : any width ``w``.
+    out : width ``w``.
+
+    Parameters
+    ----------
+    delay : float, default 1
+        The delay ``tau`` in s, >= 0.
+    initial : float or array_like, default 0
+        Output while ``t - tau < t0`` (scalar broadcast to the width).
+    buffer : int, default 1024
+        Initial capacity of the history, in points; it grows by doubling
+        and old points are dropped, so this is only a hint.
+
+    States
+    ------
+    None (the history of the input is per-run memory, not a state).
+
+    Feedthrough
+    -----------
+    ``in -> out`` when ``delay == 0`` (the block is then the identity);
+    none when ``delay > 0``, so a delay breaks an algebraic loop.
+
+    Notes
+    -----
+    The input is recorded after every accepted step (``on_step``). The
+    output at time ``t >= t0 + tau`` is the history interpolated at
+    ``t - tau`` by the cubic Lagrange polynomial through the four accepted
+    points around it (two on each side, one-sided at the ends of the
+    history): third-order accurate for smooth inputs, i.e. an error of
+    about ``(9/16) h^4 max|u''''| / 24`` for a point spacing ``h``. A query
+    within ``1e-9`` of a point spacing of a stored time returns that sample
+    exactly, so on a fixed step with ``tau`` a multiple of ``dt`` the output
+    at the grid points is the stored input itself; the intermediate stages
+    of a Runge-Kutta step use the interpolant.
+
+    The block sets ``max_step = tau``, so an adaptive solver never asks for
+    ``t - tau`` beyond the newest accepted point. Only a fixed step
+    ``dt > tau`` can; the value is then extrapolated linearly from the last
+    two points (counted in ``work.extrapolations``), a first-order estimate:
+    choose ``dt <= tau``.
+
+    ``t0 + tau`` is a breakpoint: the output switches there from
+    ``initial`` to the delayed input (left limit ``initial``). Jumps of the
+    input are not propagated as breakpoints: across a jump the cubic
+    interpolant rings within one point spacing (overshoot about 6 %).
+    """
+
+    parameters = (
+        Param("delay", 1.0, "delay tau, s (>= 0)", "number"),
+        Param("initial", 0.0, "output for t - tau < t0", "vector"),
+        Param("buffer", 1024, "initial history capacity, points (hint)", "int"),
+        Param("order", 3, "interpolation order: 1, 3, 5 or 7", "int"),
+    )
+
+    def setup(self):
+        self.tau = as_positive("delay", self.params["delay"], allow_zero=True)
+        self.initial = as_vector("initial", self.params["initial"])
+        self.capacity = as_int("buffer", self.params["buffer"], minimum=8)
+        self.order = as_int("order", self.params["order"])
+        if self.order not in (1, 3, 5, 7):
+            raise self.param_error("order", f"must be 1, 3, 5 or 7, got {self.order}")
+        self.n_points = self.order + 1
+        self._below = self.order // 2   # stencil points below T[k]
+        w = self.initial.size if self.initial.size > 1 else None
+        self.declare_ports(inputs={"in": w}, outputs={"out": w})
+        self.set_feedthrough([("in", "out")] if self.tau == 0 else [])
+        self.max_step = self.tau if self.tau > 0 else None
+
+    def output_widths(self, in_widths):
+        return {"out": self.declared_outputs["out"] or in_widths.get("in")}
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        w = out_widths["out"]
+        if self.initial.size not in (1, w):
+            raise DiagramError(f"initial has {self.initial.size} elements, input width is {w}",
+                               port="in")
+
+    def breakpoints(self, t0, t_final):
+        t = t0 + self.tau
+        return (t,) if self.tau > 0 and t0 < t <= t_final else ()
+
+    def start(self, t0):
+        if self.tau == 0:
+            return None
+        w = self.outputs["out"]
+        initial = np.broadcast_to(self.initial, (w,)).astype(float)
+        return _DelayMemory(self.capacity, w, t0 + self.tau, initial)
+
+    def on_step(self, t, x, u, work):
+        if work is None:
+            return
+        n = work.n
+        if n and t <= work.t[n - 1]:          # same time again: overwrite
+            work.v[n - 1] = u[0]
+            return
+        if n == work.t.size:
+            self._make_room(t, work)
+            n = work.n
+        work.t[n] = t
+        work.v[n] = u[0]
+        work.n = n + 1
+
+    def _make_room(self, t, work):
+        """Drop points no future query can reach, else double the capacity."""
+        n = work.n
+        T = work.t
+        # Future queries are >= t - tau; the stencil reaches `_below` points lower.
+        keep = max(0, int(np.searchsorted(T[:n], t - self.tau, side="right"))
+                   - self._below - 2)
+        if keep >= n // 2:
+            m = n - keep
+            T[:m] = T[keep:n]
+            work.v[:m] = work.v[keep:n]
+            work.n = m
+            work.k = max(0, work.k - keep)
+            work.j0 = -1
+        else:
+            cap = 2 * T.size
+            t_new = np.empty(cap)
+            v_new = np.empty((cap, work.v.shape[1]))
+            t_new[:n] = T[:n]
+            v_new[:n] = work.v[:n]
+            work.t, work.v = t_new, v_new
+
+    def output(self, t, x, u, y, work):
+        if work is None:
+            y[0][:] = u[0]
+            return
+        if t < work.t_switch:
+            y[0][:] = work.initial
+            return
+        T, V, n = work.t, work.v, work.n
+        q = t - self.tau
+        last = n - 1
+        if q >= T[last]:
+            if n == 1 or q - T[last] <= 1e-9 * (T[last] - T[last - 1]):
+                y[0][:] = V[last]
+            else:  # only a fixed step dt > tau gets here
+                work.extrapolations += 1
+                a = (q - T[last - 1]) / (T[last] - T[last - 1])
+                out = y[0]
+                np.multiply(V[last], a, out=out)
+                out += (1.0 - a) * V[last - 1]
+            return
+        if q <= T[0]:
+            y[0][:] = V[0]
+            return
+        # Find k with T[k] <= q < T[k+1], walking from the last interval.
+        k = min(work.k, last - 1)
+        steps = 0
+        while T[k] > q:
+            k -= 1
+            steps += 1
+            if steps > 8:
+                k = bisect_right(T, q, 0, n) - 1
+                break
+        while T[k + 1] <= q:
+            k += 1
+            steps += 1
+            if steps > 8:
+                k = bisect_right(T, q, 0, n) - 1
+                break
+        work.k = k
+        h = T[k + 1] - T[k]
+        s = q - T[k]
+        if s <= 1e-9 * h:
+            y[0][:] = V[k]
+            return
+        if h - s <= 1e-9 * h:
+            y[0][:] = V[k + 1]
+            return
+        m = min(self.n_points, n)
+        j0 = min(max(k - self._below, 0), n - m)
+        if work.j0 != j0 or work.bw.size != m:
+            # Barycentric weights of the stencil T[j0:j0+m], cached per stencil.
+            ts = T[j0:j0 + m]
+            diff = ts[:, None] - ts[None, :]
+            np.fill_diagonal(diff, 1.0)
+            work.bw = 1.0 / diff.prod(axis=1)
+            work.j0 = j0
+        d = q - T[j0:j0 + m]
+        wts = work.bw / d
+        wts *= d.prod()
+        np.dot(wts, V[j0:j0 + m], out=y[0])
+
+
+class EvaluationError(RuntimeError):
+    """An expression of a block failed at run time (the engine names the block)."""
+
+
+_RESERVED = ("t", "x", "u")
+
+
+def parse_constants(name, value, reserved=_RESERVED):
+    """Named constants of block expressions: ``{name: float or ndarray}``.
+
+    Parameters
+    ----------
+    name : str
+        The parameter holding them (for errors).
+    value : mapping or None
+        Name -> number or array of numbers.
+    reserved : sequence of str
+        Names the block's expressions already use.
+    """
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ParameterError(f"expected a mapping of names to numbers, got {value!r}",
+                             param=name)
+    out = {}
+    for key, val in value.items():
+        if (not isinstance(key, str) or not key.isidentifier() or keyword.iskeyword(key)
+                or key.startswith("_")):
+            raise ParameterError(f"invalid constant name {key!r}", param=name)
+        if key in reserved:
+            raise ParameterError(f"constant {key!r} clashes with the variable {key!r}",
+                                 param=name)
+        try:
+            arr = np.asarray(val, dtype=float)
+        except (TypeError, ValueError):
+            raise ParameterError(f"constant {key!r}: expected a number or an array of "
+                                 f"numbers, got {val!r}", param=name) from None
+        out[key] = float(arr) if arr.ndim == 0 else arr.copy()
+    return out
+
+
+class SystemFunction:
+    """A vector function of ``(t, x[, u])`` given as expressions or a callable.
+
+    Parameters
+    ----------
+    param : str
+        Parameter name (for errors).
+    value : str, list of str, or callable
+        One expression giving the whole vector, one expression per element,
+        or a Python callable ``value(*args)``.
+    variables : tuple of str
+        Argument names, e.g. ``("t", "x", "u")``; the expressions see them
+        (``x[0]``, ``u[1]``) and the ``constants``.
+    constants : dict
+        Extra named values visible to the expressions.
+
+    Calling it returns a 1-D float array.
+    """
+
+    def __init__(self, param, value, variables, constants):
+        self.param = param
+        self.variables = tuple(variables)
+        self.constants = dict(constants)
+        self.exprs = None
+        self.func = None
+        names = list(self.variables) + list(self.constants)
+        if callable(value):
+            self.func = value
+            self.source = getattr(value, "__name__", repr(value))
+            return
+        sources = [value] if isinstance(value, str) else value
+        if not isinstance(sources, (list, tuple)) or not sources or not all(
+                isinstance(s, str) for s in sources):
+            raise ParameterError("expected an expression string, a list of expression "
+                                 f"strings or a callable, got {value!r}", param=param)
+        from ..format.expr import compile_expr
+
+        compiled = []
+        for i, src in enumerate(sources):
+            try:
+                compiled.append(compile_expr(src, names=names))
+            except ExpressionError as err:
+                where = f"[{i}] " if len(sources) > 1 else ""
+                raise ParameterError(f"{where}{err.message}", param=param) from None
+        self.exprs = compiled
+        self.vector = isinstance(value, str)
+        self.source = value
+
+    def __call__(self, *args):
+        if self.func is not None:
+            return np.asarray(self.func(*args), dtype=float).reshape(-1)
+        env = dict(self.constants)
+        env.update(zip(self.variables, args))
+        try:
+            if self.vector:
+                return np.asarray(self.exprs[0].evaluate(env), dtype=float).reshape(-1)
+            out = np.empty(len(self.exprs))
+            for i, e in enumerate(self.exprs):
+                v = np.asarray(e.evaluate(env), dtype=float)
+                if v.size != 1:
+                    raise EvaluationError(f"{self.param}[{i}] = {e.source!r} gives "
+                                          f"{v.size} values, expected 1")
+                out[i] = v.reshape(())
+            return out
+        except ExpressionError as err:
+            raise EvaluationError(f"{self.param}: {err}") from err
+
+    def probe(self, *args):
+        """Evaluate once at setup; a failure is a :class:`ParameterError`."""
+        try:
+            return self(*args)
+        except ParameterError:
+            raise
+        except Exception as exc:
+            at = ", ".join(f"{n}={_show(np.asarray(a))}" for n, a in zip(self.variables, args))
+            raise ParameterError(f"evaluation at {at} failed: {exc}", param=self.param) from exc
+
+
+def _show(a):
+    a = np.asarray(a)
+    return repr(float(a.reshape(()))) if a.size == 1 else str(a.tolist())
+
+
+@register
+class NonlinearSystem(Block):
+    """Nonlinear system ``x' = f(t, x, u)``, ``y = h(t, x, u)``.
+
+    Ports
+    -----
+    in : width ``inputs`` (absent when ``inputs = 0``).
+    out : width ``outputs``, by default the size of ``h`` at ``(0, x0, 0)``.
+
+    Parameters
+    ----------
+    f : str, list of str, or callable
+        Right-hand side. In a diagram file: a safe expression (see
+        :mod:`blocksim.format.expr`) of ``t`` (s), ``x`` and ``u`` (arrays:
+        ``x[0]``, ``u[1]``) and the ``constants``, giving ``n`` values, or
+        one expression per state. From Python: a callable ``f(t, x, u)``
+        returning ``n`` values (it must not modify its arguments).
+    h : str, list of str, callable or None, default None
+        Output map, same forms as ``f``; ``None`` means ``y = x``.
+    x0 : float or array_like
+        Initial state; its size is the number of states ``n`` (required).
+    inputs : int, default 1
+        Width of ``in`` (0 for an autonomous system).
+    outputs : int or None, default None
+        Width of ``out``; ``None`` infers it by evaluating ``h`` at
+        ``t = 0``, ``x = x0``, ``u = 0``.
+    constants : dict, default {}
+        Named numbers or arrays visible to the expressions (e.g. ``{k: 2}``).
+    feedthrough : bool, default True
+        Whether ``h`` may depend on ``u``. Set False when ``h = h(t, x)`` so
+        the block breaks algebraic loops; ``u`` is then still passed to ``h``
+        but must not be used.
+
+    States
+    ------
+    ``n = size(x0)`` states starting at ``x0``.
+
+    Feedthrough
+    -----------
+    ``in -> out`` when ``feedthrough`` is true.
+
+    Notes
+    -----
+    Never fused (nonlinear). An expression that fails at run time stops the
+    simulation with an error naming the block.
+    """
+
+    parameters = (
+        Param("f", REQUIRED, "x' = f(t, x, u): expression(s) or callable", "expr"),
+        Param("h", None, "y = h(t, x, u): expression(s) or callable; None: y = x", "expr"),
+        Param("x0", REQUIRED, "initial state (n,)", "vector"),
+        Param("inputs", 1, "width of the input u", "int"),
+        Param("outputs", None, "width of the output y (None: from h at t=0)", "int"),
+        Param("constants", None, "named constants of the expressions", "any"),
+        Param("feedthrough", True, "h depends on u (False breaks algebraic loops)", "bool"),
+    )
+
+    def setup(self):
+        x0 = as_vector("x0", self.params["x0"])
+        m = as_int("inputs", self.params["inputs"], minimum=0)
+        consts = parse_constants("constants", self.params["constants"])
+        self.f = SystemFunction("f", self.params["f"], _RESERVED, consts)
+        h = self.params["h"]
+        self.h = None if h is None else SystemFunction("h", h, _RESERVED, consts)
+        n = x0.size
+        u0 = np.zeros(m)
+        if self.f.exprs is not None:
+            fx = self.f.probe(0.0, x0.copy(), u0)
+            if fx.size not in (1, n):
+                raise self.param_error("f", f"gives {fx.size} values for {n} states")
+        if self.params["outputs"] is not None:
+            p = as_int("outputs", self.params["outputs"], minimum=1)
+        elif self.h is None:
+            p = n
+        else:
+            p = self.h.probe(0.0, x0.copy(), u0).size
+        if p == 0:
+            raise self.param_error("h", "gives no values")
+        self.n_states = n
+        self.x0 = x0
+        ft = self.params["feedthrough"]
+        if not isinstance(ft, (bool, np.bool_)):
+            raise self.param_error("feedthrough", f"expected true or false, got {ft!r}")
+        self.declare_ports(inputs={"in": m} if m else {}, outputs={"out": p})
+        self.set_feedthrough([("in", "out")] if (ft and m) else [])
+        self._u0 = u0
+
+    def output(self, t, x, u, y, work):
+        uu = u[0] if u else self._u0
+        if self.h is None:
+            y[0][:] = x
+        else:
+            y[0][:] = self.h(t, x, uu)
+
+    def derivative(self, t, x, u, dx, work):
+        dx[:] = self.f(t, x, u[0] if u else self._u0)
