@@ -280,6 +280,15 @@ def parse_yaml(text, fname="<string>"):
             where.update(line=mark.line + 1, column=mark.column + 1)
         problem = " ".join(p for p in (exc.context, exc.problem) if p)
         raise DiagramError(f"malformed YAML: {problem or exc}", **where) from None
+    except yaml.reader.ReaderError as exc:
+        index = max(int(getattr(exc, "position", 0) or 0), 0)
+        line = text.count("\n", 0, index) + 1
+        column = index - (text.rfind("\n", 0, index) + 1) + 1
+        char = exc.character
+        code = ord(char) if isinstance(char, str) and len(char) == 1 else char
+        shown = f"U+{code:04X}" if isinstance(code, int) else repr(code)
+        raise DiagramError(f"character {shown} is not allowed in YAML ({exc.reason}); a diagram "
+                           f"file is UTF-8 text", file=fname, line=line, column=column) from None
     except yaml.YAMLError as exc:
         raise DiagramError(f"malformed YAML: {exc}", file=fname) from None
     if root is _NOTHING or root is None:
@@ -400,8 +409,8 @@ def _compose(text, fname):
                        yaml.AliasEvent):
                 total += 1
                 if total > MAX_NODES:
-                    raise DiagramError(f"too many YAML nodes (more than {MAX_NODES}, counting "
-                                       f"alias expansions); refusing the file (an alias bomb?)",
+                    raise DiagramError(f"too many YAML nodes (more than {MAX_NODES}, each alias "
+                                       f"counted as the nodes it repeats): refusing the file",
                                        **where)
             key_slot = bool(stack) and isinstance(stack[-1].container, YMap) \
                 and stack[-1].key is _NOTHING
@@ -432,9 +441,9 @@ def _compose(text, fname):
                 value, size, style = anchors[ev.anchor]
                 total += size - 1
                 if total > MAX_NODES:
-                    raise DiagramError(f"too many YAML nodes (more than {MAX_NODES}, counting "
-                                       f"alias expansions); refusing the file (an alias bomb?)",
-                                       **where)
+                    raise DiagramError(f"alias *{ev.anchor} expands the document past "
+                                       f"{MAX_NODES} YAML nodes (nested aliases, an 'alias "
+                                       f"bomb'?): refusing the file", **where)
                 if key_slot:
                     raise DiagramError("an alias cannot be a mapping key", **where)
                 add(value, size, where, style)
@@ -675,7 +684,7 @@ class _Loader:
         scope = _params.Scope(label)
         section = _mapping(doc, "parameters", "'parameters'", file)
         for pname, value in section.items():
-            scope.define(pname, value, section.value_where[pname])
+            scope.define(pname, value, section.value_where[pname], section.key_where[pname])
             if isinstance(value, YMap):
                 raise ParameterError(f"parameter {pname!r}: expected a number, a list or an "
                                      f"expression string, got a mapping",
@@ -731,7 +740,7 @@ class _Loader:
                                    **_loc(where))
             return value
         if isinstance(value, str):
-            value = _params.evaluate_expression(value, env, where, what=f"simulation '{key}'")
+            value = _params.evaluate_expression(value, env, where, what=f"simulation {key!r}")
             value = _params.to_plain(value)
         if not _is_number(value) or value != value or value in (float("inf"), float("-inf")):
             raise DiagramError(f"simulation '{key}': expected a finite number, got "

@@ -162,7 +162,7 @@ def string_is_expression(kind, text):
     return text.lstrip().startswith("=")
 
 
-def evaluate_expression(source, env, where=None, *, what="expression", later=()):
+def evaluate_expression(source, env, where=None, *, what=None, later=()):
     """Evaluate a load-time expression over the parameters in ``env``.
 
     Parameters
@@ -173,8 +173,8 @@ def evaluate_expression(source, env, where=None, *, what="expression", later=())
         Parameter name -> value visible here.
     where : dict
         ``file``/``line``/``column`` of the YAML value, for errors.
-    what : str
-        What is being evaluated, for messages.
+    what : str, optional
+        What is being evaluated (``"parameter 'k'"``), to open messages.
     later : mapping of str to dict
         Parameters defined below this one (name -> where), to explain a
         forward reference.
@@ -187,8 +187,12 @@ def evaluate_expression(source, env, where=None, *, what="expression", later=())
     text = source.strip()
     if text.startswith("="):
         text = text[1:].strip()
+    head = (f"{what}: " if what else "") + f"expression {text!r}"
     try:
-        compiled = _expr.compile_expr(text)
+        try:
+            compiled = _expr.compile_expr(text)
+        except ExpressionError as err:
+            raise ExpressionError(f"{head}: {err.message}") from None
         missing = sorted(n for n in compiled.names if n not in env)
         if missing:
             name = missing[0]
@@ -196,18 +200,18 @@ def evaluate_expression(source, env, where=None, *, what="expression", later=())
                 line = later[name].get("line")
                 at = f" (line {line})" if line else ""
                 raise ExpressionError(
-                    f"{what} {text!r} uses {name!r}, which is defined later{at}; a parameter "
-                    f"can use only the parameters above it")
+                    f"{head} uses {name!r}, which is defined later{at}; a parameter can use "
+                    f"only the parameters above it")
             raise ExpressionError(
-                f"{what} {text!r}: unknown name {name!r}"
+                f"{head}: unknown name {name!r}"
                 + (did_you_mean(name, env) or
                    (f" (known parameters: {', '.join(sorted(env))})" if env
                     else " (no parameters are defined here)")))
-        value = compiled.evaluate(env)
+        try:
+            value = compiled.evaluate(env)
+        except ExpressionError as err:
+            raise ExpressionError(f"{head}: {err.message}") from None
     except BlocksimError as err:
-        if isinstance(err, ExpressionError) and not err.message.startswith(what):
-            err.message = f"{what} {text!r}: {err.message}"
-            err.args = (err.message,)
         raise _relocate(err, where)
     return value
 
@@ -244,6 +248,7 @@ def parameter_value(value, env, where, *, name, later=()):
     """Value of a ``parameters:`` entry: strings are expressions."""
     what = f"parameter {name!r}"
     raw = _evaluate_tree(value, env, where, what, later, True)
+    
     return normalize(raw, where, what)
 
 
@@ -347,9 +352,9 @@ class Scope:
         self.defs: dict[str, Definition] = {}
         self.values: dict[str, object] = {}
 
-    def define(self, name, value, where):
+    def define(self, name, value, where, key_where=None):
         """Add a definition from the ``parameters:`` section."""
-        check_name(name, where)
+        check_name(name, key_where or where)
         self.defs[name] = Definition(value, where)
 
     def override(self, name, value, where=None, *, origin, evaluated=False, hint=""):
