@@ -1,13 +1,22 @@
-"""Discontinuous (nonlinear, memoryless) blocks."""
+"""Discontinuous blocks: nonlinearities, switches and slew limits.
+
+None of them has continuous states. The blocks with memory (RateLimiter,
+Relay) keep it in their per-run ``work`` and update it only at accepted
+steps (``on_step``); evaluations inside a step use the memory of the last
+accepted step. No block here locates its switching instant: a switch driven
+by a signal happens inside the step where the signal crosses, so place a
+breakpoint (or a small ``max_step``) where that accuracy matters.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..errors import DiagramError
 from .base import Block, Param, register
-from .checks import as_vector
+from .checks import as_float, as_vector
 
-__all__ = ["Saturation"]
+__all__ = ["Saturation", "DeadZone", "RateLimiter", "Relay", "Switch"]
 
 
 @register
@@ -45,3 +54,313 @@ class Saturation(Block):
 
     def output(self, t, x, u, y, work):
         np.clip(u[0], self.lower, self.upper, out=y[0])
+
+
+def _scalar_or_vector(v):
+    return v if v.size > 1 else float(v[0])
+
+
+def _check_width(port, width, params):
+    """A vector parameter must have width 1 or the signal's width."""
+    for name, value in params.items():
+        if np.size(value) not in (1, width):
+            raise DiagramError(f"parameter {name!r} has {np.size(value)} elements, the input "
+                               f"has width {width}", port=port)
+
+
+@register
+class DeadZone(Block):
+    """Zero output inside ``[start, end]``, shifted input outside.
+
+    Ports
+    -----
+    in : any width.
+    out : same width.
+
+    Parameters
+    ----------
+    start : float or array_like
+        Lower end of the dead zone (input units). Default -0.5.
+    end : float or array_like
+        Upper end, ``start <= end``. Default 0.5.
+
+    Feedthrough
+    -----------
+    ``in -> out``.
+
+    Notes
+    -----
+    Elementwise (Simulink's Dead Zone): ``y = u - end`` for ``u > end``,
+    ``y = u - start`` for ``u < start``, ``y = 0`` otherwise. The output is
+    continuous in ``u``.
+    """
+
+    parameters = (
+        Param("start", -0.5, "lower end of the dead zone", "vector"),
+        Param("end", 0.5, "upper end of the dead zone", "vector"),
+    )
+
+    def setup(self):
+        lo = as_vector("start", self.params["start"])
+        hi = as_vector("end", self.params["end"])
+        if lo.size > 1 and hi.size > 1 and lo.size != hi.size:
+            raise self.param_error("end", f"width {hi.size} does not match start's {lo.size}")
+        if np.any(lo > hi):
+            raise self.param_error("start", f"start ({lo.tolist()}) > end ({hi.tolist()})")
+        self.lower, self.upper = _scalar_or_vector(lo), _scalar_or_vector(hi)
+        self.declare_ports(inputs=["in"], outputs=["out"])
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        _check_width("in", in_widths["in"], {"start": self.lower, "end": self.upper})
+
+    def output(self, t, x, u, y, work):
+        v = u[0]
+        y[0][:] = np.where(v > self.upper, v - self.upper,
+                           np.where(v < self.lower, v - self.lower, 0.0))
+
+
+class _Memory:
+    """Per-run memory of a block updated at accepted steps."""
+
+    __slots__ = ("t", "y")
+
+    def __init__(self, y):
+        self.t = None
+        self.y = y
+
+
+@register
+class RateLimiter(Block):
+    """Limit the rate of change of a signal (Simulink's Rate Limiter).
+
+    Ports
+    -----
+    in : any width.
+    out : same width.
+
+    Parameters
+    ----------
+    rising : float or array_like
+        Largest rate of increase, units/s, > 0 (``inf``: no limit). Default 1.
+    falling : float or array_like
+        Largest rate of decrease, units/s, < 0 (``-inf``: no limit).
+        Default -1.
+    initial : float, array_like or None
+        Output at the start time. Default ``None``: the input at the start
+        time.
+
+    Feedthrough
+    -----------
+    ``in -> out``.
+
+    Notes
+    -----
+    The limit is taken relative to the last accepted (major) step, as in
+    Simulink. With ``t_p``, ``y_p`` the time and output of the last accepted
+    step and ``h = t - t_p > 0``, the output at ``t`` (an accepted step or a
+    solver stage) is, elementwise, ``y_p + rising * h`` if
+    ``u(t) - y_p > rising * h``, ``y_p + falling * h`` if
+    ``u(t) - y_p < falling * h``, and ``u(t)`` itself otherwise; at
+    ``t = t_p`` it is ``y_p``. The memory ``(t_p, y_p)`` is updated after
+    each accepted step, so under a fixed-step solver this is the recursion
+    ``y[k] = y[k-1] + clip(u[k] - y[k-1], falling*dt, rising*dt)`` (with
+    ``y[k] = u[k]`` exactly when the limits are not active). The output
+    therefore depends on the accepted steps: a jump of the input at a
+    breakpoint ``t_b`` is seen at the accepted step ending at ``t_b`` and is
+    limited relative to the step before it (the block does not see the left
+    limit ``u(t_b-)`` at an accepted point).
+    """
+
+    parameters = (
+        Param("rising", 1.0, "largest rate of increase, units/s (> 0)", "vector"),
+        Param("falling", -1.0, "largest rate of decrease, units/s (< 0)", "vector"),
+        Param("initial", None, "output at the start time (default: the input)", "vector"),
+    )
+
+    def setup(self):
+        rise = as_vector("rising", self.params["rising"], finite=False)
+        fall = as_vector("falling", self.params["falling"], finite=False)
+        if np.any(np.isnan(rise)) or np.any(rise <= 0):
+            raise self.param_error("rising", f"must be > 0, got {rise.tolist()}")
+        if np.any(np.isnan(fall)) or np.any(fall >= 0):
+            raise self.param_error("falling", f"must be < 0, got {fall.tolist()}")
+        init = self.params["initial"]
+        self.initial = None if init is None else _scalar_or_vector(as_vector("initial", init))
+        self.rising, self.falling = _scalar_or_vector(rise), _scalar_or_vector(fall)
+        self.declare_ports(inputs=["in"], outputs=["out"])
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        limits = {"rising": self.rising, "falling": self.falling}
+        if self.initial is not None:
+            limits["initial"] = self.initial
+        _check_width("in", in_widths["in"], limits)
+
+    def start(self, t0):
+        return _Memory(np.zeros(self.outputs["out"]))
+
+    def _limited(self, t, u, work):
+        if work.t is None:
+            return u if self.initial is None else self.initial
+        h = t - work.t
+        if h <= 0:
+            return work.y
+        up, down = self.rising * h, self.falling * h
+        delta = u - work.y
+        return np.where(delta > up, work.y + up, np.where(delta < down, work.y + down, u))
+
+    def output(self, t, x, u, y, work):
+        y[0][:] = self._limited(t, u[0], work)
+
+    def on_step(self, t, x, u, work):
+        work.y[:] = self._limited(t, u[0], work)
+        work.t = t
+
+
+@register
+class Relay(Block):
+    """Two-level switch with hysteresis (Simulink's Relay).
+
+    Ports
+    -----
+    in : any width.
+    out : same width.
+
+    Parameters
+    ----------
+    on_point : float or array_like
+        Switch-on point: the relay turns on when ``u >= on_point``.
+        Default 0.
+    off_point : float or array_like
+        Switch-off point, ``<= on_point``: the relay turns off when
+        ``u <= off_point``. Default 0.
+    on_value : float or array_like
+        Output when on. Default 1.
+    off_value : float or array_like
+        Output when off. Default 0.
+
+    Feedthrough
+    -----------
+    ``in -> out``.
+
+    Notes
+    -----
+    Elementwise. The relay starts off. At any evaluation the output is
+    ``on_value`` if ``u >= on_point``, ``off_value`` if ``u <= off_point``
+    (the first test wins when the points are equal) and otherwise the state
+    of the last accepted step; the state is updated by the same rule after
+    each accepted step. ``off_point < on_point`` gives hysteresis; equal
+    points give a threshold.
+    """
+
+    parameters = (
+        Param("on_point", 0.0, "input at or above which the relay turns on", "vector"),
+        Param("off_point", 0.0, "input at or below which the relay turns off", "vector"),
+        Param("on_value", 1.0, "output when on", "vector"),
+        Param("off_value", 0.0, "output when off", "vector"),
+    )
+
+    def setup(self):
+        vals = {n: as_vector(n, self.params[n]) for n in
+                ("on_point", "off_point", "on_value", "off_value")}
+        sizes = {v.size for v in vals.values()} - {1}
+        if len(sizes) > 1:
+            raise self.param_error("on_point", "on_point, off_point, on_value and off_value "
+                                   "must have equal widths or be scalars, got "
+                                   f"{[v.size for v in vals.values()]}")
+        if np.any(vals["off_point"] > vals["on_point"]):
+            raise self.param_error("off_point", f"off_point ({vals['off_point'].tolist()}) > "
+                                   f"on_point ({vals['on_point'].tolist()})")
+        self.on_point, self.off_point, self.on_value, self.off_value = (
+            _scalar_or_vector(vals[n]) for n in ("on_point", "off_point", "on_value", "off_value"))
+        self.declare_ports(inputs=["in"], outputs=["out"])
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        _check_width("in", in_widths["in"], {n: getattr(self, n) for n in
+                                             ("on_point", "off_point", "on_value", "off_value")})
+
+    def start(self, t0):
+        return _Memory(np.zeros(self.outputs["out"], dtype=bool))
+
+    def _state(self, u, work):
+        return np.where(u >= self.on_point, True, np.where(u <= self.off_point, False, work.y))
+
+    def output(self, t, x, u, y, work):
+        y[0][:] = np.where(self._state(u[0], work), self.on_value, self.off_value)
+
+    def on_step(self, t, x, u, work):
+        work.y[:] = self._state(u[0], work)
+
+
+_CRITERIA = (">=", ">", "!=0")
+
+
+@register
+class Switch(Block):
+    """Pass ``in1`` or ``in2`` depending on ``control`` (Simulink's Switch).
+
+    Ports
+    -----
+    in1 : width ``w`` (or 1, broadcast).
+    control : width 1 or ``w``.
+    in2 : width ``w`` (or 1, broadcast).
+    out : width ``w``, the wider of ``in1`` and ``in2``.
+
+    Parameters
+    ----------
+    criteria : str
+        ``">="`` (default): pass ``in1`` when ``control >= threshold``;
+        ``">"``: when ``control > threshold``; ``"!=0"``: when
+        ``control != 0``.
+    threshold : float
+        Threshold of the first two criteria. Default 0.
+
+    Feedthrough
+    -----------
+    Every input to ``out``.
+
+    Notes
+    -----
+    Memoryless; elementwise when ``control`` has width ``w``. Otherwise
+    ``in2`` is passed.
+    """
+
+    parameters = (
+        Param("criteria", ">=", "pass in1 when: '>=' or '>' threshold, or '!=0'", "str"),
+        Param("threshold", 0.0, "threshold of the control input", "number"),
+    )
+
+    def setup(self):
+        crit = self.params["criteria"]
+        if crit not in _CRITERIA:
+            raise self.param_error("criteria", f"expected one of {_CRITERIA}, got {crit!r}")
+        self.criteria = crit
+        self.threshold = as_float("threshold", self.params["threshold"])
+        self.declare_ports(inputs=["in1", "control", "in2"], outputs=["out"])
+
+    def output_widths(self, in_widths):
+        data = [in_widths["in1"], in_widths["in2"]]
+        if None in data:
+            known = [w for w in data if w is not None and w != 1]
+            return {"out": known[0] if known else None}
+        return {"out": max(data)}
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        w = out_widths["out"]
+        for port in ("in1", "control", "in2"):
+            if in_widths[port] not in (1, w):
+                raise DiagramError(f"width {in_widths[port]} does not match the switch's "
+                                   f"width {w}", port=port)
+
+    def output(self, t, x, u, y, work):
+        c = u[1]
+        if self.criteria == ">=":
+            take = c >= self.threshold
+        elif self.criteria == ">":
+            take = c > self.threshold
+        else:
+            take = c != 0
+        y[0][:] = np.where(take, u[0], u[2])

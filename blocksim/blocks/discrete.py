@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Block, Param, register
-from .checks import as_float, as_positive, as_vector
+from .base import REQUIRED, Block, Param, register
+from .checks import as_float, as_matrix, as_positive, as_vector
+from .linear import tf_to_ss
 
-__all__ = ["ZeroOrderHold", "UnitDelay"]
+__all__ = ["ZeroOrderHold", "UnitDelay", "DiscreteTransferFunction", "DiscreteStateSpace"]
 
 
 def _sample_time(block):
@@ -117,3 +118,177 @@ class UnitDelay(Block):
 
     def output(self, t, x, u, y, work):
         y[0][:] = work.y
+
+
+class _DiscreteLinear(Block):
+    """``x[k+1] = A x[k] + B u[k]``, ``y[k] = C x[k] + D u[k]`` at each hit.
+
+    At hit ``k`` (time ``offset + k * sample_time``) ``on_sample`` computes
+    ``y[k]`` from the state and the current input, the output holds it until
+    the next hit, and ``on_update`` advances the state once every output of
+    the hit is known. Before the first hit the output is ``C x0``.
+    """
+
+    _SAMPLE_PARAMS = (
+        Param("sample_time", 1.0, "period, s (> 0)", "number"),
+        Param("offset", 0.0, "first sample time, s (>= 0)", "number"),
+    )
+
+    def set_discrete_model(self, A, B, C, D, x0):
+        self.A, self.B, self.C, self.D = A, B, C, D
+        self.x0_discrete = x0
+        self.sample_time = _sample_time(self)
+        self.declare_ports(inputs={"in": B.shape[1]}, outputs={"out": C.shape[0]})
+        self._direct = bool(np.any(D != 0))
+        self.set_feedthrough([("in", "out")] if self._direct else ())
+
+    def start(self, t0):
+        x = self.x0_discrete.copy()
+        return _Held(self.C @ x if x.size else np.zeros(self.C.shape[0]), x)
+
+    def on_sample(self, t, tick, u, work):
+        # Without feedthrough the input may not be current yet: leave it out.
+        y = self.C @ work.x if work.x.size else np.zeros(self.C.shape[0])
+        if self._direct:
+            y += self.D @ u[0]
+        work.y[:] = y
+
+    def on_update(self, t, tick, u, work):
+        if work.x.size:
+            work.x[:] = self.A @ work.x + self.B @ u[0]
+
+    def output(self, t, x, u, y, work):
+        y[0][:] = work.y
+
+
+@register
+class DiscreteTransferFunction(_DiscreteLinear):
+    """SISO discrete transfer function ``num(z)/den(z)``, sampled and held.
+
+    Ports
+    -----
+    in : width 1.
+    out : width 1.
+
+    Parameters
+    ----------
+    num : array_like
+        Numerator coefficients, descending powers of ``z``. Required.
+    den : array_like
+        Denominator coefficients, descending powers of ``z``; ``den[0] != 0``,
+        and proper: ``len(num) <= len(den)`` after leading zeros of ``num``
+        are dropped. Required.
+    sample_time : float
+        Period ``Ts`` in s, > 0. Default 1.
+    offset : float
+        Time of the first hit in s, >= 0. Default 0.
+
+    States
+    ------
+    ``len(den) - 1`` discrete states (controllable canonical form, as
+    ``scipy.signal.tf2ss``), zero initial state; no continuous states.
+
+    Feedthrough
+    -----------
+    ``in -> out`` only when biproper (``len(num) == len(den)``).
+
+    Notes
+    -----
+    With ``n = len(den) - 1`` and ``num`` padded with leading zeros to
+    length ``n + 1``, the output at hit ``k`` (time ``offset + k * Ts``) is
+    ``y[k] = (sum_i num[i] u[k-i] - sum_{i>=1} den[i] y[k-i]) / den[0]``
+    with ``u``, ``y`` zero before the first hit (``scipy.signal.dlsim``'s
+    convention). It is held until the next hit (Simulink's Discrete Transfer
+    Fcn); before the first hit the output is 0.
+    """
+
+    parameters = (
+        Param("num", REQUIRED, "numerator, descending powers of z", "vector"),
+        Param("den", REQUIRED, "denominator, descending powers of z", "vector"),
+    ) + _DiscreteLinear._SAMPLE_PARAMS
+
+    def setup(self):
+        num = as_vector("num", self.params["num"])
+        den = as_vector("den", self.params["den"])
+        if den[0] == 0:
+            raise self.param_error("den", f"leading coefficient must be non-zero, "
+                                   f"got {den.tolist()}")
+        nz = np.flatnonzero(num)
+        num = num[nz[0]:] if nz.size else np.zeros(1)
+        if num.size > den.size:
+            raise self.param_error(
+                "num", f"improper transfer function: numerator degree {num.size - 1} > "
+                f"denominator degree {den.size - 1} (the output would depend on future inputs)")
+        self.num, self.den = num, den
+        A, B, C, D = tf_to_ss(num, den)
+        self.set_discrete_model(A, B, C, D, np.zeros(A.shape[0]))
+
+
+@register
+class DiscreteStateSpace(_DiscreteLinear):
+    """Discrete state-space system, sampled and held.
+
+    Ports
+    -----
+    in : width ``B.shape[1]``.
+    out : width ``C.shape[0]``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix. Required.
+    B : array_like, shape (n, m)
+        Input matrix. Required.
+    C : array_like, shape (p, n)
+        Output matrix. Required.
+    D : array_like, shape (p, m)
+        Feedthrough matrix. Default zeros.
+    x0 : array_like, shape (n,)
+        Initial discrete state; a scalar is broadcast. Default zeros.
+    sample_time : float
+        Period ``Ts`` in s, > 0. Default 1.
+    offset : float
+        Time of the first hit in s, >= 0. Default 0.
+
+    States
+    ------
+    ``n`` discrete states; no continuous states.
+
+    Feedthrough
+    -----------
+    ``in -> out`` when ``D`` has a non-zero entry.
+
+    Notes
+    -----
+    At hit ``k`` (time ``offset + k * Ts``): ``y[k] = C x[k] + D u[k]``, then
+    ``x[k+1] = A x[k] + B u[k]``, ``x[0] = x0`` (``scipy.signal.dlsim``'s
+    recursion). The output is held until the next hit (Simulink's Discrete
+    State-Space); before the first hit it is ``C x0``.
+    """
+
+    parameters = (
+        Param("A", REQUIRED, "state matrix (n, n)", "matrix"),
+        Param("B", REQUIRED, "input matrix (n, m)", "matrix"),
+        Param("C", REQUIRED, "output matrix (p, n)", "matrix"),
+        Param("D", 0.0, "feedthrough matrix (p, m)", "matrix"),
+        Param("x0", 0.0, "initial state (n,)", "vector"),
+    ) + _DiscreteLinear._SAMPLE_PARAMS
+
+    def setup(self):
+        A = as_matrix("A", self.params["A"])
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise self.param_error("A", f"must be square, got shape {A.shape}")
+        B = as_matrix("B", self.params["B"], shape=(n, None))
+        m = B.shape[1]
+        C = as_matrix("C", self.params["C"], shape=(None, n))
+        p = C.shape[0]
+        Dv = as_matrix("D", self.params["D"])
+        D = np.zeros((p, m)) if Dv.shape == (1, 1) and Dv[0, 0] == 0 else \
+            as_matrix("D", Dv, shape=(p, m))
+        x0 = as_vector("x0", self.params["x0"])
+        if x0.size == 1 and n != 1:
+            x0 = np.full(n, x0[0])
+        if x0.size != n:
+            raise self.param_error("x0", f"expected {n} elements, got {x0.size}")
+        self.set_discrete_model(A, B, C, D, x0)

@@ -1,15 +1,20 @@
-"""Math blocks: gains, sums and signal routing."""
+"""Math blocks: gains, sums, products, functions and signal routing.
+
+The routing blocks (Mux, Demux, Selector) are linear with a constant ``D``
+matrix, so the compiler fuses them with their linear neighbours.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from ..errors import DiagramError
-from .base import Param, register
-from .checks import as_matrix
+from .base import REQUIRED, Block, Param, register
+from .checks import as_int, as_matrix
+from .expressions import as_output, compile_param, parse_constants, run_expr
 from .linear import LinearBlock
 
-__all__ = ["Gain", "Sum"]
+__all__ = ["Gain", "Sum", "Product", "Function", "Mux", "Demux", "Selector"]
 
 
 @register
@@ -114,3 +119,345 @@ class Sum(LinearBlock):
                 raise DiagramError(f"width {width} does not match the sum's width {w}", port=port)
         D = np.hstack(blocks)
         self.set_model(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((w, 0)), D)
+
+
+@register
+class Product(Block):
+    """Elementwise product and quotient of the inputs ``in1 ... inN``.
+
+    Ports
+    -----
+    in1 ... inN : equal widths ``w``; a width-1 input is broadcast.
+    out : width ``w``; width 1 for a single input.
+
+    Parameters
+    ----------
+    inputs : str or int
+        One character per input, ``*`` to multiply and ``/`` to divide, e.g.
+        ``"**/"`` for ``u1 * u2 / u3``; or a number of inputs, all
+        multiplied. Default 2.
+
+    Feedthrough
+    -----------
+    Every input to ``out``.
+
+    Notes
+    -----
+    Computed left to right from 1: ``y = 1 op1 u1 op2 u2 ...``, so ``"/*"``
+    is ``u2 / u1``. With a single input the block works across its elements
+    (Simulink's collapse mode): ``"*"`` gives the product of the elements,
+    ``"/"`` its reciprocal. Division by zero gives ``inf``/``nan``, which the
+    simulator reports as a non-finite signal.
+    """
+
+    parameters = (Param("inputs", 2, "'*'/'/' per input such as '**/', or a count", "any"),)
+
+    def setup(self):
+        ops = self.params["inputs"]
+        if isinstance(ops, str):
+            if not ops or any(c not in "*/" for c in ops):
+                raise self.param_error("inputs", f"expected a string of '*' and '/' such as "
+                                       f"'**/', got {ops!r}")
+            self.ops = ops
+        else:
+            if isinstance(ops, bool):
+                raise self.param_error("inputs", f"expected a count or a pattern, got {ops!r}")
+            self.ops = "*" * as_int("inputs", ops, minimum=1)
+        names = [f"in{k + 1}" for k in range(len(self.ops))]
+        self.declare_ports(inputs=names, outputs={"out": 1 if len(names) == 1 else None})
+
+    def output_widths(self, in_widths):
+        if len(self.ops) == 1:
+            return {"out": 1}
+        known = [w for w in in_widths.values() if w is not None]
+        return {"out": max(known) if known else None}
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        w = out_widths["out"]
+        if len(self.ops) > 1:
+            for port, width in in_widths.items():
+                if width not in (1, w):
+                    raise DiagramError(f"width {width} does not match the product's width {w}",
+                                       port=port)
+
+    def output(self, t, x, u, y, work):
+        # Division by zero: the run's errstate silences numpy, check_finite reports.
+        if len(self.ops) == 1:
+            p = np.prod(u[0])
+            y[0][0] = p if self.ops == "*" else 1.0 / p
+            return
+        acc = np.ones(y[0].shape)
+        for op, v in zip(self.ops, u):
+            if op == "*":
+                acc *= v
+            else:
+                acc /= v
+        y[0][:] = acc
+
+
+def _input_names(value, error):
+    """Port names and variable names of a Function's ``inputs`` parameter."""
+    if isinstance(value, (list, tuple)):
+        names = list(value)
+        if not names:
+            raise error("inputs", "needs at least one input name")
+        for n in names:
+            if not isinstance(n, str) or not n.isidentifier() or n.startswith("_"):
+                raise error("inputs", f"input names must be identifiers not starting with "
+                            f"'_', got {n!r}")
+            if n == "t":
+                raise error("inputs", "'t' is the time; choose another input name")
+        if len(set(names)) != len(names):
+            raise error("inputs", f"input names must be unique, got {names}")
+        return names, [[n] for n in names]
+    if isinstance(value, bool):
+        raise error("inputs", f"expected a count or a list of names, got {value!r}")
+    n = as_int("inputs", value, minimum=1)
+    if n == 1:
+        return ["in"], [["u", "u1"]]
+    return [f"in{k + 1}" for k in range(n)], [[f"u{k + 1}"] for k in range(n)]
+
+
+@register
+class Function(Block):
+    """Output given by a safe expression of the inputs and the time.
+
+    Ports
+    -----
+    in, or in1 ... inN, or one port per name in ``inputs`` : any widths.
+    out : width of the expression's value (or ``width``).
+
+    Parameters
+    ----------
+    expression : str
+        Expression in the safe syntax of :mod:`blocksim.format.expr`, e.g.
+        ``"0.5*((2 + th)*x + r)"``. Required.
+    inputs : int or list of str
+        Number of inputs ``N`` (default 1), or the names of the inputs. With
+        a count the variables are ``u1 ... uN`` on ports ``in1 ... inN``;
+        a single input is port ``in`` and variable ``u`` (also ``u1``). With
+        names, each name is both the port and the variable.
+    width : int or None
+        Output width. Default ``None``: the width of the value when every
+        input is ones of its width (give it to break a width loop).
+    constants : dict
+        Named numbers or arrays visible to the expression, e.g.
+        ``{"th": 0.0}``. Default none.
+
+    Feedthrough
+    -----------
+    Every input to ``out``.
+
+    Notes
+    -----
+    Each input is a 1-D array, width 1 included (``u[0]`` is its scalar;
+    build vectors with ``hstack``/``concatenate``, or ``array`` of
+    scalars); the time ``t`` (s) is a variable too. A scalar value is
+    broadcast to the output width. The expression is compiled once, when the
+    block is made; an unknown name is an error then.
+    """
+
+    parameters = (
+        Param("expression", REQUIRED, "expression of the inputs and t", "expr"),
+        Param("inputs", 1, "number of inputs, or list of input names", "any"),
+        Param("width", None, "output width (default: from evaluation)", "int"),
+        Param("constants", None, "named constants of the expression", "constants"),
+    )
+
+    def setup(self):
+        ports, variables = _input_names(self.params["inputs"], self.param_error)
+        self.variables = dict(zip(ports, variables))
+        names = [v for vs in variables for v in vs] + ["t"]
+        self.constants = parse_constants("constants", self.params["constants"], names)
+        self.expr = compile_param("expression", self.params["expression"],
+                                  names + list(self.constants))
+        w = self.params["width"]
+        self.width = None if w is None else as_int("width", w, minimum=1)
+        self.declare_ports(inputs=ports, outputs={"out": self.width})
+
+    def _env(self, t, u):
+        env = dict(self.constants)
+        env["t"] = t
+        for value, names in zip(u, self.variables.values()):
+            for n in names:
+                env[n] = value
+        return env
+
+    def output_widths(self, in_widths):
+        if self.width is not None:
+            return {"out": self.width}
+        if any(w is None for w in in_widths.values()):
+            return {"out": None}
+        trial = [np.ones(in_widths[p]) for p in self.variables]
+        with np.errstate(all="ignore"):
+            try:
+                value = self.expr.evaluate(self._env(0.0, trial))
+            except DiagramError as err:
+                raise err.located(param="expression")
+        return {"out": as_output(value, error=lambda m: self.param_error("expression", m)).size}
+
+    def output(self, t, x, u, y, work):
+        value = run_expr(self.expr, self._env(t, u))
+        if type(value) is not np.ndarray or value.size != y[0].size:
+            value = as_output(value, y[0].size)
+        y[0][:] = value
+
+
+def _widths_param(name, value, error, what):
+    """``(count, widths or None)`` from a count or a list of widths."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        widths = [as_int(name, w, minimum=1) for w in value]
+        if not widths:
+            raise error(name, f"needs at least one {what}")
+        return len(widths), widths
+    if isinstance(value, bool):
+        raise error(name, f"expected a count or a list of widths, got {value!r}")
+    return as_int(name, value, minimum=1), None
+
+
+def _routing(block, D):
+    m = D.shape[1]
+    block.set_model(np.zeros((0, 0)), np.zeros((0, m)), np.zeros((D.shape[0], 0)), D)
+
+
+@register
+class Mux(LinearBlock):
+    """Concatenate the inputs ``in1 ... inN`` into one vector.
+
+    Ports
+    -----
+    in1 ... inN : any widths (or the widths given in ``inputs``).
+    out : the sum of the input widths.
+
+    Parameters
+    ----------
+    inputs : int or list of int
+        Number of inputs (default 2), or the width of each input.
+
+    Feedthrough
+    -----------
+    Every input to ``out``.
+
+    Notes
+    -----
+    Linear (``y = D u`` with ``D`` the identity over the stacked inputs):
+    fused by the compiler.
+    """
+
+    parameters = (Param("inputs", 2, "number of inputs, or list of their widths", "any"),)
+
+    def setup(self):
+        n, widths = _widths_param("inputs", self.params["inputs"], self.param_error, "input")
+        names = [f"in{k + 1}" for k in range(n)]
+        ins = dict(zip(names, widths)) if widths else names
+        self.declare_ports(inputs=ins, outputs={"out": sum(widths) if widths else None})
+
+    def output_widths(self, in_widths):
+        if self.declared_outputs["out"] is not None:
+            return dict(self.declared_outputs)
+        ws = list(in_widths.values())
+        return {"out": None if None in ws else sum(ws)}
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        _routing(self, np.eye(out_widths["out"]))
+
+
+@register
+class Demux(LinearBlock):
+    """Split the input vector into ``out1 ... outN``, in order.
+
+    Ports
+    -----
+    in : the sum of the output widths.
+    out1 ... outN : equal parts of the input, or the widths in ``outputs``.
+
+    Parameters
+    ----------
+    outputs : int or list of int
+        Number of equal parts (default 2; the input width must be a
+        multiple), or the width of each output.
+
+    Feedthrough
+    -----------
+    ``in`` to every output.
+
+    Notes
+    -----
+    Linear (``y = D u``, ``D`` the identity split by rows): fused by the
+    compiler.
+    """
+
+    parameters = (Param("outputs", 2, "number of equal parts, or list of widths", "any"),)
+
+    def setup(self):
+        n, widths = _widths_param("outputs", self.params["outputs"], self.param_error, "output")
+        self.n_out, self.widths = n, widths
+        names = [f"out{k + 1}" for k in range(n)]
+        outs = dict(zip(names, widths)) if widths else names
+        self.declare_ports(inputs={"in": sum(widths) if widths else None}, outputs=outs)
+
+    def output_widths(self, in_widths):
+        if self.widths is not None:
+            return dict(self.declared_outputs)
+        w = in_widths["in"]
+        if w is None:
+            return {name: None for name in self.declared_outputs}
+        if w % self.n_out:
+            raise DiagramError(f"width {w} cannot be split into {self.n_out} equal parts",
+                               port="in")
+        return {name: w // self.n_out for name in self.declared_outputs}
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        _routing(self, np.eye(in_widths["in"]))
+
+
+@register
+class Selector(LinearBlock):
+    """Pick elements of the input vector: ``y = u[indices]``.
+
+    Ports
+    -----
+    in : any width larger than every index.
+    out : width ``len(indices)``.
+
+    Parameters
+    ----------
+    indices : list of int
+        0-based positions in the input, in output order; repeats allowed.
+        Required.
+
+    Feedthrough
+    -----------
+    ``in -> out``.
+
+    Notes
+    -----
+    Linear (``D`` is a 0/1 selection matrix): fused by the compiler.
+    """
+
+    parameters = (Param("indices", REQUIRED, "0-based input positions, in output order", "vector"),)
+
+    def setup(self):
+        value = self.params["indices"]
+        if np.ndim(value) == 0:
+            value = [value]
+        self.indices = [as_int("indices", i, minimum=0) for i in np.asarray(value).ravel()] \
+            if np.ndim(value) == 1 else None
+        if not self.indices:
+            raise self.param_error("indices", f"expected a non-empty list of indices, "
+                                   f"got {self.params['indices']!r}")
+        self.declare_ports(inputs=["in"], outputs={"out": len(self.indices)})
+
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        w = in_widths["in"]
+        bad = [i for i in self.indices if i >= w]
+        if bad:
+            raise self.param_error("indices", f"index {bad[0]} is out of range for an input "
+                                   f"of width {w}")
+        D = np.zeros((len(self.indices), w))
+        D[np.arange(len(self.indices)), self.indices] = 1.0
+        _routing(self, D)

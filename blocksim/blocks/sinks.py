@@ -18,12 +18,13 @@ class Scope(Block):
     Parameters
     ----------
     inputs : int
-        Number of input ports, >= 1.
+        Number of input ports, >= 1. Default 1.
 
     Notes
     -----
     Each connected output port is logged under its signal name (or
-    ``block.port`` when it has none).
+    ``block.port`` when it has none). A scope adds no computation: it only
+    marks signals for the result.
     """
 
     parameters = (Param("inputs", 1, "number of inputs", "int"),)
@@ -43,6 +44,14 @@ class Terminator(Block):
     Ports
     -----
     in : any width.
+
+    Parameters
+    ----------
+    None.
+
+    Notes
+    -----
+    Every input must be connected; wire an output nobody reads here.
     """
 
     def setup(self):

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Block, Param, register
-from .checks import as_float, as_vector
+from ..errors import BlocksimError
+from .base import REQUIRED, Block, Param, register
+from .checks import as_float, as_int, as_positive, as_vector
+from .expressions import as_output, compile_param, parse_constants, run_expr
 
-__all__ = ["Constant", "Step", "Sine"]
+__all__ = ["Constant", "Step", "Sine", "Ramp", "Pulse", "Clock", "FromExpression", "FromTable",
+           "BandLimitedWhiteNoise"]
 
 
 @register
@@ -116,3 +119,485 @@ class Sine(Block):
 
     def output(self, t, x, u, y, work):
         y[0][:] = self.amplitude * np.sin(self.frequency * t + self.phase) + self.bias
+
+
+def _broadcast(block, names, values):
+    """Broadcast parameter vectors to one width; the error names the first."""
+    try:
+        return [v.copy() for v in np.broadcast_arrays(*values)]
+    except ValueError:
+        raise block.param_error(names[0], ", ".join(names) + " must have equal widths "
+                                f"or be scalars, got {[v.size for v in values]}") from None
+
+
+@register
+class Ramp(Block):
+    """Ramp of slope ``slope`` starting at ``start``.
+
+    Ports
+    -----
+    out : width of the broadcast parameters.
+
+    Parameters
+    ----------
+    slope : float or array_like
+        Rate of change after ``start``, units/s. Default 1.
+    start : float
+        Start time in s. Default 0.
+    initial : float or array_like
+        Output before ``start``. Default 0.
+
+    Notes
+    -----
+    ``y(t) = initial`` for ``t < start`` and
+    ``y(t) = initial + slope * (t - start)`` for ``t >= start`` (Simulink's
+    Ramp). The kink at ``start`` is a breakpoint: the solver lands on it.
+    """
+
+    parameters = (
+        Param("slope", 1.0, "slope, units/s", "vector"),
+        Param("start", 0.0, "start time, s", "number"),
+        Param("initial", 0.0, "output before the start time", "vector"),
+    )
+
+    def setup(self):
+        self.start_time = as_float("start", self.params["start"])
+        slope = as_vector("slope", self.params["slope"])
+        initial = as_vector("initial", self.params["initial"])
+        self.slope, self.initial = _broadcast(self, ("slope", "initial"), [slope, initial])
+        self.declare_ports(outputs={"out": self.slope.size})
+
+    def breakpoints(self, t0, t_final):
+        return (self.start_time,) if t0 < self.start_time <= t_final else ()
+
+    def output(self, t, x, u, y, work):
+        if t >= self.start_time:
+            y[0][:] = self.initial + self.slope * (t - self.start_time)
+        else:
+            y[0][:] = self.initial
+
+
+@register
+class Pulse(Block):
+    """Rectangular pulse train (Simulink's time-based Pulse Generator).
+
+    Ports
+    -----
+    out : width of ``amplitude``.
+
+    Parameters
+    ----------
+    amplitude : float or array_like
+        Output during a pulse (any unit). Default 1.
+    period : float
+        Period in s, > 0. Default 1.
+    duty_cycle : float
+        Pulse width in percent of the period, ``0 < duty_cycle < 100``.
+        Default 50.
+    phase_delay : float
+        Time of the first rising edge in s. Default 0.
+
+    Notes
+    -----
+    With ``r_k = phase_delay + k * period`` (``k = 0, 1, ...``) and
+    ``w = period * duty_cycle / 100``, the output is ``amplitude`` on each
+    ``[r_k, r_k + w)`` and 0 elsewhere, in particular 0 before
+    ``phase_delay``. Both edges are right-continuous and every edge in the
+    simulated interval is a breakpoint: the solver lands exactly on it, the
+    step ending there sees the value before the edge and the next one starts
+    with the value after it.
+    """
+
+    parameters = (
+        Param("amplitude", 1.0, "output during a pulse", "vector"),
+        Param("period", 1.0, "period, s (> 0)", "number"),
+        Param("duty_cycle", 50.0, "pulse width, percent of the period (0 < d < 100)", "number"),
+        Param("phase_delay", 0.0, "time of the first rising edge, s", "number"),
+    )
+
+    def setup(self):
+        self.amplitude = as_vector("amplitude", self.params["amplitude"])
+        self.period = as_positive("period", self.params["period"])
+        duty = as_float("duty_cycle", self.params["duty_cycle"])
+        if not 0 < duty < 100:
+            raise self.param_error("duty_cycle", f"must be in (0, 100) percent, got {duty}")
+        self.duty_cycle = duty
+        self.width = self.period * duty / 100.0
+        self.phase_delay = as_float("phase_delay", self.params["phase_delay"])
+        self.declare_ports(outputs={"out": self.amplitude.size})
+
+    # The edge times are computed by these two expressions only, so that the
+    # output switches exactly at the floats handed to the solver.
+    def _rise(self, k):
+        return self.phase_delay + k * self.period
+
+    def _fall(self, k):
+        return self._rise(k) + self.width
+
+    def _high(self, t):
+        if t < self.phase_delay:
+            return False
+        k = max(0, int(np.floor((t - self.phase_delay) / self.period)))
+        while k > 0 and t < self._rise(k):
+            k -= 1
+        while t >= self._rise(k + 1):
+            k += 1
+        return t < self._fall(k)
+
+    def breakpoints(self, t0, t_final):
+        k = max(0, int(np.floor((t0 - self.phase_delay) / self.period)) - 1)
+        times = []
+        while self._rise(k) <= t_final:
+            for edge in (self._rise(k), self._fall(k)):
+                if t0 < edge <= t_final:
+                    times.append(edge)
+            k += 1
+        return times
+
+    def output(self, t, x, u, y, work):
+        y[0][:] = self.amplitude if self._high(t) else 0.0
+
+
+@register
+class Clock(Block):
+    """Simulation time ``y(t) = t``.
+
+    Ports
+    -----
+    out : width 1.
+
+    Parameters
+    ----------
+    None.
+
+    Notes
+    -----
+    Evaluations from inside a step that ends at a breakpoint ``t_b`` see
+    the largest float below ``t_b`` (the left limit), like every source.
+    """
+
+    def setup(self):
+        self.declare_ports(outputs={"out": 1})
+
+    def output(self, t, x, u, y, work):
+        y[0][0] = t
+
+
+def _breakpoint_list(block, name, value):
+    if value is None:
+        return np.zeros(0)
+    return np.unique(as_vector(name, value))
+
+
+@register
+class FromExpression(Block):
+    """A signal given by a safe expression of the time ``t``.
+
+    Ports
+    -----
+    out : width of the expression's value at ``t = 0``.
+
+    Parameters
+    ----------
+    expression : str
+        Expression of ``t`` (s) in the safe syntax of
+        :mod:`blocksim.format.expr`, e.g. ``"0.5*sin(0.2*t)"``; a scalar or
+        a vector. Required.
+    breakpoints : list of float
+        Times in s where the expression jumps or has a kink, e.g. the ``2`` of
+        ``"1 if t >= 2 else 0"``. Default none.
+    constants : dict
+        Named numbers or arrays visible to the expression, e.g.
+        ``{"w": 0.2}``. Default none.
+
+    Notes
+    -----
+    The expression is compiled once, when the block is made; only ``t``,
+    the ``constants`` and the evaluator's constants (``pi``, ``e``, ...) may
+    appear. Its width is
+    fixed by evaluating it at ``t = 0`` (the start time is not known when
+    widths are resolved); a scalar value at a later time is broadcast, any
+    other size change is an error. Give every discontinuity in
+    ``breakpoints`` so the solver lands on it; at a breakpoint the value is
+    the expression's value there (write jumps right-continuously, with
+    ``>=``).
+    """
+
+    parameters = (
+        Param("expression", REQUIRED, "expression of the time t (s)", "expr"),
+        Param("breakpoints", None, "times of jumps or kinks of the expression, s", "vector"),
+        Param("constants", None, "named constants of the expression", "constants"),
+    )
+
+    def setup(self):
+        source = self.params["expression"]
+        self.constants = parse_constants("constants", self.params["constants"], ["t"])
+        self.expr = compile_param("expression", source, ["t", *self.constants])
+        with np.errstate(all="ignore"):
+            value = self._evaluate(0.0)
+        self.width = as_output(value, error=lambda m: self.param_error("expression", m)).size
+        self.times = _breakpoint_list(self, "breakpoints", self.params["breakpoints"])
+        self.declare_ports(outputs={"out": self.width})
+
+    def _evaluate(self, t):
+        try:
+            return self.expr.evaluate(dict(self.constants, t=t))
+        except BlocksimError as err:
+            raise err.located(param="expression")
+
+    def breakpoints(self, t0, t_final):
+        return [float(t) for t in self.times if t0 < t <= t_final]
+
+    def start(self, t0):
+        return dict(self.constants)  # the evaluation environment of this run
+
+    def output(self, t, x, u, y, work):
+        work["t"] = t
+        value = run_expr(self.expr, work)
+        if type(value) is not np.ndarray or value.size != self.width:
+            value = as_output(value, self.width)
+        y[0][:] = value
+
+
+_EXTRAPOLATIONS = ("hold", "linear", "zero")
+
+
+@register
+class FromTable(Block):
+    """A time series read from a table, linearly interpolated.
+
+    Ports
+    -----
+    out : number of value columns ``w``.
+
+    Parameters
+    ----------
+    time : array_like, shape (n,)
+        Sample times in s, non-decreasing; a time given twice marks a jump
+        (the second value applies from that time on). Default none: use
+        ``path``.
+    values : array_like, shape (n,) or (n, w)
+        Values at ``time``. Default none: use ``path``.
+    path : str
+        A ``.csv`` file with the header ``t,name1,...`` and one row per
+        sample (the layout of :meth:`blocksim.Result.to_csv`), or a ``.npz``
+        file holding arrays ``t`` (n,) and ``y`` (n,) or (n, w). Default none.
+    extrapolation : str
+        Outside ``[time[0], time[-1]]``: ``"hold"`` the first/last value
+        (default), ``"linear"`` extension of the first/last segment, or
+        ``"zero"``.
+
+    Notes
+    -----
+    Give either ``path`` or both ``time`` and ``values``. The file is read
+    when the block is made. In a diagram file a relative ``path`` is
+    relative to that file (the loader resolves parameters of kind ``path``);
+    from Python it is relative to the current directory.
+
+    The output is right-continuous: at a repeated time and, with ``"zero"``,
+    at ``time[0]`` and ``time[-1]`` (0 from ``time[-1]`` on) the value
+    jumps, and those times are breakpoints. The kinks of the interpolation
+    at the other sample times are not breakpoints.
+    """
+
+    parameters = (
+        Param("time", None, "sample times, s (n,)", "vector"),
+        Param("values", None, "values at the sample times (n,) or (n, w)", "matrix"),
+        Param("path", None, "CSV (header t,...) or NPZ (arrays t, y) file", "path"),
+        Param("extrapolation", "hold", "outside the table: 'hold', 'linear' or 'zero'", "str"),
+    )
+
+    def setup(self):
+        p = self.params
+        if p["path"] is not None:
+            if p["time"] is not None or p["values"] is not None:
+                raise self.param_error("path", "give either path or time and values, not both")
+            tt, vv, where = self._read(p["path"])
+        else:
+            if p["time"] is None or p["values"] is None:
+                missing = "time" if p["time"] is None else "values"
+                raise self.param_error(missing, "give path, or both time and values")
+            tt, vv, where = p["time"], p["values"], None
+        tt = as_vector(where or "time", tt)
+        try:
+            vv = np.asarray(vv, dtype=float)
+        except (TypeError, ValueError):
+            raise self.param_error(where or "values", "expected an array of numbers") from None
+        if vv.ndim == 1:
+            vv = vv.reshape(-1, 1)
+        name_v = where or "values"
+        if vv.ndim != 2 or vv.shape[0] != tt.size:
+            raise self.param_error(name_v, f"expected {tt.size} rows of values (one per time), "
+                                   f"got shape {vv.shape}")
+        if tt.size == 0 or vv.shape[1] == 0:
+            raise self.param_error(name_v, "the table is empty")
+        if not np.all(np.isfinite(vv)):
+            raise self.param_error(name_v, "values must be finite")
+        steps = np.diff(tt)
+        if np.any(steps < 0):
+            k = int(np.flatnonzero(steps < 0)[0])
+            raise self.param_error(where or "time", f"times must be non-decreasing: "
+                                   f"{tt[k + 1]} follows {tt[k]}")
+        if np.any((steps[:-1] == 0) & (steps[1:] == 0)):
+            raise self.param_error(where or "time", "a time may appear at most twice (a jump)")
+        ext = p["extrapolation"]
+        if ext not in _EXTRAPOLATIONS:
+            raise self.param_error("extrapolation", f"expected one of {_EXTRAPOLATIONS}, "
+                                   f"got {ext!r}")
+        self.extrapolation = ext
+        self.time, self.values = tt, vv
+        jumps = tt[1:][steps == 0]
+        if ext == "zero":
+            jumps = np.concatenate([jumps, tt[:1], tt[-1:]])
+        self.jumps = np.unique(jumps)
+        self.declare_ports(outputs={"out": vv.shape[1]})
+
+    def _read(self, path):
+        import os
+
+        try:
+            path = os.fspath(path)
+        except TypeError:
+            raise self.param_error("path", f"expected a file name, got {path!r}") from None
+        try:
+            if path.lower().endswith(".npz"):
+                with np.load(path, allow_pickle=False) as data:
+                    missing = [k for k in ("t", "y") if k not in data.files]
+                    if missing:
+                        raise self.param_error("path", f"{path}: NPZ file has no array "
+                                               f"{missing[0]!r} (it has {data.files})")
+                    return data["t"], data["y"], "path"
+            with open(path, encoding="utf-8") as f:
+                header = f.readline().strip().split(",")
+                if header[0].strip() != "t" or len(header) < 2:
+                    raise self.param_error("path", f"{path}: the CSV header must be 't,name,...',"
+                                           f" got {','.join(header)!r}")
+                table = np.loadtxt(f, delimiter=",", ndmin=2)
+        except OSError as exc:
+            raise self.param_error("path", f"cannot read {path}: {exc.strerror or exc}") \
+                from None
+        except ValueError as exc:
+            raise self.param_error("path", f"{path}: not a numeric table ({exc})") from None
+        if table.shape[1] != len(header):
+            raise self.param_error("path", f"{path}: {table.shape[1]} columns for "
+                                   f"{len(header)} header names")
+        return table[:, 0], table[:, 1:], "path"
+
+    def breakpoints(self, t0, t_final):
+        return [float(t) for t in self.jumps if t0 < t <= t_final]
+
+    def _segment(self, i, t):
+        tt, vv = self.time, self.values
+        w = (t - tt[i]) / (tt[i + 1] - tt[i])
+        return vv[i] + w * (vv[i + 1] - vv[i])
+
+    def output(self, t, x, u, y, work):
+        tt, vv = self.time, self.values
+        n = tt.size
+        if t < tt[0] or t >= tt[-1]:
+            first = t < tt[0]
+            if self.extrapolation == "zero":
+                y[0][:] = 0.0
+            elif self.extrapolation == "linear" and n > 1 and \
+                    (tt[1] > tt[0] if first else tt[-1] > tt[-2]):
+                y[0][:] = self._segment(0 if first else n - 2, t)
+            else:
+                y[0][:] = vv[0] if first else vv[-1]
+            return
+        i = int(np.searchsorted(tt, t, side="right")) - 1
+        y[0][:] = self._segment(i, t)
+
+
+class _Noise:
+    """Per-run memory of :class:`BandLimitedWhiteNoise`."""
+
+    __slots__ = ("rng", "y", "drawn")
+
+    def __init__(self, rng, y):
+        self.rng = rng
+        self.y = y
+        self.drawn = 0
+
+
+@register
+class BandLimitedWhiteNoise(Block):
+    """Band-limited white noise: a held Gaussian sequence of power ``power``.
+
+    Ports
+    -----
+    out : width of ``power``.
+
+    Parameters
+    ----------
+    power : float or array_like
+        Noise power ``P`` (height of the power spectral density), units^2/Hz
+        (units^2 s), >= 0; one value per output element, or a scalar for
+        width 1. Default 0.1.
+    sample_time : float
+        Correlation time ``Ts`` in s, > 0. Default 0.1.
+    seed : int
+        Seed of :func:`numpy.random.default_rng`, >= 0. Default 23341.
+
+    States
+    ------
+    None (the generator lives in the per-run memory and is re-seeded at the
+    start of every run, so two runs are bit-identical).
+
+    Notes
+    -----
+    A discrete block with sample time ``(Ts, 0)``: its hits are breakpoints.
+    On ``[k Ts, (k+1) Ts)`` the output is held at ``sqrt(P / Ts) * g_k``,
+    so its variance is ``P / Ts`` and, for ``Ts`` small against the time
+    constants of the system it drives, it approximates continuous white
+    noise of intensity ``P``. ``g_k`` is the ``k``-th draw of
+    ``rng = numpy.random.default_rng(seed)``: sample ``k`` is
+    ``rng.standard_normal(w)`` for width ``w``, so the stream is consumed
+    sample-major, element-minor (element ``i`` of sample ``k`` is scalar
+    draw ``k * w + i``; for ``w = 1``, ``g_k = rng.standard_normal()`` of
+    the ``k``-th call). ``k`` counts from ``t = 0`` whatever the start time:
+    a run starting at ``t0 > 0`` skips the earlier draws. Before ``t = 0``
+    the output is 0.
+    """
+
+    parameters = (
+        Param("power", 0.1, "noise power P (PSD height), units^2 s; >= 0", "vector"),
+        Param("sample_time", 0.1, "sample time Ts, s (> 0)", "number"),
+        Param("seed", 23341, "seed of numpy.random.default_rng (int >= 0)", "int"),
+    )
+
+    def setup(self):
+        power = as_vector("power", self.params["power"])
+        if np.any(power < 0):
+            raise self.param_error("power", f"must be >= 0, got {power.tolist()}")
+        ts = as_positive("sample_time", self.params["sample_time"])
+        self.seed = as_int("seed", self.params["seed"], minimum=0)
+        self.power = power
+        self.scale = np.sqrt(power / ts)
+        self.sample_time = (ts, 0.0)
+        self.set_feedthrough(())
+        self.declare_ports(outputs={"out": power.size})
+
+    def _skip(self, work, tick):
+        w = self.power.size
+        while work.drawn < tick:
+            n = min(tick - work.drawn, 1 << 16)
+            work.rng.standard_normal(n * w)
+            work.drawn += n
+
+    def start(self, t0):
+        work = _Noise(np.random.default_rng(self.seed), np.zeros(self.power.size))
+        ts = self.sample_time[0]
+        # The first hit the runtime makes (its own rounding); before it, hold
+        # the sample of the interval containing t0.
+        first = max(0, int(np.ceil(t0 / ts - 1e-9)))
+        if first >= 1 and first * ts > t0 + 1e-9 * ts:
+            self.on_sample(t0, first - 1, (), work)
+        return work
+
+    def on_sample(self, t, tick, u, work):
+        self._skip(work, tick)
+        work.y[:] = self.scale * work.rng.standard_normal(self.power.size)
+        work.drawn = tick + 1
+
+    def output(self, t, x, u, y, work):
+        y[0][:] = work.y
