@@ -635,9 +635,9 @@ class _Loader:
             if not isinstance(v, str) or v not in defined:
                 raise DiagramError(
                     f"no variant {v!r} in this file"
-                    + (did_you_mean(v, defined) or "")
-                    + (f" (it defines {', '.join(repr(n) for n in defined)})" if defined
-                       else " (it defines no variants)"), file=file)
+                    + (did_you_mean(v, defined)
+                       or (f" (it defines {', '.join(repr(n) for n in defined)})" if defined
+                           else " (it defines no variants)")), file=file)
             entry = defined[v]
             for pname, value in entry["parameters"].items():
                 scope.override(pname, value, entry["parameters"].value_where[pname],
@@ -891,7 +891,7 @@ class _Loader:
                     + did_you_mean(pname, scope.defs),
                     block=flat, param=pname, **_loc(bindings.key_where[pname]))
             try:
-                val = _params.parameter_value(value, ctx.scope.values, pw, name=pname)
+                val = _params.parameter_value(value, ctx.scope.values, pw, name=pname, what="")
             except BlocksimError as err:
                 raise err.located(block=flat, param=pname)
             scope.override(pname, val, pw, origin=f"block {flat!r}", evaluated=True)

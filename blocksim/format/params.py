@@ -244,9 +244,13 @@ def _evaluate_tree(value, env, where, what, later, strings_are_expressions):
     return value
 
 
-def parameter_value(value, env, where, *, name, later=()):
-    """Value of a ``parameters:`` entry: strings are expressions."""
-    what = f"parameter {name!r}"
+def parameter_value(value, env, where, *, name, later=(), what=None):
+    """Value of a ``parameters:`` entry: strings are expressions.
+
+    ``what`` opens error messages (default ``"parameter 'name'"``; ``""`` for
+    none, when the error already names the parameter).
+    """
+    what = f"parameter {name!r}" if what is None else (what or None)
     raw = _evaluate_tree(value, env, where, what, later, True)
     
     return normalize(raw, where, what)
