@@ -123,3 +123,31 @@ def test_failed_csv_write_leaves_no_file(tmp_path):
         res.to_csv(target, signals=["nope"])
     assert target.read_text() == "precious"
     assert [p.name for p in tmp_path.iterdir()] == ["keep.csv"]
+
+
+class _Raising(blocksim.Block):
+    """Raises at t >= 1 (test helper, not registered)."""
+
+    def __init__(self, exc):
+        self.exc = exc
+        super().__init__()
+
+    def setup(self):
+        self.declare_ports(inputs={"in": 1}, outputs={"out": 1})
+
+    def output(self, t, x, u, y, work):
+        if t >= 1.0:
+            raise self.exc
+        y[0][:] = u[0]
+
+
+@pytest.mark.parametrize("exc", [ValueError("boom"), blocksim.ExpressionError("bad math")])
+def test_runtime_errors_name_the_block(exc):
+    d = blocksim.Diagram("raise")
+    d.add("c", "Sine")
+    d.add("r", _Raising(exc))
+    d.connect("c.out", "r.in")
+    with pytest.raises(blocksim.BlocksimError) as info:
+        blocksim.simulate(d, t_final=2.0, solver="rk4", dt=0.1)
+    assert info.value.block == "r"
+    assert ("boom" if isinstance(exc, ValueError) else "bad math") in str(info.value)

@@ -129,8 +129,6 @@ class Context:
             self._deriv_linear()
             for step in self._dsteps:
                 step(t)
-        except BlocksimError:
-            raise
         except Exception as exc:  # a block failed: say which one
             raise self._blame(t, exc) from exc
         return self.dx
@@ -178,6 +176,10 @@ class Context:
                 self.outputs(t)
             else:
                 self._outputs_with_hits(t, hits)
+        except Exception as exc:
+            raise self._blame(t, exc) from exc
+        name = None
+        try:
             for name, b in self._on_step:
                 x, u, _, _ = self._views[name]
                 b.on_step(t, x, u, self.works[name])
@@ -185,10 +187,8 @@ class Context:
             for name, tick in hits:
                 blocks[name].on_update(t, tick, self._views[name][1], self.works[name])
                 self.ticks[name] = tick + 1
-        except BlocksimError:
-            raise
         except Exception as exc:
-            raise self._blame(t, exc) from exc
+            raise _located(exc, name, t, "step hook") from exc
 
     def _outputs_with_hits(self, t, hits):
         blocks = self.plan.diagram.blocks
@@ -231,20 +231,26 @@ class Context:
 
     def _blame(self, t, exc):
         """Re-run the passes one block at a time to find the one that raised."""
-        blocks = self.plan.diagram.blocks
-        for step, name in zip(self._steps, self._stage_block):
-            try:
-                step(t)
-            except Exception:
-                return SimulationError(f"output failed at t = {t:.10g}: "
-                                       f"{type(exc).__name__}: {exc}", block=name, time=t)
-        for step, name in zip(self._dsteps, self._dblocks):
-            try:
-                step(t)
-            except Exception:
-                return SimulationError(f"derivative failed at t = {t:.10g}: "
-                                       f"{type(exc).__name__}: {exc}", block=name, time=t)
-        return SimulationError(f"failed at t = {t:.10g}: {type(exc).__name__}: {exc}", time=t)
+        if isinstance(exc, BlocksimError) and exc.block is not None:
+            return exc
+        for steps, names, what in ((self._steps, self._stage_block, "output"),
+                                   (self._dsteps, self._dblocks, "derivative")):
+            for step, name in zip(steps, names):
+                try:
+                    step(t)
+                except Exception:
+                    return _located(exc, name, t, what)
+        return _located(exc, None, t, "evaluation")
+
+
+def _located(exc, block, t, what):
+    """``exc`` as a located error: BlocksimErrors keep their class and message."""
+    if isinstance(exc, BlocksimError):
+        if isinstance(exc, SimulationError) and exc.time is None:
+            exc.time = t
+        return exc.located(block=block)
+    return SimulationError(f"{what} failed at t = {t:.10g}: {type(exc).__name__}: {exc}",
+                           block=block, time=t)
 
 
 def _bad(vals):
