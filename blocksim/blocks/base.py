@@ -38,6 +38,7 @@ neighbours into one sparse operation. Its :meth:`output` and
 from __future__ import annotations
 
 import difflib
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -79,8 +80,11 @@ class Param:
         One line: meaning, unit and shape.
     kind : str
         ``"number"``, ``"vector"``, ``"matrix"``, ``"int"``, ``"str"``,
-        ``"bool"``, ``"expr"`` (a safe expression source), ``"callable"``
-        or ``"any"``; used by the documentation and the JSON schema.
+        ``"bool"``, ``"expr"`` (a safe expression source evaluated at run
+        time), ``"constants"`` (a name -> value mapping evaluated at load),
+        ``"path"`` (a file, resolved relative to the diagram file by the
+        loader), ``"callable"`` or ``"any"``; used by the loader, the
+        documentation and the JSON schema.
     """
 
     name: str
@@ -331,6 +335,16 @@ class Block:
 
     def on_step(self, t, x, u, work):
         """Called after each accepted solver step (e.g. delay buffers)."""
+
+    def first_tick(self, t0):
+        """Number of the first sample hit at or after ``t0`` (discrete blocks).
+
+        Hit ``k`` is at ``offset + k * period``; the run-time context counts
+        from this tick, so a block's :meth:`start` can prepare the value held
+        on ``[t0, first hit)``.
+        """
+        period, offset = self.sample_time
+        return max(0, int(math.ceil((t0 - offset) / period - 1e-9)))
 
     # Introspection used by the compiler to skip no-op hooks.
     def has_hook(self, name):

@@ -587,9 +587,9 @@ class BandLimitedWhiteNoise(Block):
     def start(self, t0):
         work = _Noise(np.random.default_rng(self.seed), np.zeros(self.power.size))
         ts = self.sample_time[0]
-        # The first hit the runtime makes (its own rounding); before it, hold
-        # the sample of the interval containing t0.
-        first = max(0, int(np.ceil(t0 / ts - 1e-9)))
+        # Before the first hit the run makes, hold the sample of the interval
+        # containing t0.
+        first = self.first_tick(t0)
         if first >= 1 and first * ts > t0 + 1e-9 * ts:
             self.on_sample(t0, first - 1, (), work)
         return work

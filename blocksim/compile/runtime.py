@@ -53,8 +53,7 @@ class Context:
         self.works = {n: d.blocks[n].start(self.t0) for n in plan.called}
         self.ticks = {}
         for n in plan.sampled:
-            period, offset = d.blocks[n].sample_time
-            self.ticks[n] = max(0, int(np.ceil((self.t0 - offset) / period - 1e-9)))
+            self.ticks[n] = d.blocks[n].first_tick(self.t0)
         self.n_rhs = 0
 
         blocks = d.blocks
