@@ -72,6 +72,8 @@ def _kind_schema(kind):
         return _ref("matrix")
     if kind in ("str", "path"):
         return {"type": "string"}
+    if kind in _params.MAPPING_KINDS:
+        return _ref("constants")
     if kind == "expr":
         return {"type": "string", "description": "runtime expression, evaluated by the block "
                                                   "during the run (never at load)"}
@@ -163,9 +165,12 @@ def generate():
                              {"type": "array", "items": {"anyOf": [
                                  {"type": "number"}, _ref("expression"),
                                  {"type": "array", "items": _ref("number")}]}}]},
-        "any_value": {"type": ["number", "boolean", "string", "array", "null"],
-                      "description": "a number, a list, or a string (literal unless it "
-                                     "starts with '=', then an expression)"},
+        "any_value": {"type": ["number", "boolean", "string", "array", "object", "null"],
+                      "description": "a number, a list, a mapping, or a string (literal "
+                                     "unless it starts with '=', then an expression)"},
+        "constants": {"type": ["object", "null"], "propertyNames": {"pattern": _NAME},
+                      "additionalProperties": _ref("parameter_value"),
+                      "description": "name -> number, array or expression"},
         "parameter_value": {"anyOf": [{"type": "number"}, {"type": "boolean"},
                                       {"type": "null"}, _ref("expression"),
                                       {"type": "array", "items": _ref("parameter_value")}]},
