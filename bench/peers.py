@@ -75,7 +75,8 @@ T_PROBE = 1.0           # Rohrs: y(T_PROBE) is checked (transient); y(30) is set
 TOL_CHAIN_RK45 = 1e-5   # rtol=1e-6/atol=1e-8 local -> observed global error ~3e-7
 TOL_CHAIN_RK4 = 1e-9    # RK4 dt=1e-3: global error ~1e-13
 TOL_ROHRS_RK45 = 1e-5   # against the reference of the same model (exact delay or Pade)
-TOL_ROHRS_LININTERP = 5e-4  # PathSim: delay buffer interpolates linearly between steps
+TOL_ROHRS_LININTERP = 2e-3  # PathSim: delay buffer interpolates linearly between steps
+                            # (observed 6e-5 at K = 1, 5e-4 at K = 2)
 
 DEFAULT_REPEAT = 3
 DEFAULT_BUDGET = 30.0   # s of accumulated run time after which repetitions stop
@@ -912,6 +913,11 @@ def machine_info():
                 info["cpu"] = m.group(1).strip()
     except OSError:
         pass
+    try:
+        info["loadavg"] = "%.2f %.2f %.2f (1/5/15 min; > nproc means contended timings)" \
+            % os.getloadavg()
+    except OSError:
+        pass
     for name in PEER_MODULES:
         p = _probe_peer(name)
         info[name] = p["version"] if p["available"] else f"SKIPPED ({p['error']})"
@@ -930,7 +936,15 @@ def main(argv=None):
     ap.add_argument("--deadline", type=float, default=60.0,
                     help="abort a single N=1000 run after this many seconds (default 60)")
     ap.add_argument("--no-imports", action="store_true", help="skip import-time measurement")
+    ap.add_argument("--only", action="append",
+                    choices=["chain", "forced", "rk4", "rohrs", "imports"],
+                    help="run only these sections (repeatable; default all)")
     args = ap.parse_args(argv)
+
+    def want(section):
+        if section == "imports" and args.no_imports:
+            return False
+        return not args.only or section in args.only
 
     info = machine_info()
     print("# machine / versions")
@@ -971,11 +985,11 @@ def main(argv=None):
 
     # (a) chain RK45
     Ns = (10, 100) if args.quick else (10, 100, 1000)
-    for N in Ns:
+    for N in (Ns if want("chain") or want("forced") else ()):
         dl = args.deadline if N >= 1000 else None
         yard = record("chain", N, "monolithic", "solve_ivp RK45", chain_rk45_monolithic, N,
                       deadline=dl)
-        for p in peers:
+        for p in (peers if want("chain") else ()):
             solver = {"pathsim": "RKDP54", "bdsim": "RK45 (solve_ivp)",
                       "control": "RK45 (solve_ivp)"}[p]
             prev = next((x for x in rows[::-1] if x["peer"] == p
@@ -989,7 +1003,7 @@ def main(argv=None):
                     continue
             record("chain", N, p, solver, globals()[f"chain_rk45_{p}"], N, yard=yard,
                    deadline=dl)
-    if "control" in peers:
+    if "control" in peers and want("forced"):
         for N in Ns:
             yard = next(x["res"] for x in rows if x["model"] == f"chain N={N}"
                         and x["peer"] == "monolithic")
@@ -997,8 +1011,9 @@ def main(argv=None):
                    yard=yard, deadline=args.deadline if N >= 1000 else None)
 
     # (b) chain fixed-step RK4
-    yard = record("chain RK4", N_RK4, "monolithic", "hand RK4 loop", chain_rk4_monolithic)
-    if not args.quick:
+    if want("rk4"):
+        yard = record("chain RK4", N_RK4, "monolithic", "hand RK4 loop", chain_rk4_monolithic)
+    if want("rk4") and not args.quick:
         for p in peers:
             solver = {"pathsim": "RK4 (native)", "bdsim": "RK4 (user OdeSolver)",
                       "control": "RK4 (user OdeSolver)"}[p]
@@ -1006,22 +1021,23 @@ def main(argv=None):
                    deadline=300.0)
 
     # (c) saturated Rohrs loop with delay
-    yard = record(f"rohrs K={args.K:g}", None, "monolithic", "RK45 hist.buf (exact)",
-                  rohrs_rk45_monolithic, args.K)
-    yard_p = record(f"rohrs K={args.K:g}", None, "monolithic", f"solve_ivp RK45 Pade{PADE_ORDER}",
-                    rohrs_rk45_monolithic_pade, args.K)
-    for p in peers:
-        solver = {"pathsim": "RKDP54 Delay (exact)", "bdsim": f"RK45 Pade{PADE_ORDER}",
-                  "control": f"RK45 pade{PADE_ORDER}"}[p]
-        record(f"rohrs K={args.K:g}", None, p, solver, globals()[f"rohrs_rk45_{p}"], args.K,
-               yard=yard if p == "pathsim" else yard_p)
-    ex, pa = rohrs_reference(args.K, "exact"), rohrs_reference(args.K, "pade")
-    print(f"\n  Rohrs reference (DOP853 rtol 1e-12): exact delay y(1)={ex[0]:.10f} "
-          f"y(30)={ex[1]:.10f}; Pade{PADE_ORDER} y(1)={pa[0]:.10f} y(30)={pa[1]:.10f}; "
-          f"Pade-vs-exact |dy(1)|={abs(ex[0] - pa[0]):.2e}")
+    if want("rohrs"):
+        yard = record(f"rohrs K={args.K:g}", None, "monolithic", "RK45 hist.buf (exact)",
+                      rohrs_rk45_monolithic, args.K)
+        yard_p = record(f"rohrs K={args.K:g}", None, "monolithic", f"solve_ivp RK45 Pade{PADE_ORDER}",
+                        rohrs_rk45_monolithic_pade, args.K)
+        for p in peers:
+            solver = {"pathsim": "RKDP54 Delay (exact)", "bdsim": f"RK45 Pade{PADE_ORDER}",
+                      "control": f"RK45 pade{PADE_ORDER}"}[p]
+            record(f"rohrs K={args.K:g}", None, p, solver, globals()[f"rohrs_rk45_{p}"], args.K,
+                   yard=yard if p == "pathsim" else yard_p)
+        ex, pa = rohrs_reference(args.K, "exact"), rohrs_reference(args.K, "pade")
+        print(f"\n  Rohrs reference (DOP853 rtol 1e-12): exact delay y(1)={ex[0]:.10f} "
+              f"y(30)={ex[1]:.10f}; Pade{PADE_ORDER} y(1)={pa[0]:.10f} y(30)={pa[1]:.10f}; "
+              f"Pade-vs-exact |dy(1)|={abs(ex[0] - pa[0]):.2e}")
 
     # (e) import times
-    if not args.no_imports:
+    if want("imports"):
         print("\n# import time, fresh interpreter each (perf_counter around the import "
               "statement inside the child; min / median of 5; -X importtime cumulative)")
         for name, stmt in IMPORT_TARGETS.items():
@@ -1036,6 +1052,10 @@ def main(argv=None):
             except Exception as exc:
                 print(f"  {name:16s} ERROR {exc}")
 
+    try:
+        print("\n  loadavg at end: %.2f %.2f %.2f" % os.getloadavg())
+    except OSError:
+        pass
     print("\n# summary")
     print(_header())
     for row in rows:
