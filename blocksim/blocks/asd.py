@@ -162,7 +162,7 @@ class Observer(_NominalModelBlock):
     parameters = _MODEL_PARAMS + (
         Param("c", REQUIRED, "output vector (n,) or matrix (p, n)", "matrix"),
         Param("x0", 0.0, "initial estimate xhat(t0) (n,)", "vector"),
-        Param("constants", None, "named constants of f", "any"),
+        Param("constants", None, "named constants of f", "constants"),
     )
 
     def setup(self):
@@ -248,7 +248,7 @@ class ASDSplit(_NominalModelBlock):
     parameters = _MODEL_PARAMS + (
         Param("c", None, "output vector (n,) or matrix (p, n); adds y_p, y_s", "matrix"),
         Param("x0", 0.0, "primary initial state x_p(t0) (n,)", "vector"),
-        Param("constants", None, "named constants of f", "any"),
+        Param("constants", None, "named constants of f", "constants"),
     )
 
     def setup(self):
