@@ -457,39 +457,42 @@ class Delay(Block):
             y[0][:] = work.initial
             return
         T, V, n = work.t, work.v, work.n
-        q = t - self.tau
+        at = T.item                     # Python floats: cheaper than numpy scalars
+        q = float(t) - self.tau
         last = n - 1
-        if q >= T[last]:
-            if n == 1 or q - T[last] <= 1e-9 * (T[last] - T[last - 1]):
+        t_last = at(last)
+        if q >= t_last:
+            if n == 1 or q - t_last <= 1e-9 * (t_last - at(last - 1)):
                 y[0][:] = V[last]
             else:  # only a fixed step dt > tau gets here
                 work.extrapolations += 1
-                a = (q - T[last - 1]) / (T[last] - T[last - 1])
+                a = (q - at(last - 1)) / (t_last - at(last - 1))
                 out = y[0]
                 np.multiply(V[last], a, out=out)
                 out += (1.0 - a) * V[last - 1]
             return
-        if q <= T[0]:
+        if q <= at(0):
             y[0][:] = V[0]
             return
         # Find k with T[k] <= q < T[k+1], walking from the last interval.
         k = min(work.k, last - 1)
         steps = 0
-        while T[k] > q:
+        while at(k) > q:
             k -= 1
             steps += 1
             if steps > 8:
                 k = bisect_right(T, q, 0, n) - 1
                 break
-        while T[k + 1] <= q:
+        while at(k + 1) <= q:
             k += 1
             steps += 1
             if steps > 8:
                 k = bisect_right(T, q, 0, n) - 1
                 break
         work.k = k
-        h = T[k + 1] - T[k]
-        s = q - T[k]
+        tk = at(k)
+        h = at(k + 1) - tk
+        s = q - tk
         if s <= 1e-9 * h:
             y[0][:] = V[k]
             return
@@ -498,6 +501,24 @@ class Delay(Block):
             return
         m = min(self.n_points, n)
         j0 = min(max(k - self._below, 0), n - m)
+        if m == 4:
+            # Cubic (the default): Lagrange weights in scalar arithmetic.
+            a, b, c, e = T[j0:j0 + 4].tolist()
+            qa, qb, qc, qe = q - a, q - b, q - c, q - e
+            w0 = qb * qc * qe / ((a - b) * (a - c) * (a - e))
+            w1 = qa * qc * qe / ((b - a) * (b - c) * (b - e))
+            w2 = qa * qb * qe / ((c - a) * (c - b) * (c - e))
+            w3 = qa * qb * qc / ((e - a) * (e - b) * (e - c))
+            if V.shape[1] == 1:
+                v0, v1, v2, v3 = V[j0:j0 + 4, 0].tolist()
+                y[0][0] = w0 * v0 + w1 * v1 + w2 * v2 + w3 * v3
+            else:
+                out = y[0]
+                np.multiply(V[j0], w0, out=out)
+                out += w1 * V[j0 + 1]
+                out += w2 * V[j0 + 2]
+                out += w3 * V[j0 + 3]
+            return
         if work.j0 != j0 or work.bw.size != m:
             # Barycentric weights of the stencil T[j0:j0+m], cached per stencil.
             ts = T[j0:j0 + m]
