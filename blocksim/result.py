@@ -153,6 +153,10 @@ def _atomic_write(path, write, *, text):
     try:
         with os.fdopen(fd, "w" if text else "wb") as f:
             write(f)
+        # mkstemp creates 0600; give the file the mode open() would have.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         try:

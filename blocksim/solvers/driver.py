@@ -48,27 +48,31 @@ class Options:
 
         if self.solver not in SOLVERS:
             raise OptionError(f"unknown solver {self.solver!r} (choose from "
-                              f"{', '.join(SOLVERS)})" + did_you_mean(self.solver, SOLVERS))
+                              f"{', '.join(SOLVERS)})" + did_you_mean(self.solver, SOLVERS),
+                              param="solver")
         for name in ("t_final", "t0"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise OptionError(f"{name} must be a finite number, got {v!r}")
+                raise OptionError(f"{name} must be a finite number, got {v!r}", param=name)
         if self.t_final <= self.t0:
-            raise OptionError(f"t_final ({self.t_final}) must be > t0 ({self.t0})")
+            raise OptionError(f"t_final ({self.t_final}) must be > t0 ({self.t0})",
+                              param="t_final")
         for name in ("dt", "rtol", "atol", "max_step", "output_interval"):
             v = getattr(self, name)
             if v is not None and (not isinstance(v, (int, float)) or not v > 0
                                   or not math.isfinite(v)):
-                raise OptionError(f"{name} must be a finite number > 0, got {v!r}")
+                raise OptionError(f"{name} must be a finite number > 0, got {v!r}", param=name)
         if self.progress is not None and not callable(self.progress):
-            raise OptionError("progress must be a callable progress(t, t_final)")
+            raise OptionError("progress must be a callable progress(t, t_final)",
+                              param="progress")
         if self.solver in FIXED_METHODS and self.dt is None:
-            raise OptionError(f"solver {self.solver!r} is fixed-step: give dt")
+            raise OptionError(f"solver {self.solver!r} is fixed-step: give dt", param="dt")
         if self.solver in FIXED_METHODS and self.output_interval is not None:
             stride = self.output_interval / self.dt
             if abs(stride - round(stride)) > 1e-9 * max(1.0, stride) or round(stride) < 1:
                 raise OptionError(f"output_interval ({self.output_interval}) must be a "
-                                  f"multiple of dt ({self.dt}) for a fixed-step solver")
+                                  f"multiple of dt ({self.dt}) for a fixed-step solver",
+                                  param="output_interval")
         return self
 
 
