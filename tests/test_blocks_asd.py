@@ -268,11 +268,6 @@ def test_asd_identity_on_nonlinear_system_adaptive():
     assert np.max(np.abs(dec["x_s"] - xs)) < 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "engine: DOP853/RK45 share the Context.dx buffer with scipy, whose FSAL value "
-    "self.f is then overwritten by DOP853's dense-output (and rejected-step) "
-    "evaluations; output_interval with DOP853 gives errors ~1e-3. Remove this "
-    "marker when blocksim/solvers/adaptive.py copies f."))
 def test_asd_identity_on_common_dense_output_times():
     opts = dict(t_final=5.0, solver="DOP853", rtol=1e-11, atol=1e-12, output_interval=0.05)
     orig = blocksim.simulate(original_with_split(), **opts)

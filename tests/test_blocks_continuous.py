@@ -342,10 +342,10 @@ def test_delay_interpolation_convergence_order(order, ratio):
 
 
 @pytest.mark.parametrize("solver,opts,order,tol", [
-    # RK45, rtol 1e-8, cubic: reached 6.2e-6. Most of it (5.6e-6) is the error of
-    # the RK45 solution of the oscillator itself in this engine; the interpolation
-    # over RK45's ~0.013 s steps adds ~1.6e-6.
-    ("RK45", dict(rtol=1e-8, atol=1e-10), 3, 1e-5),
+    # RK45, rtol 1e-8, cubic: reached 1.6e-6, the cubic interpolation over RK45's
+    # ~0.013 s steps; quintic interpolation brings it to 1.5e-8.
+    ("RK45", dict(rtol=1e-8, atol=1e-10), 3, 3e-6),
+    ("RK45", dict(rtol=1e-8, atol=1e-10), 5, 3e-8),
     # DOP853 takes ~0.09 s steps (capped at tau): cubic interpolation over them
     # reaches only 4.2e-3 ...
     ("DOP853", dict(rtol=1e-8, atol=1e-10), 3, 6e-3),

@@ -108,9 +108,12 @@ class Context:
 
     def derivatives(self, t):
         """Write ``dx/dt`` into :attr:`dx` (signals must be current)."""
-        self._deriv_linear()
-        for step in self._dsteps:
-            step(t)
+        try:
+            self._deriv_linear()
+            for step in self._dsteps:
+                step(t)
+        except Exception as exc:
+            raise self._blame(t, exc) from exc
         return self.dx
 
     def rhs(self, t, y):

@@ -217,14 +217,20 @@ def _run_fixed(plan, ctx, opts, rec, stats):
 
 
 class _NoStates:
-    """Stand-in solver for a diagram without continuous states."""
+    """Stand-in solver for a diagram without continuous states.
 
-    def __init__(self, t0, t_bound):
+    It steps by ``max_step`` (a delay's bound) or straight to ``t_bound``.
+    """
+
+    def __init__(self, t0, t_bound, max_step):
         self.t, self.t_bound, self.y = t0, t_bound, np.zeros(0)
+        self.max_step = max_step
         self.status, self.step_size = "running", None
 
     def step(self):
-        self.t, self.status = self.t_bound, "finished"
+        self.t = min(self.t + self.max_step, self.t_bound)
+        if self.t >= self.t_bound:
+            self.t, self.status = self.t_bound, "finished"
 
     def dense_output(self):
         return lambda t: np.zeros(0)
@@ -245,7 +251,7 @@ def _run_adaptive(plan, ctx, opts, rec, stats):
         t_bound = events.next_after(t)
         ctx.set_segment(t_bound)
         if plan.n_states == 0:
-            solver = _NoStates(t, t_bound)
+            solver = _NoStates(t, t_bound, max_step)
         else:
             solver = make_solver(opts.solver, ctx.rhs, t, x, t_bound, rtol=opts.rtol,
                                  atol=opts.atol, max_step=max_step, first_step=h)
