@@ -118,6 +118,10 @@ def normalize(value, where=None, what="value"):
         return int(value)
     if isinstance(value, (float, np.floating)):
         return float(value)
+    if isinstance(value, (complex, np.complexfloating)) or (
+            isinstance(value, np.ndarray) and value.dtype.kind == "c"):
+        raise ParameterError(f"{what} is complex ({_short(value)}); parameters are real "
+                             f"numbers", **_loc(where))
     if isinstance(value, (list, tuple, np.ndarray)):
         try:
             arr = np.array(value, dtype=float)
