@@ -398,3 +398,36 @@ def test_block_values_are_plain(tmp_path):
     """))
     K = d.blocks["g"].params["K"]
     assert K == [[1.0, 0.0], [0.0, 1.0]] and type(K) is list
+
+
+# -- file names -------------------------------------------------------------------
+def test_data_file_relative_to_the_including_file(tmp_path, monkeypatch):
+    lib = tmp_path / "models" / "lib"
+    (lib / "data").mkdir(parents=True)
+    (lib / "data" / "ramp.csv").write_text("t,v\n0,0\n1,2\n")
+    write(lib, """\
+        blocksim: 1
+        blocks:
+          tab: {type: FromTable, path: data/ramp.csv}
+        outports: {y: tab.out}
+    """, name="source.yaml")
+    top = write(tmp_path / "models", """\
+        blocksim: 1
+        blocks:
+          src: {subsystem: lib/source.yaml}
+          t: {type: Terminator}
+        connections: ["src.y -> t.in"]
+        signals: {y: src.y}
+    """, name="top.yaml")
+    monkeypatch.chdir(tmp_path)          # somewhere else than the files
+    d = load_file("models/top.yaml")
+    assert d.blocks["src.tab"].params["path"] == str(lib / "data" / "ramp.csv")
+    res = blocksim.simulate(d, t_final=1.0, solver="rk4", dt=0.25)
+    assert res["y"][-1] == pytest.approx(2.0) and res["y"][2] == pytest.approx(1.0)
+    # Written elsewhere, the path is relative to the new file and still found.
+    from blocksim.format.writer import write as write_diagram
+    out = tmp_path / "flat" / "flat.yaml"
+    out.parent.mkdir()
+    write_diagram(d, out)
+    assert "path: ../models/lib/data/ramp.csv" in out.read_text()
+    assert load_file(out) == d

@@ -404,3 +404,25 @@ def test_subsystem_in_subdirectory_resolves_its_own_relative_paths(tmp_path):
     """))
     assert str(d.signals["y"]) == "o.i.g.out"
     assert np.isclose(blocksim.simulate(d, t_final=1)["y"][-1], 5.0)
+
+
+def test_subsystem_file_loaded_alone_checks_its_interface(tmp_path, plant):
+    d = load_file(plant)
+    assert sorted(d.blocks) == ["H", "pos"]
+    bad = write(tmp_path / "bad.yaml", PLANT.replace("force: H.in", "force: H.inn"))
+    with pytest.raises(DiagramError) as info:
+        load_file(bad)
+    assert str(info.value).startswith(f"{bad}:15:10: block 'H', port 'inn': unknown input port")
+
+
+def test_subsystem_depth_limit(tmp_path, monkeypatch):
+    from blocksim.format import loader
+    monkeypatch.setattr(loader, "MAX_SUBSYSTEM_DEPTH", 3)
+    inner = "{blocks: {g: {type: Gain}}}"
+    for _ in range(4):
+        inner = "{blocks: {s: {subsystem: %s}}}" % inner
+    top = write(tmp_path / "top.yaml", "blocksim: 1\nblocks:\n  s: {subsystem: %s}\n" % inner)
+    with pytest.raises(DiagramError) as info:
+        load_file(top)
+    assert "subsystems nested more than 3 deep" in str(info.value)
+    assert info.value.block == "s.s.s.s"

@@ -549,7 +549,8 @@ class _Interface:
 class _Context:
     """One diagram body being expanded: a file or an inline subsystem."""
 
-    def __init__(self, file, base_dir, prefix, scope, group):
+    def __init__(self, file, base_dir, prefix, scope, group, depth=0):
+        self.depth = depth
         self.file = file
         self.base_dir = base_dir
         self.prefix = prefix
@@ -654,6 +655,9 @@ class _Loader:
         ctx = _Context(file, self.base_dir, "", scope, None)
         self._body(doc, ctx)
         self._check_driven(ctx)
+        if "inports" in doc or "outports" in doc:
+            # A subsystem file loaded on its own: check its interface (not wired).
+            self._interface(doc, ctx, "", doc.where)
         d.parameters = {k: _params.to_plain(v) for k, v in env.items()}
         d.variants = {k: v["description"] for k, v in defined.items()}
         d.applied_variants = variants
@@ -844,7 +848,7 @@ class _Loader:
     def _subsystem(self, bname, entry, kw, ctx):
         flat = ctx.prefix + bname
         _check_keys(entry, SUBSYSTEM_KEYS, f"subsystem block {flat!r}", ctx.file)
-        if flat.count(".") >= MAX_SUBSYSTEM_DEPTH:
+        if ctx.depth >= MAX_SUBSYSTEM_DEPTH:
             raise DiagramError(f"subsystems nested more than {MAX_SUBSYSTEM_DEPTH} deep",
                                block=flat, **_loc(kw))
         spec = entry["subsystem"]
@@ -903,7 +907,7 @@ class _Loader:
                              "parameters": {k: _params.to_plain(v)
                                             for k, v in scope.values.items()},
                              "where": kw}
-        child = _Context(child_file, child_dir, flat + ".", scope, flat)
+        child = _Context(child_file, child_dir, flat + ".", scope, flat, ctx.depth + 1)
         if real is not None:
             self.files.append(real)
         try:
