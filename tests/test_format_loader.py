@@ -7,7 +7,7 @@ import pytest
 
 import blocksim
 from blocksim.errors import DiagramError, ExpressionError, ParameterError
-from blocksim.format.loader import load_file, load_string
+from blocksim.format.loader import load_file
 
 
 def write(tmp_path, text, name="d.yaml"):
@@ -411,7 +411,7 @@ def test_data_file_relative_to_the_including_file(tmp_path, monkeypatch):
           tab: {type: FromTable, path: data/ramp.csv}
         outports: {y: tab.out}
     """, name="source.yaml")
-    top = write(tmp_path / "models", """\
+    write(tmp_path / "models", """\
         blocksim: 1
         blocks:
           src: {subsystem: lib/source.yaml}

@@ -248,3 +248,13 @@ def test_expression_errors_carry_the_block_and_parameter(tmp_path):
         load_file(p)
     err = info.value
     assert (err.file, err.line, err.column, err.block, err.param) == (str(p), 3, 22, "g", "K")
+
+
+def test_variant_null_simulation_setting_removes_it(tmp_path):
+    p = write(tmp_path, """\
+        blocksim: 1
+        simulation: {t_final: 5, solver: rk4, dt: 0.01}
+        variants:
+          adaptive: {simulation: {solver: RK45, dt: null}}
+    """)
+    assert load_file(p, variants=["adaptive"]).simulation == {"t_final": 5.0, "solver": "RK45"}

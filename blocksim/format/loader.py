@@ -354,7 +354,7 @@ def _compose(text, fname):
                            f"expressions as strings", **_loc(where))
 
     def add(value, size, where, style=(False, True)):
-        nonlocal root, total
+        nonlocal root
         if not stack:
             root = value
             return
@@ -931,9 +931,9 @@ class _Loader:
             if not _LOCAL_NAME.match(pname):
                 raise DiagramError(f"invalid inport name {pname!r}", **_loc(kw))
             if isinstance(targets, str):
-                targets, marks, styles = [targets], [vw], [section.value_style[pname]]
+                targets, marks = [targets], [vw]
             elif isinstance(targets, YList):
-                marks, styles = targets.item_where, targets.item_style
+                marks = targets.item_where
             else:
                 raise DiagramError(f"inport {pname!r}: expected an input port 'block.port' or "
                                    f"a list of them, got {_kind(targets)}", **_loc(vw))
