@@ -37,11 +37,15 @@ _NUM = re.compile(r"-?\d+\.?\d*(?:e-?\d+)?")
 
 
 def same_output(got, want):
-    """Equal text, numbers equal to the printed precision (2 units) or within 2 %."""
+    """Equal text; integers equal; decimals within 2 units of the last digit or 2 %."""
     if _NUM.sub("#", got) != _NUM.sub("#", want):
         return False
     for g, w in zip(_NUM.findall(got), _NUM.findall(want)):
-        decimals = len(w.split(".")[1]) if "." in w and "e" not in w else 0
+        if "." not in w:                  # integers (line numbers, counts): exact
+            if g != w:
+                return False
+            continue
+        decimals = len(w.split(".")[1]) if "e" not in w else 0
         tol = max(2 * 10 ** -decimals, 0.02 * abs(float(w)))
         if abs(float(g) - float(w)) > tol:
             return False
