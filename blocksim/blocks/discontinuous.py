@@ -50,10 +50,23 @@ class Saturation(Block):
             raise self.param_error("lower", f"lower ({lo.tolist()}) > upper ({hi.tolist()})")
         self.lower = lo if lo.size > 1 else float(lo[0])
         self.upper = hi if hi.size > 1 else float(hi[0])
+        self._scalar = False
         self.declare_ports(inputs=["in"], outputs=["out"])
 
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        # A scalar signal is clipped in Python floats (np.clip costs ~5 us).
+        self._scalar = in_widths["in"] == 1 and isinstance(self.lower, float) \
+            and isinstance(self.upper, float)
+
     def output(self, t, x, u, y, work):
-        np.clip(u[0], self.lower, self.upper, out=y[0])
+        if self._scalar:
+            v = u[0][0]
+            lo, hi = self.lower, self.upper
+            y[0][0] = lo if v < lo else (hi if v > hi else v)   # NaN passes through
+        else:
+            np.maximum(u[0], self.lower, out=y[0])
+            np.minimum(y[0], self.upper, out=y[0])
 
 
 def _scalar_or_vector(v):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import BlocksimError
@@ -115,10 +117,16 @@ class Sine(Block):
             raise self.param_error("amplitude", "amplitude, frequency, phase and bias "
                                    "must have equal widths or be scalars") from None
         self.amplitude, self.frequency, self.phase, self.bias = vals
+        # Width 1 is computed in Python floats (several times faster than numpy).
+        self._scalar = tuple(float(v[0]) for v in vals) if vals[0].size == 1 else None
         self.declare_ports(outputs={"out": self.amplitude.size})
 
     def output(self, t, x, u, y, work):
-        y[0][:] = self.amplitude * np.sin(self.frequency * t + self.phase) + self.bias
+        if self._scalar is not None:
+            a, w, p, b = self._scalar
+            y[0][0] = a * math.sin(w * t + p) + b
+        else:
+            y[0][:] = self.amplitude * np.sin(self.frequency * t + self.phase) + self.bias
 
 
 def _broadcast(block, names, values):

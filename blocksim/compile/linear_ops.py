@@ -35,21 +35,21 @@ class LinearOp:
         self.csr = m
 
     def bind(self, buf, out):
-        """A callable ``apply(t=None)`` computing ``out[:] = M @ buf``.
+        """A callable ``apply(t, x, u, y, w)`` computing ``out[:] = M @ buf``.
 
-        ``t`` is ignored (it lets the callable stand in the output pass
-        beside block stages). ``buf`` and ``out`` must stay the same arrays
+        The arguments are ignored: they let the callable stand in the output
+        pass beside block stages ``output(t, x, u, y, work)``. ``buf`` and ``out`` must stay the same arrays
         for the callable's life.
         """
         if self.nnz == 0:
-            def apply(t=None):
+            def apply(t=None, x=None, u=None, y=None, w=None):
                 out.fill(0.0)
             return apply
         if self.dense is not None:
             dense, view = self.dense, buf[self.c0:self.c1]
             dot = np.dot
 
-            def apply(t=None):
+            def apply(t=None, x=None, u=None, y=None, w=None):
                 dot(dense, view, out=out)
             return apply
         from scipy.sparse._sparsetools import csr_matvec
@@ -58,7 +58,7 @@ class LinearOp:
         rows, cols = m.shape
         indptr, indices, data = m.indptr, m.indices, m.data
 
-        def apply(t=None):
+        def apply(t=None, x=None, u=None, y=None, w=None):
             out.fill(0.0)
             csr_matvec(rows, cols, indptr, indices, data, buf, out)
         return apply

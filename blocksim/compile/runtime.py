@@ -9,18 +9,14 @@ time point. No array is allocated per call.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..errors import BlocksimError, NonFiniteError, SimulationError
 from ..model import PortRef
 
 __all__ = ["Context"]
-
-
-def _block_step(fn, x, u, y, work):
-    def step(t):
-        fn(t, x, u, y, work)
-    return step
 
 
 class Context:
@@ -55,6 +51,7 @@ class Context:
         for n in plan.sampled:
             self.ticks[n] = d.blocks[n].first_tick(self.t0)
         self.n_rhs = 0
+        self._sum = np.add.reduce
 
         blocks = d.blocks
         self._views = {}
@@ -73,18 +70,18 @@ class Context:
         for idx, st in enumerate(plan.stages):
             if st.kind == "linear":
                 op, r0, r1 = plan.batch_ops[idx]
-                self._steps.append(op.bind(self.buf, self.s[r0:r1]))
+                self._steps.append((op.bind(self.buf, self.s[r0:r1]), None, None, None, None))
                 self._stage_block.append(None)
                 continue
             b = blocks[st.block]
             x, u, y, _ = self._views[st.block]
-            step = _block_step(b.output, x, u, y, self.works[st.block])
+            step = (b.output, x, u, y, self.works[st.block])
             if b.constant_output:
                 constants.append((st.block, step))
                 continue
             self._steps.append(step)
             self._stage_block.append(st.block)
-        self._guard("output", lambda: [step(self.t0) for _, step in constants],
+        self._guard("output", lambda: [fn(self.t0, *args) for _, (fn, *args) in constants],
                     [n for n, _ in constants])
 
         # Derivative pass: the fused states in one product, then the others.
@@ -95,7 +92,7 @@ class Context:
             if blocks[name].n_states == 0:
                 continue
             x, u, _, dx = self._views[name]
-            self._dsteps.append(_block_step(blocks[name].derivative, x, u, dx, self.works[name]))
+            self._dsteps.append((blocks[name].derivative, x, u, dx, self.works[name]))
             self._dblocks.append(name)
 
         self._on_step = [(n, blocks[n]) for n in plan.called if blocks[n].has_hook("on_step")]
@@ -103,15 +100,15 @@ class Context:
     # -- the hot path -------------------------------------------------------------
     def outputs(self, t):
         """Compute every signal at time ``t`` from the current states."""
-        for step in self._steps:
-            step(t)
+        for fn, x, u, y, w in self._steps:
+            fn(t, x, u, y, w)
 
     def derivatives(self, t):
         """Write ``dx/dt`` into :attr:`dx` (signals must be current)."""
         try:
             self._deriv_linear()
-            for step in self._dsteps:
-                step(t)
+            for fn, x, u, dx, w in self._dsteps:
+                fn(t, x, u, dx, w)
         except Exception as exc:
             raise self._blame(t, exc) from exc
         return self.dx
@@ -121,16 +118,20 @@ class Context:
 
         Returns :attr:`dx` itself (overwritten by the next call).
         """
+        self.x[:] = y
+        return self.rhs_in_place(t)
+
+    def rhs_in_place(self, t):
+        """``dx/dt`` at ``t`` and the state already written into :attr:`x`."""
         if t >= self.seg_end:
             t = self.seg_end_minus
         self.n_rhs += 1
-        self.x[:] = y
         try:
-            for step in self._steps:
-                step(t)
+            for fn, x, u, y, w in self._steps:
+                fn(t, x, u, y, w)
             self._deriv_linear()
-            for step in self._dsteps:
-                step(t)
+            for fn, x, u, dx, w in self._dsteps:
+                fn(t, x, u, dx, w)
         except Exception as exc:  # a block failed: say which one
             raise self._blame(t, exc) from exc
         return self.dx
@@ -195,17 +196,21 @@ class Context:
     def _outputs_with_hits(self, t, hits):
         blocks = self.plan.diagram.blocks
         pending = dict(hits)
-        for step, name in zip(self._steps, self._stage_block):
+        for (fn, x, u, y, w), name in zip(self._steps, self._stage_block):
             if name in pending:
                 blocks[name].on_sample(t, pending.pop(name), self._views[name][1],
                                        self.works[name])
-            step(t)
+            fn(t, x, u, y, w)
         for name, tick in pending.items():
             blocks[name].on_sample(t, tick, self._views[name][1], self.works[name])
 
     # -- diagnosis ----------------------------------------------------------------
     def check_finite(self, t):
         """Raise :class:`NonFiniteError` naming where a NaN/Inf first appears."""
+        # One reduction: a NaN or Inf anywhere makes the sum non-finite (an
+        # overflowing sum of finite values only costs the precise search).
+        if math.isfinite(self._sum(self.buf)):
+            return
         if np.isfinite(self.buf).all():
             return
         plan = self.plan
@@ -237,9 +242,9 @@ class Context:
             return exc
         for steps, names, what in ((self._steps, self._stage_block, "output"),
                                    (self._dsteps, self._dblocks, "derivative")):
-            for step, name in zip(steps, names):
+            for (fn, *args), name in zip(steps, names):
                 try:
-                    step(t)
+                    fn(t, *args)
                 except Exception:
                     return _located(exc, name, t, what)
         return _located(exc, None, t, "evaluation")

@@ -183,7 +183,7 @@ def _run_fixed(plan, ctx, opts, rec, stats):
     events = _Events(plan, ctx, opts, snap)
     stride = round(opts.output_interval / dt) if opts.output_interval else 1
     method = FIXED_METHODS[opts.solver](plan.n_states)
-    f = ctx.rhs
+    f, stage = ctx.rhs_in_place, ctx.x
     x = plan.x0.copy()
     x_new = np.empty_like(x)
     k1 = np.empty_like(x)
@@ -201,7 +201,7 @@ def _run_fixed(plan, ctx, opts, rec, stats):
         else:
             t_next, on_grid = (t_event if abs(t_event - t_grid) <= snap else t_grid), True
             n += 1
-        method.step(f, t, x, t_next - t, k1, x_new)
+        method.step(f, stage, t, x, t_next - t, k1, x_new)
         x, x_new = x_new, x
         t = t_next
         stats["steps"] += 1

@@ -1,8 +1,10 @@
 """Fixed-step explicit Runge-Kutta methods over preallocated arrays.
 
 Each method advances ``x' = f(t, x)`` by one step ``h`` given ``k1 = f(t, x)``
-(the driver already has it from the accepted point). ``f`` may return the
-same array on every call; the methods copy what they keep.
+(the driver already has it from the accepted point). The right-hand side is
+``f(t)`` evaluated at the state the method writes into ``stage`` (the run
+context's own state view, so no copy is made); ``f`` may return the same array
+on every call, and the methods copy what they keep.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ class Euler:
     def __init__(self, n):
         self.n = n
 
-    def step(self, f, t, x, h, k1, out):
+    def step(self, f, stage, t, x, h, k1, out):
         """Write the state at ``t + h`` into ``out``."""
         np.multiply(k1, h, out=out)
         out += x
@@ -33,13 +35,12 @@ class Heun:
 
     def __init__(self, n):
         self.k2 = np.zeros(n)
-        self.tmp = np.zeros(n)
 
-    def step(self, f, t, x, h, k1, out):
-        tmp, k2 = self.tmp, self.k2
-        np.multiply(k1, h, out=tmp)
-        tmp += x
-        np.copyto(k2, f(t + h, tmp))
+    def step(self, f, stage, t, x, h, k1, out):
+        k2 = self.k2
+        np.multiply(k1, h, out=stage)
+        stage += x
+        np.copyto(k2, f(t + h))
         np.add(k1, k2, out=out)
         out *= 0.5 * h
         out += x
@@ -55,18 +56,18 @@ class RK4:
         self.k3 = np.zeros(n)
         self.tmp = np.zeros(n)
 
-    def step(self, f, t, x, h, k1, out):
+    def step(self, f, stage, t, x, h, k1, out):
         tmp, k2, k3 = self.tmp, self.k2, self.k3
         half = 0.5 * h
-        np.multiply(k1, half, out=tmp)
-        tmp += x
-        np.copyto(k2, f(t + half, tmp))
-        np.multiply(k2, half, out=tmp)
-        tmp += x
-        np.copyto(k3, f(t + half, tmp))
-        np.multiply(k3, h, out=tmp)
-        tmp += x
-        k4 = f(t + h, tmp)
+        np.multiply(k1, half, out=stage)
+        stage += x
+        np.copyto(k2, f(t + half))
+        np.multiply(k2, half, out=stage)
+        stage += x
+        np.copyto(k3, f(t + half))
+        np.multiply(k3, h, out=stage)
+        stage += x
+        k4 = f(t + h)
         # out = x + h/6 (k1 + 2 k2 + 2 k3 + k4)
         np.add(k2, k3, out=tmp)
         tmp *= 2.0
