@@ -61,14 +61,14 @@ def test_rate_limiter_step_gives_ramp(solver, dt):
     np.testing.assert_allclose(res["y"], np.maximum(1 - 2 * res.t, 0.0), rtol=0, atol=1e-12)
 
 
-def test_rate_limiter_sees_a_jump_at_a_breakpoint_over_the_step_ending_there():
-    # Documented limitation: the block sees u(0.5) = 0 (the right limit) at
-    # the accepted step ending at the breakpoint t = 0.5, so the descent
-    # starts one step early: y(0.5) = 1 - 2 dt.
+@pytest.mark.parametrize("solver,dt", SOLVERS)
+def test_rate_limiter_sees_a_jump_at_a_breakpoint_as_a_jump(solver, dt):
+    # At the breakpoint t = 0.5 the block first sees the left limit u = 1, then
+    # u(0.5) = 0 with no time elapsed: the descent starts at t = 0.5 exactly.
     d = through("RateLimiter", ("Step", {"time": 0.5, "initial": 1.0, "final": 0.0}),
                 rising=1.0, falling=-2.0)
-    res = run(d, 1.5, dt=0.01)
-    want = np.where(res.t < 0.49 + 1e-9, 1.0, np.maximum(1 - 2 * (res.t - 0.49), 0.0))
+    res = run(d, 1.5, solver, dt)
+    want = np.where(res.t <= 0.5, 1.0, np.maximum(1 - 2 * (res.t - 0.5), 0.0))
     np.testing.assert_allclose(res["y"], want, rtol=0, atol=1e-12)
 
 

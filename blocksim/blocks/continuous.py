@@ -293,7 +293,8 @@ class Derivative(LinearBlock):
 class _DelayMemory:
     """Per-run history of a :class:`Delay`: accepted times and inputs."""
 
-    __slots__ = ("t", "v", "n", "k", "t_switch", "initial", "j0", "bw", "extrapolations")
+    __slots__ = ("t", "v", "n", "k", "t_switch", "initial", "j0", "bw", "extrapolations",
+                 "jumps")
 
     def __init__(self, capacity, width, t_switch, initial):
         self.t = np.empty(capacity)
@@ -305,6 +306,7 @@ class _DelayMemory:
         self.j0 = -1            # stencil start of the cached weights bw
         self.bw = np.zeros(0)
         self.extrapolations = 0
+        self.jumps = []         # indices i with t[i] == t[i-1]: a jump of the input
 
 
 @register
@@ -366,9 +368,13 @@ class Delay(Block):
     (order 7 with ``max_step = 0.02``: 4e-11 in the same case).
 
     ``t0 + tau`` is a breakpoint: the output switches there from
-    ``initial`` to the delayed input (left limit ``initial``). Jumps of the
-    input are not propagated as breakpoints: across a jump the cubic
-    interpolant rings within one point spacing (overshoot about 6 %).
+    ``initial`` to the delayed input (left limit ``initial``). At a
+    breakpoint of the diagram the engine shows the block the input's left
+    limit and then its value; a difference is stored as a jump (two points
+    at one time) and no interpolation stencil straddles it, so a delayed
+    step stays a step (it is not a breakpoint itself: the solver does not
+    land on ``t_jump + tau``, and the step containing it sees the jump at
+    that stage time).
     """
 
     parameters = (
@@ -417,9 +423,16 @@ class Delay(Block):
         if work is None:
             return
         n = work.n
-        if n and t <= work.t[n - 1]:          # same time again: overwrite
-            work.v[n - 1] = u[0]
-            return
+        if n and t <= work.t[n - 1]:
+            # Same time again: the engine shows the left limit, then the value at
+            # a breakpoint. A different value is a jump, kept as a second point.
+            if np.array_equal(work.v[n - 1], u[0]):
+                return
+            if work.jumps and work.jumps[-1] == n - 1:
+                work.v[n - 1] = u[0]
+                return
+            work.jumps.append(n)
+            t = work.t[n - 1]
         if n == work.t.size:
             self._make_room(t, work)
             n = work.n
@@ -441,6 +454,7 @@ class Delay(Block):
             work.n = m
             work.k = max(0, work.k - keep)
             work.j0 = -1
+            work.jumps = [i - keep for i in work.jumps if i - keep > 0]
         else:
             cap = 2 * T.size
             t_new = np.empty(cap)
@@ -499,8 +513,25 @@ class Delay(Block):
         if h - s <= 1e-9 * h:
             y[0][:] = V[k + 1]
             return
-        m = min(self.n_points, n)
-        j0 = min(max(k - self._below, 0), n - m)
+        # The stencil stays on one side of every jump of the input.
+        lo, hi = 0, n
+        for i in work.jumps:
+            if i <= k:
+                lo = i
+            else:
+                hi = i
+                break
+        m = min(self.n_points, hi - lo)
+        if m == 1:
+            y[0][:] = V[k]
+            return
+        j0 = min(max(k - self._below, lo), hi - m)
+        if m == 2:
+            a = s / h
+            out = y[0]
+            np.multiply(V[k + 1], a, out=out)
+            out += (1.0 - a) * V[k]
+            return
         if m == 4:
             # Cubic (the default): Lagrange weights in scalar arithmetic.
             a, b, c, e = T[j0:j0 + 4].tolist()

@@ -167,13 +167,24 @@ class Context:
             best = min(best, t)
         return best
 
-    def major(self, t, y, hits=()):
+    def major(self, t, y, hits=(), breakpoint=False):
         """Make every signal current at an accepted time point.
 
         Runs sample hits (``on_sample`` in sorted order before the block's
         output, ``on_update`` after all outputs) and ``on_step`` hooks.
+        At a ``breakpoint`` the ``on_step`` hooks are called twice at ``t``:
+        first with the left limits of the signals (the outputs just before
+        the jump, before any sample hit), then with the values at ``t``; a
+        block with memory of accepted steps thus sees the jump itself.
         """
         self.x[:] = y
+        if breakpoint and self._on_step:
+            t_left = np.nextafter(t, -np.inf)
+            try:
+                self.outputs(t_left)
+            except Exception as exc:
+                raise self._blame(t_left, exc) from exc
+            self._call_on_step(t)
         try:
             if not hits:
                 self.outputs(t)
@@ -181,15 +192,22 @@ class Context:
                 self._outputs_with_hits(t, hits)
         except Exception as exc:
             raise self._blame(t, exc) from exc
+        self._call_on_step(t)
+        name = None
+        try:
+            blocks = self.plan.diagram.blocks
+            for name, tick in hits:
+                blocks[name].on_update(t, tick, self._views[name][1], self.works[name])
+                self.ticks[name] = tick + 1
+        except Exception as exc:
+            raise _located(exc, name, t, "step hook") from exc
+
+    def _call_on_step(self, t):
         name = None
         try:
             for name, b in self._on_step:
                 x, u, _, _ = self._views[name]
                 b.on_step(t, x, u, self.works[name])
-            blocks = self.plan.diagram.blocks
-            for name, tick in hits:
-                blocks[name].on_update(t, tick, self._views[name][1], self.works[name])
-                self.ticks[name] = tick + 1
         except Exception as exc:
             raise _located(exc, name, t, "step hook") from exc
 

@@ -151,15 +151,21 @@ class _Events:
         self.i = 0
 
     def next_after(self, t):
-        """The first event time (or ``t_final``) strictly after ``t``."""
+        """The first event time (or ``t_final``) strictly after ``t``.
+
+        Sets :attr:`real`: whether that time is a breakpoint or a sample hit
+        (``t_final`` alone is not).
+        """
         while self.i < len(self.points) and self.points[self.i] <= t + self.tol:
             self.i += 1
         nxt = self.points[self.i] if self.i < len(self.points) else math.inf
-        return min(nxt, self.ctx.next_hit(t, self.tol), self.t_final)
+        nxt = min(nxt, self.ctx.next_hit(t, self.tol))
+        self.real = nxt <= self.t_final + self.tol
+        return min(nxt, self.t_final)
 
 
-def _accept(ctx, rec, t, x, hits, record):
-    ctx.major(t, x, hits)
+def _accept(ctx, rec, t, x, hits, record, breakpoint=False):
+    ctx.major(t, x, hits, breakpoint)
     ctx.check_finite(t)
     if record:
         rec.add(t, ctx.buf)
@@ -205,10 +211,12 @@ def _run_fixed(plan, ctx, opts, rec, stats):
         x, x_new = x_new, x
         t = t_next
         stats["steps"] += 1
-        hits = ctx.due_hits(t, snap) if t >= t_event - snap else ()
+        at_event = t >= t_event - snap
+        hits = ctx.due_hits(t, snap) if at_event else ()
         last = t >= opts.t_final - snap
         every = opts.output_interval is None
-        _accept(ctx, rec, t, x, hits, last or every or (on_grid and n % stride == 0))
+        _accept(ctx, rec, t, x, hits, last or every or (on_grid and n % stride == 0),
+                at_event and events.real)
         if t >= t_event - snap:
             t_event = events.next_after(t)
             ctx.set_segment(t_event)
@@ -281,7 +289,7 @@ def _run_adaptive(plan, ctx, opts, rec, stats):
             if record and interval and abs(opts.t0 + k_out * interval - t_new) <= tol:
                 k_out += 1
             _accept(ctx, rec, t_new, solver.y, ctx.due_hits(t_new, tol) if at_bound else (),
-                    record)
+                    record, at_bound and events.real)
             progress.tick(t_new)
         t = solver.t
         x = np.array(solver.y)
