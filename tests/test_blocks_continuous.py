@@ -526,3 +526,19 @@ def test_nonlinear_system_runtime_failure_names_block():
     with pytest.raises(blocksim.SimulationError) as info:
         blocksim.simulate(d, t_final=1.0, solver="rk4", dt=0.1)
     assert info.value.block == "p"
+
+
+@pytest.mark.parametrize("solver", ["RK45", "DOP853", "rk4"])
+@pytest.mark.parametrize("order", [1, 3, 5])
+def test_delayed_step_stays_a_step(solver, order):
+    # The jump of the input at the breakpoint t = 0.5 is stored as two points; no
+    # interpolant straddles it, so the delayed step neither rings nor overshoots.
+    d = blocksim.Diagram()
+    d.add("u", "Step", time=0.5)
+    d.add("dl", "Delay", delay=0.2, order=order)
+    d.connect("u.out", "dl.in")
+    d.name_signal("y", "dl.out")
+    res = blocksim.simulate(d, t_final=2.0, solver=solver, dt=0.01, output_interval=0.01)
+    expected = np.where(res.t >= 0.7 - 1e-12, 1.0, 0.0)
+    near = np.abs(res.t - 0.7) < 1e-9
+    np.testing.assert_allclose(res["y"][~near], expected[~near], rtol=0, atol=1e-14)
