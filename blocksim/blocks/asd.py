@@ -15,7 +15,7 @@ import numpy as np
 
 from .base import REQUIRED, Param, register
 from .checks import as_matrix, as_vector
-from .continuous import SystemFunction, parse_constants
+from .expressions import SystemFunction, parse_constants
 from .linear import LinearBlock
 
 __all__ = ["Observer", "ASDSplit"]
@@ -97,7 +97,7 @@ class _NominalModelBlock(LinearBlock):
 
     def _drift(self, t, x, u, dx):
         """``dx = f(t, x) + B u`` (nonlinear form)."""
-        dx[:] = self.fn(t, x)
+        dx[:] = self.fn.evaluate(t, x)
         dx += self.B @ u
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["as_float", "as_vector", "as_matrix", "as_positive", "as_int"]
+__all__ = ["as_float", "as_vector", "as_matrix", "as_positive", "as_int", "show_value"]
 
 
 def _array(name, value):
@@ -83,3 +83,9 @@ def as_matrix(name, value, *, shape=None, finite=True):
     if finite and not np.all(np.isfinite(arr)):
         raise ParameterError("must be finite", param=name)
     return arr.copy()
+
+
+def show_value(a):
+    """A short text of a number or array for messages."""
+    a = np.asarray(a)
+    return repr(float(a.reshape(()))) if a.size == 1 else str(a.tolist())

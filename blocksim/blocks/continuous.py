@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-import keyword
 from bisect import bisect_right
 
 import numpy as np
 
-from ..errors import DiagramError, ExpressionError, ParameterError
+from ..errors import DiagramError
 from .base import REQUIRED, Block, Param, register
-from .checks import as_int, as_matrix, as_positive, as_vector
+from .checks import as_int, as_matrix, as_positive, as_vector, show_value
+from .expressions import SystemFunction, parse_constants
 from .linear import LinearBlock, tf_to_ss
 
 __all__ = ["TransferFunction", "StateSpace", "Integrator", "Derivative", "Delay",
-           "NonlinearSystem", "EvaluationError"]
+           "NonlinearSystem"]
 
 
 @register
@@ -182,7 +182,7 @@ class Integrator(LinearBlock):
         except ValueError:  # pragma: no cover - sizes checked above
             bad = True
         if bad:
-            raise self.param_error("lower", f"lower ({_show(lo)}) > upper ({_show(hi)})")
+            raise self.param_error("lower", f"lower ({show_value(lo)}) > upper ({show_value(hi)})")
         self.lower_param, self.upper_param = lo, hi
         self.limited = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
         w = sizes.pop() if sizes else None
@@ -202,8 +202,8 @@ class Integrator(LinearBlock):
                                port="in")
         if self.limited:
             if np.any(x0 < lo) or np.any(x0 > hi):
-                raise self.param_error("x0", f"initial state {_show(x0)} is outside the "
-                                       f"limits [{_show(lo)}, {_show(hi)}]")
+                raise self.param_error("x0", f"initial state {show_value(x0)} is outside the "
+                                       f"limits [{show_value(lo)}, {show_value(hi)}]")
             self.lower, self.upper = lo, hi
             self._has_lo = bool(np.any(np.isfinite(lo)))
             self._has_hi = bool(np.any(np.isfinite(hi)))
@@ -563,128 +563,7 @@ class Delay(Block):
         np.dot(wts, V[j0:j0 + m], out=y[0])
 
 
-class EvaluationError(RuntimeError):
-    """An expression of a block failed at run time (the engine names the block)."""
-
-
 _RESERVED = ("t", "x", "u")
-
-
-def parse_constants(name, value, reserved=_RESERVED):
-    """Named constants of block expressions: ``{name: float or ndarray}``.
-
-    Parameters
-    ----------
-    name : str
-        The parameter holding them (for errors).
-    value : mapping or None
-        Name -> number or array of numbers.
-    reserved : sequence of str
-        Names the block's expressions already use.
-    """
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ParameterError(f"expected a mapping of names to numbers, got {value!r}",
-                             param=name)
-    out = {}
-    for key, val in value.items():
-        if (not isinstance(key, str) or not key.isidentifier() or keyword.iskeyword(key)
-                or key.startswith("_")):
-            raise ParameterError(f"invalid constant name {key!r}", param=name)
-        if key in reserved:
-            raise ParameterError(f"constant {key!r} clashes with the variable {key!r}",
-                                 param=name)
-        try:
-            arr = np.asarray(val, dtype=float)
-        except (TypeError, ValueError):
-            raise ParameterError(f"constant {key!r}: expected a number or an array of "
-                                 f"numbers, got {val!r}", param=name) from None
-        out[key] = float(arr) if arr.ndim == 0 else arr.copy()
-    return out
-
-
-class SystemFunction:
-    """A vector function of ``(t, x[, u])`` given as expressions or a callable.
-
-    Parameters
-    ----------
-    param : str
-        Parameter name (for errors).
-    value : str, list of str, or callable
-        One expression giving the whole vector, one expression per element,
-        or a Python callable ``value(*args)``.
-    variables : tuple of str
-        Argument names, e.g. ``("t", "x", "u")``; the expressions see them
-        (``x[0]``, ``u[1]``) and the ``constants``.
-    constants : dict
-        Extra named values visible to the expressions.
-
-    Calling it returns a 1-D float array.
-    """
-
-    def __init__(self, param, value, variables, constants):
-        self.param = param
-        self.variables = tuple(variables)
-        self.constants = dict(constants)
-        self.exprs = None
-        self.func = None
-        names = list(self.variables) + list(self.constants)
-        if callable(value):
-            self.func = value
-            self.source = getattr(value, "__name__", repr(value))
-            return
-        sources = [value] if isinstance(value, str) else value
-        if not isinstance(sources, (list, tuple)) or not sources or not all(
-                isinstance(s, str) for s in sources):
-            raise ParameterError("expected an expression string, a list of expression "
-                                 f"strings or a callable, got {value!r}", param=param)
-        from ..format.expr import compile_expr
-
-        compiled = []
-        for i, src in enumerate(sources):
-            try:
-                compiled.append(compile_expr(src, names=names))
-            except ExpressionError as err:
-                where = f"[{i}] " if len(sources) > 1 else ""
-                raise ParameterError(f"{where}{err.message}", param=param) from None
-        self.exprs = compiled
-        self.vector = isinstance(value, str)
-        self.source = value
-
-    def __call__(self, *args):
-        if self.func is not None:
-            return np.asarray(self.func(*args), dtype=float).reshape(-1)
-        env = dict(self.constants)
-        env.update(zip(self.variables, args))
-        try:
-            if self.vector:
-                return np.asarray(self.exprs[0].evaluate(env), dtype=float).reshape(-1)
-            out = np.empty(len(self.exprs))
-            for i, e in enumerate(self.exprs):
-                v = np.asarray(e.evaluate(env), dtype=float)
-                if v.size != 1:
-                    raise EvaluationError(f"{self.param}[{i}] = {e.source!r} gives "
-                                          f"{v.size} values, expected 1")
-                out[i] = v.reshape(())
-            return out
-        except ExpressionError as err:
-            raise EvaluationError(f"{self.param}: {err}") from err
-
-    def probe(self, *args):
-        """Evaluate once at setup; a failure is a :class:`ParameterError`."""
-        try:
-            return self(*args)
-        except ParameterError:
-            raise
-        except Exception as exc:
-            at = ", ".join(f"{n}={_show(np.asarray(a))}" for n, a in zip(self.variables, args))
-            raise ParameterError(f"evaluation at {at} failed: {exc}", param=self.param) from exc
-
-
-def _show(a):
-    a = np.asarray(a)
-    return repr(float(a.reshape(()))) if a.size == 1 else str(a.tolist())
 
 
 @register
@@ -747,7 +626,7 @@ class NonlinearSystem(Block):
     def setup(self):
         x0 = as_vector("x0", self.params["x0"])
         m = as_int("inputs", self.params["inputs"], minimum=0)
-        consts = parse_constants("constants", self.params["constants"])
+        consts = parse_constants("constants", self.params["constants"], _RESERVED)
         self.f = SystemFunction("f", self.params["f"], _RESERVED, consts)
         h = self.params["h"]
         self.h = None if h is None else SystemFunction("h", h, _RESERVED, consts)
@@ -779,7 +658,7 @@ class NonlinearSystem(Block):
         if self.h is None:
             y[0][:] = x
         else:
-            y[0][:] = self.h(t, x, uu)
+            y[0][:] = self.h.evaluate(t, x, uu)
 
     def derivative(self, t, x, u, dx, work):
-        dx[:] = self.f(t, x, u[0] if u else self._u0)
+        dx[:] = self.f.evaluate(t, x, u[0] if u else self._u0)

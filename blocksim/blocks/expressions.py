@@ -1,4 +1,6 @@
-"""Helpers of the blocks that evaluate safe expressions (FromExpression, Function).
+"""Helpers of the blocks that evaluate safe expressions.
+
+Used by FromExpression, Function, NonlinearSystem, Observer and ASDSplit.
 
 The expressions are compiled by :func:`blocksim.format.expr.compile_expr`;
 nothing here calls :func:`eval`.
@@ -8,9 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import BlocksimError, ParameterError
+from ..errors import BlocksimError, ExpressionError, ParameterError
+from ..format.expr import compile_expr
+from .checks import show_value
 
-__all__ = ["compile_param", "as_output", "run_expr", "parse_constants"]
+__all__ = ["compile_param", "as_output", "run_expr", "parse_constants", "SystemFunction"]
 
 
 def parse_constants(name, value, reserved):
@@ -45,8 +49,6 @@ def parse_constants(name, value, reserved):
 
 def compile_param(name, source, names):
     """Compile the expression held by parameter ``name`` (errors name it)."""
-    from ..format.expr import compile_expr
-
     if not isinstance(source, str):
         raise ParameterError(f"expected an expression string, got {source!r}", param=name)
     try:
@@ -74,13 +76,91 @@ def as_output(value, width=None, error=None):
 
 
 def run_expr(expr, env):
-    """Evaluate at run time.
+    """Evaluate at run time; a failure is an :class:`ExpressionError` quoting the source.
 
-    A failure is re-raised as a plain :class:`ValueError`: the runtime passes
-    a :class:`~blocksim.errors.BlocksimError` raised by a block through
-    without naming the block, but blames the block for any other exception.
+    The run-time context adds the block's name to it.
     """
     try:
         return expr.evaluate(env)
     except BlocksimError as err:
-        raise ValueError(f"expression {expr.source!r}: {err.message}") from err
+        raise ExpressionError(f"expression {expr.source!r}: {err.message}") from err
+
+
+class SystemFunction:
+    """A vector function of ``(t, x[, u])`` given as expressions or a callable.
+
+    Parameters
+    ----------
+    param : str
+        Parameter name (for errors).
+    value : str, list of str, or callable
+        One expression giving the whole vector, one expression per element,
+        or a Python callable ``value(*args)``.
+    variables : tuple of str
+        Argument names, e.g. ``("t", "x", "u")``; the expressions see them
+        (``x[0]``, ``u[1]``) and the ``constants``.
+    constants : dict
+        Extra named values visible to the expressions.
+
+    :meth:`evaluate` returns a 1-D float array; an expression that fails
+    raises :class:`~blocksim.errors.ExpressionError` (the run-time context
+    names the block).
+    """
+
+    def __init__(self, param, value, variables, constants):
+        self.param = param
+        self.variables = tuple(variables)
+        self.constants = dict(constants)
+        self.exprs = None
+        self.func = None
+        names = list(self.variables) + list(self.constants)
+        if callable(value):
+            self.func = value
+            self.source = getattr(value, "__name__", repr(value))
+            return
+        sources = [value] if isinstance(value, str) else value
+        if not isinstance(sources, (list, tuple)) or not sources or not all(
+                isinstance(s, str) for s in sources):
+            raise ParameterError("expected an expression string, a list of expression "
+                                 f"strings or a callable, got {value!r}", param=param)
+        compiled = []
+        for i, src in enumerate(sources):
+            try:
+                compiled.append(compile_expr(src, names=names))
+            except ExpressionError as err:
+                where = f"[{i}] " if len(sources) > 1 else ""
+                raise ParameterError(f"{where}{err.message}", param=param) from None
+        self.exprs = compiled
+        self.vector = isinstance(value, str)
+        self.source = value
+
+    def evaluate(self, *args):
+        if self.func is not None:
+            return np.asarray(self.func(*args), dtype=float).reshape(-1)
+        env = dict(self.constants)
+        env.update(zip(self.variables, args))
+        try:
+            if self.vector:
+                return np.asarray(self.exprs[0].evaluate(env), dtype=float).reshape(-1)
+            out = np.empty(len(self.exprs))
+            for i, e in enumerate(self.exprs):
+                v = np.asarray(e.evaluate(env), dtype=float)
+                if v.size != 1:
+                    raise ExpressionError(f"{self.param}[{i}] = {e.source!r} gives "
+                                          f"{v.size} values, expected 1")
+                out[i] = v.reshape(())
+            return out
+        except ExpressionError as err:
+            raise ExpressionError(f"{self.param}: {err.message}") from err
+
+    def probe(self, *args):
+        """Evaluate once at setup; a failure is a :class:`ParameterError`."""
+        try:
+            return self.evaluate(*args)
+        except ParameterError:
+            raise
+        except Exception as exc:
+            at = ", ".join(f"{n}={show_value(np.asarray(a))}" for n, a in zip(self.variables, args))
+            raise ParameterError(f"evaluation at {at} failed: {exc}", param=self.param) from exc
+
+
