@@ -1,4 +1,4 @@
-"""Tests of the safe expression evaluator blocksim.format.expr."""
+"""Tests of the safe expression evaluator blocksim.expr."""
 
 import math
 import os
@@ -10,7 +10,7 @@ import pytest
 import scipy.signal
 
 from blocksim.errors import ExpressionError
-from blocksim.format.expr import (
+from blocksim.expr import (
     CONSTANTS,
     FUNCTION_DOCS,
     FUNCTION_SIGNATURES,
@@ -458,7 +458,7 @@ def test_polymul_polyadd():
 def test_importing_expr_does_not_import_scipy():
     import subprocess
     import sys
-    code = ("import sys, blocksim.format.expr; "
+    code = ("import sys, blocksim.expr; "
             "print('scipy' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True,
                          text=True, check=True,

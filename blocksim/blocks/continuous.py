@@ -579,7 +579,7 @@ class NonlinearSystem(Block):
     ----------
     f : str, list of str, or callable
         Right-hand side. In a diagram file: a safe expression (see
-        :mod:`blocksim.format.expr`) of ``t`` (s), ``x`` and ``u`` (arrays:
+        :mod:`blocksim.expr`) of ``t`` (s), ``x`` and ``u`` (arrays:
         ``x[0]``, ``u[1]``) and the ``constants``, giving ``n`` values, or
         one expression per state. From Python: a callable ``f(t, x, u)``
         returning ``n`` values (it must not modify its arguments).

@@ -2,7 +2,7 @@
 
 Used by FromExpression, Function, NonlinearSystem, Observer and ASDSplit.
 
-The expressions are compiled by :func:`blocksim.format.expr.compile_expr`;
+The expressions are compiled by :func:`blocksim.expr.compile_expr`;
 nothing here calls :func:`eval`.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import BlocksimError, ExpressionError, ParameterError
-from ..format.expr import compile_expr
+from ..expr import compile_expr
 from .checks import show_value
 
 __all__ = ["compile_param", "as_output", "run_expr", "parse_constants", "SystemFunction"]

@@ -231,7 +231,7 @@ class Function(Block):
     Parameters
     ----------
     expression : str
-        Expression in the safe syntax of :mod:`blocksim.format.expr`, e.g.
+        Expression in the safe syntax of :mod:`blocksim.expr`, e.g.
         ``"0.5*((2 + th)*x + r)"``. Required.
     inputs : int or list of str
         Number of inputs ``N`` (default 1), or the names of the inputs. With

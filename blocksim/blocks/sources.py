@@ -309,7 +309,7 @@ class FromExpression(Block):
     ----------
     expression : str
         Expression of ``t`` (s) in the safe syntax of
-        :mod:`blocksim.format.expr`, e.g. ``"0.5*sin(0.2*t)"``; a scalar or
+        :mod:`blocksim.expr`, e.g. ``"0.5*sin(0.2*t)"``; a scalar or
         a vector. Required.
     breakpoints : list of float
         Times in s where the expression jumps or has a kink, e.g. the ``2`` of

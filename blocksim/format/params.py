@@ -19,7 +19,7 @@ compensator derived from it follows).
 How a string is read
 --------------------
 * In ``parameters:`` and in the bindings of a subsystem block every string is
-  an expression (:mod:`blocksim.format.expr`).
+  an expression (:mod:`blocksim.expr`).
 * In a block entry, it depends on the ``kind`` of the block parameter
   (:class:`blocksim.blocks.base.Param`):
 
@@ -49,7 +49,7 @@ import numpy as np
 
 from ..blocks.base import did_you_mean
 from ..errors import BlocksimError, ExpressionError, ParameterError
-from . import expr as _expr
+from .. import expr as _expr
 
 __all__ = [
     "NUMERIC_KINDS",
