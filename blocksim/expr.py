@@ -1476,6 +1476,27 @@ class Expr:
         self.names = names
         self._func = func
 
+    def indexed_only(self, name):
+        """Whether every use of variable ``name`` is ``name[k]``, ``k`` an integer literal.
+
+        Such a variable may be passed as a list of Python floats, which
+        evaluates about twice as fast as a small numpy array. ``False`` when
+        ``name`` is not used at all.
+        """
+        tree = ast.parse(self.source.strip(), mode="eval")
+        parents = {child: node for node in ast.walk(tree) for child in ast.iter_child_nodes(node)}
+        uses = [n for n in ast.walk(tree) if isinstance(n, ast.Name) and n.id == name]
+        for node in uses:
+            sub = parents.get(node)
+            if not (isinstance(sub, ast.Subscript) and sub.value is node):
+                return False
+            k = sub.slice
+            if isinstance(k, ast.UnaryOp) and isinstance(k.op, (ast.USub, ast.UAdd)):
+                k = k.operand
+            if not (isinstance(k, ast.Constant) and type(k.value) is int):
+                return False
+        return bool(uses)
+
     def evaluate(self, env: Mapping[str, Any]) -> Any:
         """Evaluate the expression.
 

@@ -97,8 +97,11 @@ class _NominalModelBlock(LinearBlock):
 
     def _drift(self, t, x, u, dx):
         """``dx = f(t, x) + B u`` (nonlinear form)."""
-        dx[:] = self.fn.evaluate(t, x)
-        dx += self.B @ u
+        self.fn.evaluate_into(dx, t, x)
+        if self.B.size == 1:
+            dx[0] += self.B[0, 0] * u[0]
+        else:
+            dx += self.B @ u
 
 
 @register

@@ -658,7 +658,7 @@ class NonlinearSystem(Block):
         if self.h is None:
             y[0][:] = x
         else:
-            y[0][:] = self.h.evaluate(t, x, uu)
+            self.h.evaluate_into(y[0], t, x, uu)
 
     def derivative(self, t, x, u, dx, work):
-        dx[:] = self.f.evaluate(t, x, u[0] if u else self._u0)
+        self.f.evaluate_into(dx, t, x, u[0] if u else self._u0)

@@ -133,12 +133,18 @@ class SystemFunction:
         self.exprs = compiled
         self.vector = isinstance(value, str)
         self.source = value
+        self._env = dict(self.constants)   # reused by evaluate_into
+        # Arguments only ever indexed (x[0], u[2]) are passed as lists of floats.
+        self.as_list = tuple(all(e.indexed_only(v) or v not in e.names for e in compiled)
+                             and any(v in e.names for e in compiled)
+                             for v in self.variables)
 
     def evaluate(self, *args):
         if self.func is not None:
             return np.asarray(self.func(*args), dtype=float).reshape(-1)
         env = dict(self.constants)
-        env.update(zip(self.variables, args))
+        for name, value, listed in zip(self.variables, args, self.as_list):
+            env[name] = value.tolist() if listed and type(value) is np.ndarray else value
         try:
             if self.vector:
                 return np.asarray(self.exprs[0].evaluate(env), dtype=float).reshape(-1)
@@ -150,6 +156,35 @@ class SystemFunction:
                                           f"{v.size} values, expected 1")
                 out[i] = v.reshape(())
             return out
+        except ExpressionError as err:
+            raise ExpressionError(f"{self.param}: {err.message}") from err
+
+    def evaluate_into(self, out, *args):
+        """Evaluate and write the values into the 1-D array ``out`` (no allocation
+        for scalar results); a single value is broadcast to ``out``."""
+        if self.func is not None:
+            out[:] = np.asarray(self.func(*args), dtype=float).reshape(-1)
+            return
+        env = self._env
+        for name, value, listed in zip(self.variables, args, self.as_list):
+            env[name] = value.tolist() if listed and type(value) is np.ndarray else value
+        try:
+            if self.vector:
+                v = self.exprs[0].evaluate(env)
+                if type(v) is float or type(v) is int:
+                    out.fill(v)
+                else:
+                    out[:] = np.asarray(v, dtype=float).reshape(-1)
+                return
+            for i, e in enumerate(self.exprs):
+                v = e.evaluate(env)
+                if type(v) is not float:
+                    v = np.asarray(v, dtype=float)
+                    if v.size != 1:
+                        raise ExpressionError(f"{self.param}[{i}] = {e.source!r} gives "
+                                              f"{v.size} values, expected 1")
+                    v = v.reshape(())
+                out[i] = v
         except ExpressionError as err:
             raise ExpressionError(f"{self.param}: {err.message}") from err
 
