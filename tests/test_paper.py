@@ -442,10 +442,11 @@ def test_halving_dt(run, case):
 
 
 # case -> bound on max|y_rk4 - y_RK45| on the 0.01 s grid. RK45 at rtol 1e-8,
-# atol 1e-10 is far more accurate than rk4 at dt = 1e-3 here, so the bound is the
-# rk4 error (step halving above): reached 1.0e-6 (Rohrs), 3.1e-7 (Example 6 sine),
-# 7.2e-5 (two-cart c2 noise-free), 5.0e-5 (two-cart c2 with noise: the held noise
-# has breakpoints on its ticks, so both solvers integrate the same input).
+# atol 1e-10 is far more accurate than rk4 at dt = 1e-3 here (next test), so the
+# bound is the rk4 error (step halving above): reached 1.0e-6 (Rohrs), 3.1e-7
+# (Example 6 sine), 7.2e-5 (two-cart c2 noise-free), 5.0e-5 (two-cart c2 with
+# noise: the held noise has breakpoints on its ticks, so both solvers integrate
+# the same input). Over all 16 cases the gap is at most 3.0e-4 (docs/paper.md).
 ADAPTIVE = {"rohrs-step": 3e-6, "nonlinear-sine": 2e-6,
             "two_cart-c2-step-noise_free": 2e-4, "two_cart-c2-step-noise": 2e-4}
 
@@ -458,6 +459,20 @@ def test_rk4_agrees_with_adaptive(run, case):
     assert ad.complete and len(ad.t) == 6001
     assert np.max(np.abs(ad.t - res.t[::10])) < 1e-9
     assert np.max(np.abs(ad["y"] - res["y"][::10])) < ADAPTIVE[case]
+
+
+def test_adaptive_solvers_agree_so_the_gap_is_the_rk4_error(run):
+    """Two-cart case 1, noise-free step has the largest rk4 / RK45 gap of the 16 cases
+    (3.0e-4; see docs/paper.md). RK45 (rtol 1e-8) and DOP853 (rtol 1e-10) agree to
+    1.2e-7 there, so the gap is rk4's: its error at dt = 1e-3 comes from the
+    saturation switching events and converges irregularly (1.3e-4 between dt = 1e-3
+    and 5e-4, 1.4e-4 between 5e-4 and 2.5e-4, 2.1e-5 from 2.5e-4 to DOP853)."""
+    case = "two_cart-c1-step-noise_free"
+    d = load(case)
+    a = blocksim.simulate(d, solver="RK45", rtol=1e-8, atol=1e-10, output_interval=0.01)
+    b = blocksim.simulate(d, solver="DOP853", rtol=1e-10, atol=1e-12, output_interval=0.01)
+    assert np.max(np.abs(a["y"] - b["y"])) < 1e-6
+    assert np.max(np.abs(run(case)["y"][::10] - b["y"])) < 5e-4
 
 
 @pytest.mark.parametrize("case", ["rohrs-step", "nonlinear-sine", "two_cart-c2-step-noise"])
