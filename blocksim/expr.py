@@ -105,6 +105,7 @@ __all__ = [
     "FUNCTIONS",
     "FUNCTION_DOCS",
     "FUNCTION_SIGNATURES",
+    "ELEMENTWISE",
     "CONSTANTS",
     "MAX_SOURCE_LENGTH",
     "MAX_NODES",
@@ -759,6 +760,12 @@ class _Signature:
 #: Whitelisted functions: read-only mapping ``name -> callable``.
 FUNCTIONS = MappingProxyType({name: func for name, func, _, _ in _TABLE})
 #: One-line description of each function in :data:`FUNCTIONS`.
+#: Functions that act elementwise on scalars (a width-1 array and its element
+#: give the same value); see :meth:`Expr.scalar_safe`.
+ELEMENTWISE = frozenset((
+    "sin", "cos", "tan", "arcsin", "arccos", "arctan", "sinh", "cosh", "tanh", "exp",
+    "log", "log10", "log2", "sqrt", "abs", "sign", "floor", "ceil", "deg2rad", "rad2deg",
+    "arctan2", "hypot", "minimum", "maximum", "clip", "sat", "where", "float"))
 FUNCTION_DOCS = MappingProxyType({name: doc for name, _, _, doc in _TABLE})
 #: Call signature of each function, e.g. ``"sum(x, axis=None)"``. Parameters
 #: with a default may be given by keyword; the others only by position.
@@ -1266,9 +1273,10 @@ class _Compiler:
     subtrees with a scalar value are folded into one constant closure.
     """
 
-    def __init__(self, src, names):
+    def __init__(self, src, names, bound):
         self.src = src
         self.names = names
+        self.bound = bound
         self.free = set()
 
     def compile(self, node):
@@ -1291,6 +1299,8 @@ class _Compiler:
         names = self.names
         if names is not None and name in names:
             pass
+        elif name in self.bound:
+            return _constant(self.bound[name]), True
         elif name in CONSTANTS:
             return _constant(CONSTANTS[name]), True
         elif name in FUNCTIONS:
@@ -1299,7 +1309,7 @@ class _Compiler:
                           f"{FUNCTION_SIGNATURES[name]}")
         elif names is not None:
             raise _refuse(self.src, node, f"unknown name '{name}'", _suggest(
-                name, set(names) | set(CONSTANTS) | set(FUNCTIONS)))
+                name, set(names) | set(self.bound) | set(CONSTANTS) | set(FUNCTIONS)))
         self.free.add(name)
         at = self.src.at(node)
 
@@ -1497,6 +1507,28 @@ class Expr:
                 return False
         return bool(uses)
 
+    def scalar_safe(self, name):
+        """Whether a width-1 variable ``name`` may be passed as a Python float.
+
+        True when ``name`` is used and never subscripted, and the expression
+        is built only of arithmetic, comparisons, conditionals and the
+        elementwise functions in :data:`ELEMENTWISE` (no ``@``, no array
+        construction): its value is then the same for ``u`` and ``u[0]``.
+        """
+        tree = ast.parse(self.source.strip(), mode="eval")
+        used = False
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Name) and node.id == name:
+                used = True
+            elif isinstance(node, (ast.Subscript, ast.List, ast.Tuple)):
+                return False
+            elif isinstance(node, ast.BinOp) and isinstance(node.op, ast.MatMult):
+                return False
+            elif isinstance(node, ast.Call) and not (isinstance(node.func, ast.Name)
+                                                     and node.func.id in ELEMENTWISE):
+                return False
+        return used
+
     def evaluate(self, env: Mapping[str, Any]) -> Any:
         """Evaluate the expression.
 
@@ -1533,7 +1565,8 @@ class Expr:
 
 
 def compile_expr(source: str, *,
-                 names: Iterable[str] | None = None) -> Expr:
+                 names: Iterable[str] | None = None,
+                 bound: Mapping[str, Any] | None = None) -> Expr:
     """Parse, validate and compile an expression.
 
     Parameters
@@ -1547,6 +1580,10 @@ def compile_expr(source: str, *,
         not a constant raises an error with a did-you-mean suggestion, and
         these names shadow constants of the same name. When omitted, every
         name that is not a constant is a free variable.
+    bound : mapping of str to number or array, optional
+        Names with values fixed now (a block's constants): they are
+        substituted at compile time, so constant subexpressions such as
+        ``(1 + th)`` are folded. ``names`` shadow them.
 
     Returns
     -------
@@ -1595,7 +1632,7 @@ def compile_expr(source: str, *,
     if isinstance(names, str):
         raise TypeError("names must be an iterable of names, not a string")
     name_set = None if names is None else frozenset(names)
-    compiler = _Compiler(src, name_set)
+    compiler = _Compiler(src, name_set, dict(bound or {}))
     func, _ = compiler.compile(tree.body)
     return Expr(source, frozenset(compiler.free), func)
 

@@ -663,3 +663,27 @@ def test_non_string_source_refused():
 
 def test_null_byte_refused():
     refused("1\x00", "null bytes|invalid")
+
+
+def test_bound_names_are_folded_and_not_free():
+    from blocksim.expr import compile_expr
+    e = compile_expr("(1 + th) * u**3", names=["u"], bound={"th": 0.5})
+    assert e.names == frozenset({"u"})
+    assert e.evaluate({"u": 2.0}) == 12.0
+    # names shadow bound values
+    e = compile_expr("th + 1", names=["th"], bound={"th": 5.0})
+    assert e.evaluate({"th": 1.0}) == 2.0
+    with pytest.raises(ExpressionError, match="did you mean 'theta'"):
+        compile_expr("thet + 1", names=["u"], bound={"theta": 1.0})
+
+
+@pytest.mark.parametrize("src,indexed,scalar", [
+    ("x[0] + 2*x[1]", True, False), ("x + 1", False, True), ("sin(x) * 2", False, True),
+    ("x @ x", False, False), ("sum(x)", False, False), ("x[0:1]", False, False),
+    ("[x, 1]", False, False), ("y + 1", False, False),
+])
+def test_variable_use_analysis(src, indexed, scalar):
+    from blocksim.expr import compile_expr
+    e = compile_expr(src, names=["x", "y"])
+    assert e.indexed_only("x") is indexed
+    assert e.scalar_safe("x") is scalar

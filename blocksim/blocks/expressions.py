@@ -47,12 +47,15 @@ def parse_constants(name, value, reserved):
     return out
 
 
-def compile_param(name, source, names):
-    """Compile the expression held by parameter ``name`` (errors name it)."""
+def compile_param(name, source, names, constants=None):
+    """Compile the expression held by parameter ``name`` (errors name it).
+
+    ``constants`` are substituted at compile time (folded where possible).
+    """
     if not isinstance(source, str):
         raise ParameterError(f"expected an expression string, got {source!r}", param=name)
     try:
-        return compile_expr(source, names=names)
+        return compile_expr(source, names=names, bound=constants)
     except BlocksimError as err:
         raise err.located(param=name)
 
@@ -113,7 +116,7 @@ class SystemFunction:
         self.constants = dict(constants)
         self.exprs = None
         self.func = None
-        names = list(self.variables) + list(self.constants)
+        names = list(self.variables)
         if callable(value):
             self.func = value
             self.source = getattr(value, "__name__", repr(value))
@@ -126,7 +129,7 @@ class SystemFunction:
         compiled = []
         for i, src in enumerate(sources):
             try:
-                compiled.append(compile_expr(src, names=names))
+                compiled.append(compile_expr(src, names=names, bound=self.constants))
             except ExpressionError as err:
                 where = f"[{i}] " if len(sources) > 1 else ""
                 raise ParameterError(f"{where}{err.message}", param=param) from None

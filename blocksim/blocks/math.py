@@ -270,8 +270,8 @@ class Function(Block):
         self.variables = dict(zip(ports, variables))
         names = [v for vs in variables for v in vs] + ["t"]
         self.constants = parse_constants("constants", self.params["constants"], names)
-        self.expr = compile_param("expression", self.params["expression"],
-                                  names + list(self.constants))
+        self.expr = compile_param("expression", self.params["expression"], names,
+                                  self.constants)
         w = self.params["width"]
         self.width = None if w is None else as_int("width", w, minimum=1)
         self.declare_ports(inputs=ports, outputs={"out": self.width})
@@ -297,8 +297,34 @@ class Function(Block):
                 raise err.located(param="expression")
         return {"out": as_output(value, error=lambda m: self.param_error("expression", m)).size}
 
+    def configure(self, in_widths, out_widths):
+        super().configure(in_widths, out_widths)
+        # How each input is handed to the expression: a width-1 input used only
+        # elementwise as a Python float, an index-only input as a list of
+        # floats, else the array itself (same values, a fraction of the cost).
+        self._bind = []
+        for port, names in self.variables.items():
+            used = [n for n in names if n in self.expr.names]
+            if in_widths[port] == 1 and used and all(self.expr.scalar_safe(n) for n in used):
+                mode = "float"
+            elif used and all(self.expr.indexed_only(n) for n in used):
+                mode = "list"
+            else:
+                mode = "array"
+            self._bind.append((tuple(names), mode))
+        self._fast_env = dict(self.constants)
+
     def output(self, t, x, u, y, work):
-        value = run_expr(self.expr, self._env(t, u))
+        env = self._fast_env
+        env["t"] = t
+        for value, (names, mode) in zip(u, self._bind):
+            v = value.item() if mode == "float" else value.tolist() if mode == "list" else value
+            for n in names:
+                env[n] = v
+        value = run_expr(self.expr, env)
+        if type(value) is float:
+            y[0].fill(value)
+            return
         if type(value) is not np.ndarray or value.size != y[0].size:
             value = as_output(value, y[0].size)
         y[0][:] = value

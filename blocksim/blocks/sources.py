@@ -340,7 +340,7 @@ class FromExpression(Block):
     def setup(self):
         source = self.params["expression"]
         self.constants = parse_constants("constants", self.params["constants"], ["t"])
-        self.expr = compile_param("expression", source, ["t", *self.constants])
+        self.expr = compile_param("expression", source, ["t"], self.constants)
         with np.errstate(all="ignore"):
             value = self._evaluate(0.0)
         self.width = as_output(value, error=lambda m: self.param_error("expression", m)).size
