@@ -478,7 +478,8 @@ def test_adaptive_solvers_agree_so_the_gap_is_the_rk4_error(run):
 @pytest.mark.parametrize("case", ["rohrs-step", "nonlinear-sine", "two_cart-c2-step-noise"])
 def test_fused_and_unfused_plans_agree(run, case):
     """Same y from the fused plan (the cached full run, first 10 s) and the unfused
-    one; reached <= 1.1e-13 (two-cart: round-off through the compensator's gain)."""
+    one; reached 1.4e-15 (Rohrs), 6e-16 (Example 6), 1.6e-12 (two-cart: round-off
+    through the compensator's gain)."""
     res = run(case)
     un = blocksim.simulate(load(case), fuse=False, t_final=10.0)
     n = len(un.t)
