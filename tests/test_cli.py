@@ -111,16 +111,16 @@ def test_run_writes_csv_and_prints_a_summary(tmp_path):
     assert proc.returncode == 0, proc.stderr
     no_traceback(proc)
     header, table = read_csv(out.read_text())
-    assert header == ["t", "g", "y", "r", "u"]
+    assert header == ["t", "r", "y", "g", "u"]  # the order of the signals: section
     assert table[0, 0] == 0.0 and table[-1, 0] == pytest.approx(1.0)
     # g = k/(tau s + 1) stepped at 0.1 s, k = 2, tau = 0.5
-    assert table[-1, 1] == pytest.approx(2 * (1 - np.exp(-0.9 / 0.5)), rel=1e-4)
+    assert table[-1, 3] == pytest.approx(2 * (1 - np.exp(-0.9 / 0.5)), rel=1e-4)
     text = proc.stdout
     assert "6 blocks" in text and "2 states" in text
     assert re.search(r"RK45: \d+ steps", text)
     assert re.search(r"in [0-9.e-]+ s wall", text)
     assert f"wrote {out}" in text
-    assert "final values: g = " in text
+    assert "final values: r = " in text and "g = " in text
     assert leftovers(tmp_path) == []
 
 

@@ -56,7 +56,9 @@ class Plan:
     fused : list of str
         Blocks evaluated through the fused linear operations.
     logged : list of (str, PortRef)
-        Signal name and port of every logged signal.
+        Signal name and port of every logged signal: the named signals in
+        declaration order, then the inputs of scope blocks; every output
+        port (sorted) when there are neither.
     """
 
     def __init__(self, diagram, *, fuse=True):
@@ -200,7 +202,8 @@ class Plan:
         if not chosen:
             for ref in sorted(self.signal_slices):
                 chosen[str(ref)] = ref
-        return sorted(chosen.items(), key=lambda kv: (self.signal_slices[kv[1]].start, kv[0]))
+        # Named signals in the order they were declared, then scope inputs.
+        return list(chosen.items())
 
     # -- description -------------------------------------------------------------
     def evaluation_order(self):

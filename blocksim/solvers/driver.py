@@ -241,7 +241,7 @@ class _NoStates:
             self.t, self.status = self.t_bound, "finished"
 
     def dense_output(self):
-        return lambda t: np.zeros(0)
+        return lambda t: np.zeros((0, np.size(t)))
 
 
 def _run_adaptive(plan, ctx, opts, rec, stats):
@@ -272,16 +272,19 @@ def _run_adaptive(plan, ctx, opts, rec, stats):
             stats["steps"] += 1
             if solver.step_size:
                 h = solver.step_size
-            if interval:
-                dense = None
-                while opts.t0 + k_out * interval < t_new - tol:
-                    t_out = opts.t0 + k_out * interval
-                    dense = dense or solver.dense_output()
-                    ctx.x[:] = dense(t_out)
+            if interval and opts.t0 + k_out * interval < t_new - tol:
+                # Output times inside the step: one vectorised dense-output call.
+                k_end = k_out
+                while opts.t0 + k_end * interval < t_new - tol:
+                    k_end += 1
+                times = opts.t0 + np.arange(k_out, k_end) * interval
+                states = solver.dense_output()(times)
+                for j, t_out in enumerate(times):
+                    ctx.x[:] = states[:, j]
                     ctx.outputs(t_out)
                     ctx.check_finite(t_out)
                     rec.add(t_out, ctx.buf)
-                    k_out += 1
+                k_out = k_end
             at_bound = t_new >= t_bound - tol
             record = interval is None or abs(opts.t0 + k_out * interval - t_new) <= tol
             if at_bound and t_new >= opts.t_final - tol:
