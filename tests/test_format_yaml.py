@@ -178,8 +178,10 @@ def test_deep_nesting_flow(tmp_path, parser):
     n = 100_000
     p = write(tmp_path, "blocksim: 1\nx: " + "[" * n + "]" * n + "\n")
     err = fails(p)
-    assert str(err) == (f"{p}:2:{4 + loader.MAX_DEPTH - 1}: nested too deeply (more than "
-                        f"{loader.MAX_DEPTH} levels of mappings and lists)")
+    # The column is where the limit was noticed: by the composer at level
+    # MAX_DEPTH, or (PyYAML >= 6.0.4, which scans ahead) by PyYAML's own limit.
+    assert str(err) in (f"{p}:2:{col}: nested too deeply (more than {loader.MAX_DEPTH} levels "
+                        f"of mappings and lists)" for col in (4 + loader.MAX_DEPTH - 1, 1003))
 
 
 def test_deep_nesting_block(tmp_path, parser):

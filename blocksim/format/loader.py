@@ -279,6 +279,11 @@ def parse_yaml(text, fname="<string>"):
         if mark is not None:
             where.update(line=mark.line + 1, column=mark.column + 1)
         problem = " ".join(p for p in (exc.context, exc.problem) if p)
+        if "nesting depth" in problem:
+            # PyYAML >= 6.0.4 has its own flow-nesting limit, hit while scanning
+            # ahead before the composer sees MAX_DEPTH levels.
+            raise DiagramError(f"nested too deeply (more than {MAX_DEPTH} levels of "
+                               f"mappings and lists)", **where) from None
         raise DiagramError(f"malformed YAML: {problem or exc}", **where) from None
     except yaml.reader.ReaderError as exc:
         index = max(int(getattr(exc, "position", 0) or 0), 0)
