@@ -13,6 +13,9 @@ __all__ = ["Result", "Recorder"]
 class Recorder:
     """Preallocated log of chosen buffer entries at output times.
 
+    The log is column-major, so each logged entry's history is one
+    contiguous column that the :class:`Result` hands out without copying.
+
     Parameters
     ----------
     index : ndarray of int
@@ -25,7 +28,7 @@ class Recorder:
         self.index = np.asarray(index, dtype=np.intp)
         self.capacity = max(int(capacity), 16)
         self.t = np.empty(self.capacity)
-        self.data = np.empty((self.capacity, self.index.size))
+        self.data = np.empty((self.capacity, self.index.size), order="F")
         self.n = 0
 
     def add(self, t, buf):
@@ -33,12 +36,16 @@ class Recorder:
         if self.n == self.capacity:
             self.capacity *= 2
             self.t = np.resize(self.t, self.capacity)
-            data = np.empty((self.capacity, self.index.size))
+            data = np.empty((self.capacity, self.index.size), order="F")
             data[:self.n] = self.data[:self.n]
             self.data = data
         self.t[self.n] = t
-        np.take(buf, self.index, out=self.data[self.n])
+        self.data[self.n] = buf[self.index]
         self.n += 1
+
+    def columns(self):
+        """``(t, data)``: views of the rows recorded so far (no copy)."""
+        return self.t[:self.n], self.data[:self.n]
 
 
 class Result:

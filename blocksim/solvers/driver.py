@@ -125,16 +125,14 @@ def run(plan, opts):
 
 
 def _result(plan, rec, opts, stats, error):
-    t = rec.t[:rec.n].copy()
-    data = rec.data[:rec.n]
+    t, data = rec.columns()           # views: the log is not copied
     signals, k = {}, 0
     for name, ref in plan.logged:
         sl = plan.signal_slices[ref]
         w = sl.stop - sl.start
-        col = data[:, k:k + w]
-        signals[name] = col[:, 0].copy() if w == 1 else col.copy()
+        signals[name] = data[:, k] if w == 1 else data[:, k:k + w]
         k += w
-    states = data[:, k:].copy() if opts.log_states else np.zeros((rec.n, 0))
+    states = data[:, k:] if opts.log_states else np.zeros((rec.n, 0))
     return Result(t, signals, states, plan.state_names() if opts.log_states else [],
                   complete=error is None, error=None if error is None else str(error),
                   stats=stats)
