@@ -187,12 +187,19 @@ class Context:
             self._call_on_step(t)
         try:
             if not hits:
-                self.outputs(t)
+                for fn, x, u, yv, w in self._steps:
+                    fn(t, x, u, yv, w)
             else:
                 self._outputs_with_hits(t, hits)
         except Exception as exc:
             raise self._blame(t, exc) from exc
-        self._call_on_step(t)
+        if self._on_step:
+            self._call_on_step(t)
+        if hits:
+            self._update(t, hits)
+
+    def _update(self, t, hits):
+        """``on_update`` of the blocks with a sample hit, then advance their ticks."""
         name = None
         try:
             blocks = self.plan.diagram.blocks

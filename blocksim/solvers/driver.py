@@ -197,8 +197,12 @@ def _run_fixed(plan, ctx, opts, rec, stats):
     ctx.set_segment(t_event)
     np.copyto(k1, ctx.derivatives(t))
     n_final = round((opts.t_final - t0) / dt)
-    progress = _Progress(opts.progress, opts.t_final)
-    while t < opts.t_final - snap:
+    t_end = opts.t_final - snap
+    every = opts.output_interval is None
+    callback = opts.progress
+    record, steps = rec.add, 0
+    major, check, derivatives = ctx.major, ctx.check_finite, ctx.derivatives
+    while t < t_end:
         t_grid = t0 + (n + 1) * dt if n + 1 < n_final else opts.t_final
         if t_event < t_grid - snap:
             t_next, on_grid = t_event, False
@@ -208,18 +212,20 @@ def _run_fixed(plan, ctx, opts, rec, stats):
         method.step(f, stage, t, x, t_next - t, k1, x_new)
         x, x_new = x_new, x
         t = t_next
-        stats["steps"] += 1
-        at_event = t >= t_event - snap
-        hits = ctx.due_hits(t, snap) if at_event else ()
-        last = t >= opts.t_final - snap
-        every = opts.output_interval is None
-        _accept(ctx, rec, t, x, hits, last or every or (on_grid and n % stride == 0),
-                at_event and events.real)
-        if t >= t_event - snap:
+        steps += 1
+        if t >= t_event - snap:   # a breakpoint, a sample hit or the end
+            major(t, x, ctx.due_hits(t, snap), events.real)
             t_event = events.next_after(t)
             ctx.set_segment(t_event)
-        np.copyto(k1, ctx.derivatives(t))
-        progress.tick(t)
+        else:
+            major(t, x)
+        check(t)
+        if every or t >= t_end or (on_grid and n % stride == 0):
+            record(t, ctx.buf)
+        np.copyto(k1, derivatives(t))
+        if callback is not None and not steps & 255:
+            callback(t, opts.t_final)
+        stats["steps"] = steps
 
 
 class _NoStates:
