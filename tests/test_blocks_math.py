@@ -275,3 +275,14 @@ def test_product_division_by_zero_is_reported_as_non_finite():
     with pytest.raises(blocksim.NonFiniteError) as err:
         run(d, 1.0, dt=0.25)
     assert err.value.block == "p"
+
+
+@pytest.mark.parametrize("typ,params", [("Sum", {"signs": 10 ** 8}), ("Scope", {"inputs": 10 ** 8}),
+                                        ("Mux", {"inputs": 10 ** 8}), ("Product", {"inputs": 10 ** 8}),
+                                        ("Demux", {"outputs": 10 ** 8})])
+def test_port_counts_are_bounded(typ, params):
+    import time
+    start = time.perf_counter()
+    with pytest.raises(blocksim.ParameterError, match="must be <= 10000"):
+        blocksim.Diagram().add("b", typ, **params)
+    assert time.perf_counter() - start < 1.0   # refused before anything is allocated

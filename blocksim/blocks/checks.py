@@ -10,7 +10,8 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["as_float", "as_vector", "as_matrix", "as_positive", "as_int", "show_value"]
+__all__ = ["as_float", "as_vector", "as_matrix", "as_positive", "as_int", "as_port_count",
+           "show_value", "MAX_PORTS"]
 
 
 def _array(name, value):
@@ -41,7 +42,7 @@ def as_positive(name, value, *, allow_zero=False):
     return v
 
 
-def as_int(name, value, *, minimum=None):
+def as_int(name, value, *, minimum=None, maximum=None):
     """An int (a float with an integral value is accepted)."""
     v = as_float(name, value)
     if v != int(v):
@@ -49,7 +50,18 @@ def as_int(name, value, *, minimum=None):
     v = int(v)
     if minimum is not None and v < minimum:
         raise ParameterError(f"must be >= {minimum}, got {v}", param=name)
+    if maximum is not None and v > maximum:
+        raise ParameterError(f"must be <= {maximum}, got {v}", param=name)
     return v
+
+
+MAX_PORTS = 10_000
+"""Most ports a block may declare through a count parameter."""
+
+
+def as_port_count(name, value):
+    """A number of ports: an int in ``[1, MAX_PORTS]``."""
+    return as_int(name, value, minimum=1, maximum=MAX_PORTS)
 
 
 def as_vector(name, value, *, size=None, finite=True):

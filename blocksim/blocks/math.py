@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import DiagramError
 from .base import REQUIRED, Block, Param, register
-from .checks import as_int, as_matrix
+from .checks import MAX_PORTS, as_int, as_matrix, as_port_count
 from .expressions import as_output, compile_param, parse_constants, run_expr
 from .linear import LinearBlock
 
@@ -57,9 +57,7 @@ class Gain(LinearBlock):
 
 def _parse_signs(name, value, error):
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
-        if value < 1:
-            raise error(name, f"needs at least one input, got {value}")
-        return [1.0] * int(value)
+        return [1.0] * as_port_count(name, value)
     if isinstance(value, str):
         text = value.replace("|", "")
         if not text or any(c not in "+-" for c in text):
@@ -162,7 +160,7 @@ class Product(Block):
         else:
             if isinstance(ops, bool):
                 raise self.param_error("inputs", f"expected a count or a pattern, got {ops!r}")
-            self.ops = "*" * as_int("inputs", ops, minimum=1)
+            self.ops = "*" * as_port_count("inputs", ops)
         names = [f"in{k + 1}" for k in range(len(self.ops))]
         self.declare_ports(inputs=names, outputs={"out": 1 if len(names) == 1 else None})
 
@@ -213,7 +211,7 @@ def _input_names(value, error):
         return names, [[n] for n in names]
     if isinstance(value, bool):
         raise error("inputs", f"expected a count or a list of names, got {value!r}")
-    n = as_int("inputs", value, minimum=1)
+    n = as_port_count("inputs", value)
     if n == 1:
         return ["in"], [["u", "u1"]]
     return [f"in{k + 1}" for k in range(n)], [[f"u{k + 1}"] for k in range(n)]
@@ -333,13 +331,15 @@ class Function(Block):
 def _widths_param(name, value, error, what):
     """``(count, widths or None)`` from a count or a list of widths."""
     if isinstance(value, (list, tuple, np.ndarray)):
+        if len(value) > MAX_PORTS:
+            raise error(name, f"at most {MAX_PORTS} {what}s, got {len(value)}")
         widths = [as_int(name, w, minimum=1) for w in value]
         if not widths:
             raise error(name, f"needs at least one {what}")
         return len(widths), widths
     if isinstance(value, bool):
         raise error(name, f"expected a count or a list of widths, got {value!r}")
-    return as_int(name, value, minimum=1), None
+    return as_port_count(name, value), None
 
 
 def _routing(block, D):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from .base import Block, Param, register
+from .checks import as_port_count
 
 __all__ = ["Scope", "Terminator"]
 
@@ -32,8 +33,9 @@ class Scope(Block):
 
     def setup(self):
         n = self.params["inputs"]
-        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        if not isinstance(n, int) or isinstance(n, bool):
             raise self.param_error("inputs", f"expected an integer >= 1, got {n!r}")
+        n = as_port_count("inputs", n)
         self.declare_ports(inputs=[f"in{k + 1}" for k in range(n)])
 
 
