@@ -1,7 +1,7 @@
 """blocksim's speed benchmarks (issue 7), side by side with the peers, in one run.
 
-    python bench/run.py                    # everything (~7 min, 2 cores) -> bench/results.txt
-    python bench/run.py --quick            # smaller and without the slow peers (~1.5 min)
+    python bench/run.py                    # everything (~5 min, 2 cores) -> bench/results.txt
+    python bench/run.py --quick            # smaller and without the slow peers (~1 min)
     python bench/run.py --only chain       # sections: chain, rk4, rohrs, paper, startup,
                                            #           memory, profile (repeatable)
 
