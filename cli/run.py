@@ -152,18 +152,13 @@ def _resolve_signals(diagram, plan, names):
 
 
 def simulate_with_progress(plan, options, bar):
-    """:func:`blocksim.simulate` with ``progress=bar`` when the library accepts it."""
+    """:func:`blocksim.simulate` reporting to the progress ``bar`` (or none)."""
     import blocksim
 
     if bar is None:
         return blocksim.simulate(plan, **options)
     try:
         return blocksim.simulate(plan, progress=bar, **options)
-    except blocksim.OptionError as err:
-        # A library without the progress hook refuses the option before running.
-        if "progress" not in str(err) or "unknown option" not in str(err):
-            raise
-        return blocksim.simulate(plan, **options)
     finally:
         bar.close()
 
@@ -209,6 +204,9 @@ def command(args):
     options = {key: getattr(args, key) for key in
                ("t_final", "solver", "dt", "rtol", "atol", "max_step", "output_interval")
                if getattr(args, key) is not None}
+    # Only an .npz output holds the states; do not log them otherwise.
+    options["log_states"] = (args.output is not None and args.output != "-"
+                             and _extension(args.output) == "npz")
 
     from .progress import make_progress
     bar = make_progress(args.quiet)

@@ -350,26 +350,6 @@ def test_failing_plot_keeps_the_data_file_too(monkeypatch, capsys, precious):
     assert_untouched(precious)  # the CSV had been staged, not renamed
 
 
-def test_progress_hook_is_optional(monkeypatch):
-    """A library without ``simulate(progress=...)`` still runs (no bar)."""
-    import blocksim
-    from blocksim_cli.progress import ProgressBar
-    from blocksim_cli.run import simulate_with_progress
-
-    calls = []
-    real = blocksim.simulate
-
-    def old_simulate(plan, **options):
-        if "progress" in options:
-            raise blocksim.OptionError("unknown option 'progress'")
-        calls.append(options)
-        return real(plan, **options)
-    monkeypatch.setattr(blocksim, "simulate", old_simulate)
-    plan = blocksim.compile_diagram(blocksim.load(LAG))
-    result = simulate_with_progress(plan, {"t_final": 0.2}, ProgressBar(io.StringIO()))
-    assert result.t[-1] == pytest.approx(0.2) and calls == [{"t_final": 0.2}]
-
-
 # =============================================================================
 # progress bar
 # =============================================================================

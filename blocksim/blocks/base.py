@@ -198,8 +198,9 @@ class Block:
 
     type_name: ClassVar[str] = "Block"
     parameters: ClassVar[tuple] = ()
-    #: Outputs depend on nothing (no inputs, states or time): evaluated once.
-    constant_output: ClassVar[bool] = False
+    #: Outputs depend on nothing (no inputs, states or time): evaluated once
+    #: per run. A block may set it on the instance from its parameters.
+    constant_output: bool = False
     #: The signals connected to this block's inputs are logged (a scope).
     logs_inputs: ClassVar[bool] = False
 

@@ -117,6 +117,8 @@ class Sine(Block):
             raise self.param_error("amplitude", "amplitude, frequency, phase and bias "
                                    "must have equal widths or be scalars") from None
         self.amplitude, self.frequency, self.phase, self.bias = vals
+        # A zero amplitude or frequency gives a constant: evaluated once per run.
+        self.constant_output = bool(np.all((vals[0] == 0) | (vals[1] == 0)))
         # Width 1 is computed in Python floats (several times faster than numpy).
         self._scalar = tuple(float(v[0]) for v in vals) if vals[0].size == 1 else None
         self.declare_ports(outputs={"out": self.amplitude.size})

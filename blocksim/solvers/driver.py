@@ -190,7 +190,7 @@ def _run_fixed(plan, ctx, opts, rec, stats):
     f, stage = ctx.rhs_in_place, ctx.x
     x = plan.x0.copy()
     x_new = np.empty_like(x)
-    k1 = np.empty_like(x)
+    k1 = method.k1
     t, n = t0, 0
     _accept(ctx, rec, t, x, ctx.due_hits(t, snap), True)
     t_event = events.next_after(t)

@@ -1,7 +1,8 @@
 """Fixed-step explicit Runge-Kutta methods over preallocated arrays.
 
 Each method advances ``x' = f(t, x)`` by one step ``h`` given ``k1 = f(t, x)``
-(the driver already has it from the accepted point). The right-hand side is
+(the driver already has it from the accepted point, and writes it into the
+method's own ``k1`` array). The right-hand side is
 ``f(t)`` evaluated at the state the method writes into ``stage`` (the run
 context's own state view, so no copy is made); ``f`` may return the same array
 on every call, and the methods copy what they keep.
@@ -20,7 +21,7 @@ class Euler:
     order = 1
 
     def __init__(self, n):
-        self.n = n
+        self.k1 = np.zeros(n)
 
     def step(self, f, stage, t, x, h, k1, out):
         """Write the state at ``t + h`` into ``out``."""
@@ -34,6 +35,7 @@ class Heun:
     order = 2
 
     def __init__(self, n):
+        self.k1 = np.zeros(n)
         self.k2 = np.zeros(n)
 
     def step(self, f, stage, t, x, h, k1, out):
@@ -50,30 +52,29 @@ class RK4:
     """The classical fourth-order Runge-Kutta method."""
 
     order = 4
+    _WEIGHTS = np.array([1.0, 2.0, 2.0, 1.0])
 
     def __init__(self, n):
-        self.k2 = np.zeros(n)
-        self.k3 = np.zeros(n)
-        self.tmp = np.zeros(n)
+        self.K = np.zeros((4, n))      # k1 .. k4, one row each
+        self.k1 = self.K[0]
 
     def step(self, f, stage, t, x, h, k1, out):
-        tmp, k2, k3 = self.tmp, self.k2, self.k3
+        K = self.K
+        if k1 is not self.k1:
+            np.copyto(self.k1, k1)
         half = 0.5 * h
-        np.multiply(k1, half, out=stage)
+        np.multiply(K[0], half, out=stage)
         stage += x
-        np.copyto(k2, f(t + half))
-        np.multiply(k2, half, out=stage)
+        np.copyto(K[1], f(t + half))
+        np.multiply(K[1], half, out=stage)
         stage += x
-        np.copyto(k3, f(t + half))
-        np.multiply(k3, h, out=stage)
+        np.copyto(K[2], f(t + half))
+        np.multiply(K[2], h, out=stage)
         stage += x
-        k4 = f(t + h)
-        # out = x + h/6 (k1 + 2 k2 + 2 k3 + k4)
-        np.add(k2, k3, out=tmp)
-        tmp *= 2.0
-        tmp += k1
-        tmp += k4
-        np.multiply(tmp, h / 6.0, out=out)
+        np.copyto(K[3], f(t + h))
+        # out = x + h/6 (k1 + 2 k2 + 2 k3 + k4): one product for the weighted sum
+        np.dot(self._WEIGHTS, K, out=out)
+        out *= h / 6.0
         out += x
 
 
