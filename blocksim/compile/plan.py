@@ -131,9 +131,7 @@ class Plan:
         return self.models[name], xcols, ucols
 
     def _build_linear_ops(self):
-        import scipy.sparse as sp
-
-        from .linear_ops import LinearOp
+        from .linear_ops import LinearOp, assemble
 
         nbuf = self.n_states + self.n_signals
         # Derivative of the fused states: dx = A x + B u.
@@ -151,7 +149,8 @@ class Plan:
                 put(m.A, xcols, xcols)
             if m.B.size and ucols.size:
                 put(m.B, xcols, ucols)
-        self.deriv_op = LinearOp(_coo(sp, rows, cols, vals, (self.n_fused_states, nbuf)))
+        self.deriv_op = LinearOp.from_triplets(*_triplets(rows, cols, vals),
+                                               (self.n_fused_states, nbuf))
 
         # Each linear batch: y = (I - D_int)^-1 (C x + D_ext s).
         self.batch_ops = {}
@@ -176,15 +175,17 @@ class Plan:
             r, c, v = _triplets(rows, cols, vals)
             lo = self.n_states + r0
             inside = (c >= lo) & (c < lo + nb)
-            internal = sp.csr_matrix((v[inside], (r[inside], c[inside] - lo)), shape=(nb, nb))
-            total = term = sp.csr_matrix((v[~inside], (r[~inside], c[~inside])),
-                                         shape=(nb, nbuf))
+            total = term = assemble(r[~inside], c[~inside], v[~inside], (nb, nbuf))
+            # The same representation for both factors (dense only when small).
+            internal = assemble(r[inside], c[inside] - lo, v[inside], (nb, nb),
+                                dense=isinstance(total, np.ndarray))
             # D_int is nilpotent (no algebraic loop): the Neumann series ends.
             for _ in range(nb):
-                if internal.nnz == 0 or term.nnz == 0:
+                if _nnz(internal) == 0 or _nnz(term) == 0:
                     break
                 term = internal @ term
-                term.eliminate_zeros()
+                if not isinstance(term, np.ndarray):
+                    term.eliminate_zeros()
                 total = total + term
             self.batch_ops[idx] = (LinearOp(total), r0, r1)
 
@@ -241,6 +242,5 @@ def _triplets(rows, cols, vals):
     return np.zeros(0, dtype=int), np.zeros(0, dtype=int), np.zeros(0)
 
 
-def _coo(sp, rows, cols, vals, shape):
-    r, c, v = _triplets(rows, cols, vals)
-    return sp.coo_matrix((v, (r, c)), shape=shape)
+def _nnz(m):
+    return int(np.count_nonzero(m)) if isinstance(m, np.ndarray) else m.nnz
