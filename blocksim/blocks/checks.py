@@ -11,7 +11,7 @@ import numpy as np
 from ..errors import ParameterError
 
 __all__ = ["as_float", "as_vector", "as_matrix", "as_positive", "as_int", "as_port_count",
-           "show_value", "MAX_PORTS"]
+           "as_proper_tf", "show_value", "MAX_PORTS"]
 
 
 def _array(name, value):
@@ -95,6 +95,30 @@ def as_matrix(name, value, *, shape=None, finite=True):
     if finite and not np.all(np.isfinite(arr)):
         raise ParameterError("must be finite", param=name)
     return arr.copy()
+
+
+def as_proper_tf(num, den):
+    """Numerator and denominator of a proper SISO transfer function.
+
+    Leading zeros of the numerator are dropped; errors name ``num`` or
+    ``den`` (a zero leading denominator coefficient, an improper function).
+
+    Returns
+    -------
+    num, den : ndarray, 1-D
+    """
+    num = as_vector("num", num)
+    den = as_vector("den", den)
+    if den[0] == 0:
+        raise ParameterError(f"leading coefficient must be non-zero, got {den.tolist()}",
+                             param="den")
+    nz = np.flatnonzero(num)
+    num = num[nz[0]:] if nz.size else np.zeros(1)
+    if num.size > den.size:
+        raise ParameterError(f"improper transfer function: numerator degree {num.size - 1} > "
+                             f"denominator degree {den.size - 1} (the output would depend "
+                             f"on future inputs)", param="num")
+    return num, den
 
 
 def show_value(a):

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import DiagramError
 from .base import REQUIRED, Block, Param, register
-from .checks import as_int, as_matrix, as_positive, as_vector, show_value
+from .checks import as_int, as_matrix, as_positive, as_proper_tf, as_vector, show_value
 from .expressions import SystemFunction, parse_constants
 from .linear import LinearBlock, tf_to_ss
 
@@ -49,16 +49,7 @@ class TransferFunction(LinearBlock):
     )
 
     def setup(self):
-        num = as_vector("num", self.params["num"])
-        den = as_vector("den", self.params["den"])
-        if den[0] == 0:
-            raise self.param_error("den", f"leading coefficient must be non-zero, got {den.tolist()}")
-        nz = np.flatnonzero(num)
-        num = num[nz[0]:] if nz.size else np.zeros(1)
-        if num.size > den.size:
-            raise self.param_error(
-                "num", f"improper transfer function: numerator degree {num.size - 1} > "
-                f"denominator degree {den.size - 1}")
+        num, den = as_proper_tf(self.params["num"], self.params["den"])
         self.num, self.den = num, den
         self.declare_ports(inputs={"in": 1}, outputs={"out": 1})
         self.set_model(*tf_to_ss(num, den))

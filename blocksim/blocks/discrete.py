@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import REQUIRED, Block, Param, register
-from .checks import as_float, as_matrix, as_positive, as_vector
+from .checks import as_float, as_matrix, as_positive, as_proper_tf, as_vector
 from .linear import tf_to_ss
 
 __all__ = ["ZeroOrderHold", "UnitDelay", "DiscreteTransferFunction", "DiscreteStateSpace"]
@@ -208,17 +208,7 @@ class DiscreteTransferFunction(_DiscreteLinear):
     ) + _DiscreteLinear._SAMPLE_PARAMS
 
     def setup(self):
-        num = as_vector("num", self.params["num"])
-        den = as_vector("den", self.params["den"])
-        if den[0] == 0:
-            raise self.param_error("den", f"leading coefficient must be non-zero, "
-                                   f"got {den.tolist()}")
-        nz = np.flatnonzero(num)
-        num = num[nz[0]:] if nz.size else np.zeros(1)
-        if num.size > den.size:
-            raise self.param_error(
-                "num", f"improper transfer function: numerator degree {num.size - 1} > "
-                f"denominator degree {den.size - 1} (the output would depend on future inputs)")
+        num, den = as_proper_tf(self.params["num"], self.params["den"])
         self.num, self.den = num, den
         A, B, C, D = tf_to_ss(num, den)
         self.set_discrete_model(A, B, C, D, np.zeros(A.shape[0]))
