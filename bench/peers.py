@@ -261,11 +261,11 @@ def _deadline(seconds):
 
 
 def _measure(build, run, repeat=DEFAULT_REPEAT, budget=DEFAULT_BUDGET, deadline=None,
-             peer=None):
+             peer=None, min_time=MIN_TIME, max_repeat=MAX_REPEAT):
     """build() -> model (timed once); run(model, first) -> dict(y_final, n_rhs,
     [n_steps], [extra]) (timed).  Best of `repeat` runs; fewer if the accumulated
-    run time exceeds `budget`; more (up to MAX_REPEAT) for short runs until
-    MIN_TIME of accumulated run time is reached."""
+    run time exceeds `budget`; more (up to `max_repeat`) for short runs until
+    `min_time` of accumulated run time is reached."""
     if peer is not None:
         _require(peer)
     t0 = time.perf_counter()
@@ -281,9 +281,9 @@ def _measure(build, run, repeat=DEFAULT_REPEAT, budget=DEFAULT_BUDGET, deadline=
         if out is None or dt <= min(runs):
             out = o
         total = sum(runs)
-        if total > budget or len(runs) >= MAX_REPEAT:
+        if total > budget or len(runs) >= max_repeat:
             break
-        if len(runs) >= max(1, repeat) and total >= MIN_TIME:
+        if len(runs) >= max(1, repeat) and total >= min_time:
             break
     return Result(min(runs), out["y_final"], out["n_rhs"], build_seconds=build_s,
                   n_steps=out.get("n_steps"), runs=runs, extra=out.get("extra"))

@@ -40,7 +40,6 @@ per section (above nproc the timings are contended).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime
 import io
 import json
@@ -49,11 +48,9 @@ import os
 import platform
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -114,57 +111,16 @@ def loadavg():
 # timing and rows
 # ============================================================================
 
-@contextlib.contextmanager
-def _deadline(seconds):
-    """Raise peers.TooSlow after `seconds` (main thread only)."""
-    if not seconds or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def alarm(signum, frame):
-        raise peers.TooSlow(f"run exceeded {seconds:.0f} s")
-
-    old = signal.signal(signal.SIGALRM, alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
-
-
 def measure(build, run, *, deadline=None, once=False):
-    """build() -> model (timed once); run(model, first) -> dict(y_final, n_rhs,
-    [n_steps], [extra]) (timed).  Same rules as bench/peers.py (best of >= repeat,
-    min_time / max_repeat for short runs, budget for long ones); ``once``: one run."""
-    t0 = time.perf_counter()
-    model = build()
-    build_s = time.perf_counter() - t0
-    runs, out = [], None
-    while True:
-        with _deadline(deadline):
-            t0 = time.perf_counter()
-            o = run(model, not runs)
-            dt = time.perf_counter() - t0
-        runs.append(dt)
-        if out is None or dt <= min(runs):
-            out = o
-        total = sum(runs)
-        if once or total > OPTS.budget or len(runs) >= OPTS.max_repeat:
-            break
-        if len(runs) >= max(1, OPTS.repeat) and total >= OPTS.min_time:
-            break
-    return peers.Result(min(runs), out["y_final"], out["n_rhs"], build_seconds=build_s,
-                        n_steps=out.get("n_steps"), runs=runs, extra=out.get("extra"))
+    """peers._measure with this run's options (``once``: a single run)."""
+    return peers._measure(build, run, repeat=OPTS.repeat, budget=OPTS.budget,
+                          deadline=deadline, min_time=OPTS.min_time,
+                          max_repeat=1 if once else OPTS.max_repeat)
 
 
 def check(res, ref, tol, what):
     """ref = (reference of extra['y_probe'], reference of y_final); asserts."""
-    err = max(abs(res.y_final - ref[1]), abs(res.extra["y_probe"] - ref[0]))
-    res.error = float(err)
-    res.extra["tol"] = tol
-    assert err <= tol, f"{what}: error {err:.3e} exceeds tolerance {tol:.1e}"
-    return res
+    return peers._finish(res, ref, tol, True, what)
 
 
 class Row:
