@@ -357,9 +357,6 @@ class Block:
         """A :class:`ParameterError` about parameter ``name``."""
         return ParameterError(message, param=name)
 
-    def port_error(self, port, message):
-        """A :class:`DiagramError` about port ``port``."""
-        return DiagramError(message, port=port)
 
 
 def summary_line(cls):

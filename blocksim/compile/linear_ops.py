@@ -84,15 +84,6 @@ class LinearOp:
             csr_matvec(rows, cols, indptr, indices, data, buf, out)
         return apply
 
-    def matrix(self):
-        """The coefficients as a scipy CSR matrix."""
-        if self.csr is None:
-            import scipy.sparse as sp
-            full = np.zeros(self.shape)
-            full[:, self.c0:self.c1] = self.dense
-            return sp.csr_matrix(full)
-        return self.csr
-
 
 def assemble(rows, cols, vals, shape, dense=None):
     """A dense ndarray (by default when at most :data:`SMALL` entries) or a scipy CSR matrix."""

@@ -169,18 +169,6 @@ def _accept(ctx, rec, t, x, hits, record, breakpoint=False):
         rec.add(t, ctx.buf)
 
 
-class _Progress:
-    """Calls ``progress(t, t_final)`` every 256 accepted steps and at the end."""
-
-    def __init__(self, callback, t_final):
-        self.callback, self.t_final, self.count = callback, t_final, 0
-
-    def tick(self, t):
-        self.count += 1
-        if self.callback is not None and not self.count & 255:
-            self.callback(t, self.t_final)
-
-
 def _run_fixed(plan, ctx, opts, rec, stats):
     dt, t0 = float(opts.dt), opts.t0
     snap = 1e-9 * dt
@@ -258,7 +246,6 @@ def _run_adaptive(plan, ctx, opts, rec, stats):
     _accept(ctx, rec, t, x, ctx.due_hits(t, tol), True)
     k_out = 1  # index of the next output time t0 + k_out * interval
     h = None
-    progress = _Progress(opts.progress, opts.t_final)
     while t < opts.t_final - tol:
         t_bound = events.next_after(t)
         ctx.set_segment(t_bound)
@@ -297,7 +284,8 @@ def _run_adaptive(plan, ctx, opts, rec, stats):
                 k_out += 1
             _accept(ctx, rec, t_new, solver.y, ctx.due_hits(t_new, tol) if at_bound else (),
                     record, at_bound and events.real)
-            progress.tick(t_new)
+            if opts.progress is not None and not stats["steps"] & 255:
+                opts.progress(t_new, opts.t_final)   # every 256 accepted steps
         t = solver.t
         x = np.array(solver.y)
         h = None if h is None else min(h, max_step)
