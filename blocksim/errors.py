@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import difflib
 import re
+import reprlib
 
 __all__ = [
     "BlocksimError",
@@ -26,7 +27,76 @@ __all__ = [
     "did_you_mean",
     "natural_key",
     "location_fields",
+    "excerpt",
+    "MAX_LINE",
 ]
+
+#: Longest line of a rendered error message; longer lines are cut in the
+#: middle (a safety net: messages quote only short excerpts of the input).
+MAX_LINE = 2000
+
+
+def excerpt(value, limit=80):
+    """``repr(value)``, cut to at most ``limit`` characters.
+
+    Messages quote the input through this, so a 10 MB string in a file gives
+    a message of one line, not 10 MB.
+
+    Parameters
+    ----------
+    value : object
+        What to quote (a string is shown with quotes, as by ``repr``).
+    limit : int, optional
+        Most characters (default 80).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> excerpt("x" * 200, 12)
+    "'xxx...xxxx'"
+    >>> excerpt(12)
+    '12'
+    """
+    try:
+        text = _Excerpt(limit).repr(value)
+    except Exception:  # noqa: BLE001 - a repr that fails must not hide the error
+        text = f"<{type(value).__name__}>"
+    if len(text) <= limit:
+        return text
+    tail = text[-1] if text[:1] in "'\"[(" else ""
+    return text[:limit - 3 - len(tail)] + "..." + tail
+
+
+class _Excerpt(reprlib.Repr):
+    """``reprlib`` with short lists and strings, and huge integers described."""
+
+    def __init__(self, limit):
+        super().__init__()
+        self.maxstring = limit
+        self.maxother = limit
+        self.maxlist = self.maxtuple = self.maxdict = self.maxset = 12
+        self.maxlevel = 4
+
+    def repr_int(self, x, level):
+        if x.bit_length() > 256:
+            return f"<an integer of about {int(x.bit_length() * 0.30103) + 1} digits>"
+        return repr(x)
+
+    def repr_str(self, x, level):
+        return super().repr_str(x[:4 * self.maxstring], level)
+
+
+def _cap_lines(text, limit=MAX_LINE):
+    lines = text.split("\n")
+    if all(len(ln) <= limit for ln in lines):
+        return text
+    half = limit // 2 - 20
+    return "\n".join(ln if len(ln) <= limit else
+                     f"{ln[:half]} ... ({len(ln) - 2 * half} characters left out) ... {ln[-half:]}"
+                     for ln in lines)
 
 
 def did_you_mean(word, candidates, *, n=1):
@@ -169,8 +239,8 @@ class BlocksimError(Exception):
             subject.append(f"parameter '{self.param}'")
         if subject:
             parts.append(", ".join(subject))
-        parts.append(self.message)
-        return ": ".join(parts)
+        parts.append(str(self.message))
+        return _cap_lines(": ".join(parts))
 
 
 class DiagramError(BlocksimError):
