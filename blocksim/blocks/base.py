@@ -69,6 +69,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..errors import DiagramError, ParameterError, did_you_mean
+from ..values import check_param
 
 __all__ = [
     "Param",
@@ -109,13 +110,18 @@ class Param:
         time), ``"constants"`` (a name -> value mapping evaluated at load),
         ``"path"`` (a file, resolved relative to the diagram file by the
         loader), ``"callable"`` or ``"any"``; used by the loader, the
-        documentation and the JSON schema.
+        documentation and the JSON schema, and by the checks of
+        :func:`blocksim.values.check_param` that every value passes first.
+    allow_inf : bool
+        ``+-inf`` is a valid value (a limit meaning "none"); implied by an
+        infinite default. Otherwise a numeric parameter must be finite.
     """
 
     name: str
     default: Any = REQUIRED
     doc: str = ""
     kind: str = "any"
+    allow_inf: bool = False
 
     @property
     def required(self):
@@ -295,9 +301,11 @@ class Block:
                     f"unknown parameter of {self.type_name}" + did_you_mean(key, declared),
                     param=key)
         values = {}
+        self.param_elements = 0
         for p in self.parameters:
             if p.name in params:
-                values[p.name] = params[p.name]
+                values[p.name], count = check_param(p, params[p.name])
+                self.param_elements += count
             elif p.required:
                 raise ParameterError(f"{self.type_name} needs this parameter ({p.doc})",
                                      param=p.name)

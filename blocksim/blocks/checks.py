@@ -60,8 +60,9 @@ MAX_PORTS = 10_000
 
 
 def as_port_count(name, value):
-    """A number of ports: an int in ``[1, MAX_PORTS]``."""
-    return as_int(name, value, minimum=1, maximum=MAX_PORTS)
+    """A number of ports: an int in ``[1, max_ports]`` (:mod:`blocksim.limits`)."""
+    from .. import limits
+    return as_int(name, value, minimum=1, maximum=limits.current().max_ports)
 
 
 def as_vector(name, value, *, size=None, finite=True):

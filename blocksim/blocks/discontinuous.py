@@ -51,8 +51,8 @@ class Saturation(Block):
     memoryless_modes = True
 
     parameters = (
-        Param("lower", -1.0, "lower limit", "vector"),
-        Param("upper", 1.0, "upper limit", "vector"),
+        Param("lower", -1.0, "lower limit (-inf: none)", "vector", allow_inf=True),
+        Param("upper", 1.0, "upper limit (+inf: none)", "vector", allow_inf=True),
     )
 
     def setup(self):
@@ -241,8 +241,10 @@ class RateLimiter(Block):
     """
 
     parameters = (
-        Param("rising", 1.0, "largest rate of increase, units/s (> 0)", "vector"),
-        Param("falling", -1.0, "largest rate of decrease, units/s (< 0)", "vector"),
+        Param("rising", 1.0, "largest rate of increase, units/s (> 0; inf: none)", "vector",
+              allow_inf=True),
+        Param("falling", -1.0, "largest rate of decrease, units/s (< 0; -inf: none)", "vector",
+              allow_inf=True),
         Param("initial", None, "output at the start time (default: the input)", "vector"),
     )
 

@@ -12,7 +12,7 @@ import ast
 
 import numpy as np
 
-from ..errors import BlocksimError, ExpressionError, ParameterError
+from ..errors import BlocksimError, ExpressionError, ParameterError, excerpt
 from ..expr import compile_expr
 from ..expr.validate import validated_tree
 from .checks import show_value
@@ -31,7 +31,7 @@ def parse_constants(name, value, reserved):
     if value is None:
         return {}
     if not isinstance(value, dict):
-        raise ParameterError(f"expected a mapping of names to numbers, got {value!r}",
+        raise ParameterError(f"expected a mapping of names to numbers, got {excerpt(value)}",
                              param=name)
     out = {}
     for key, val in value.items():
@@ -43,9 +43,9 @@ def parse_constants(name, value, reserved):
                                  param=name)
         try:
             arr = np.asarray(val, dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ParameterError(f"constant {key!r}: expected a number or an array of "
-                                 f"numbers, got {val!r}", param=name) from None
+                                 f"numbers, got {excerpt(val)}", param=name) from None
         out[key] = float(arr) if arr.ndim == 0 else arr.copy()
     return out
 
@@ -56,7 +56,8 @@ def compile_param(name, source, names, constants=None):
     ``constants`` are substituted at compile time (folded where possible).
     """
     if not isinstance(source, str):
-        raise ParameterError(f"expected an expression string, got {source!r}", param=name)
+        raise ParameterError(f"expected an expression string, got {excerpt(source)}",
+                             param=name)
     try:
         return compile_expr(source, names=names, bound=constants)
     except BlocksimError as err:
@@ -71,8 +72,9 @@ def as_output(value, width=None, error=None):
     error = error or ValueError
     try:
         arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise error(f"the expression must give numbers, got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise error(f"the expression must give real numbers within the range of a float, "
+                    f"got {excerpt(value)}") from None
     if arr.ndim > 1:
         raise error(f"the expression must give a scalar or a vector, got shape {arr.shape}")
     arr = arr.reshape(-1)
@@ -89,7 +91,7 @@ def run_expr(expr, env):
     try:
         return expr.evaluate(env)
     except BlocksimError as err:
-        raise ExpressionError(f"expression {expr.source!r}: {err.message}") from err
+        raise ExpressionError(f"expression {excerpt(expr.source)}: {err.message}") from err
 
 
 class SystemFunction:

@@ -6,9 +6,13 @@ matrix, so the compiler fuses them with their linear neighbours.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..errors import DiagramError
+from .. import limits as _limits
+from ..errors import DiagramError, excerpt
+from ..values import describe
 from .base import REQUIRED, Block, Param, register
 from .checks import MAX_PORTS, as_int, as_matrix, as_port_count
 from .expressions import as_output, compile_param, parse_constants, run_expr
@@ -56,19 +60,32 @@ class Gain(LinearBlock):
 
 
 def _parse_signs(name, value, error):
+    limit = _limits.current().max_ports
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
         return [1.0] * as_port_count(name, value)
     if isinstance(value, str):
         text = value.replace("|", "")
         if not text or any(c not in "+-" for c in text):
-            raise error(name, f"expected a string of '+' and '-' such as '+-', got {value!r}")
+            raise error(name, f"expected a string of '+' and '-' such as '+-', got "
+                              f"{excerpt(value)}")
+        if len(text) > limit:
+            raise error(name, f"{len(text)} inputs, more than the limit max_ports = {limit}")
         return [1.0 if c == "+" else -1.0 for c in text]
+    if not isinstance(value, (list, tuple, np.ndarray)) or any(
+            isinstance(v, (str, bool, dict, list, tuple)) or v is None for v in value):
+        raise error(name, f"expected '+-' signs, a count or a list of numbers (weights), "
+                          f"got {describe(value)}")
     try:
         signs = [float(v) for v in value]
-    except TypeError:
-        raise error(name, f"expected '+-' signs, a count or a list of numbers, got {value!r}")
+    except (TypeError, ValueError, OverflowError):
+        raise error(name, f"expected '+-' signs, a count or a list of numbers (weights), "
+                          f"got {describe(value)}") from None
     if not signs:
         raise error(name, "needs at least one input")
+    if len(signs) > limit:
+        raise error(name, f"{len(signs)} inputs, more than the limit max_ports = {limit}")
+    if not all(math.isfinite(v) for v in signs):
+        raise error(name, "weights must be finite")
     return signs
 
 

@@ -104,11 +104,13 @@ def resolve_plain(text):
     if text in _BOOL:
         return _BOOL[text]
     if _INT.match(text):
-        return int(text)
+        # beyond Python's int-to-str digit limit, and far beyond a float:
+        # read as a float (an infinity), which the checks of values refuse
+        return int(text) if len(text) <= 4000 else float(text)
     if _HEX.match(text):
-        return int(text[2:], 16)
+        return int(text[2:], 16) if len(text) <= 300 else float("inf")
     if OCTAL_PATTERN.match(text):
-        return int(text[2:], 8)
+        return int(text[2:], 8) if len(text) <= 400 else float("inf")
     if FLOAT_PATTERN.match(text):
         return float(text)
     m = INF_PATTERN.match(text)
