@@ -14,7 +14,8 @@ classes.
 from .blocks.base import Block, block_types, register
 from .compile import compile_diagram
 from .errors import (AlgebraicLoopError, BlocksimError, DiagramError, ExpressionError,
-                     NonFiniteError, OptionError, ParameterError, SimulationError)
+                     LimitError, NonFiniteError, OptionError, ParameterError, SimulationError)
+from . import limits
 from .linear_system import LinearSystem
 from .linearize import TrimResult, linearize, trim
 from .model import Diagram
@@ -26,11 +27,12 @@ __version__ = "0.1.0"
 __all__ = [
     "Diagram", "load", "simulate", "compile_diagram", "Result", "Block", "block_types",
     "register", "linearize", "trim", "LinearSystem", "TrimResult", "BlocksimError", "DiagramError", "ParameterError", "ExpressionError",
-    "AlgebraicLoopError", "OptionError", "SimulationError", "NonFiniteError",
+    "AlgebraicLoopError", "OptionError", "SimulationError", "NonFiniteError", "LimitError",
+    "limits",
 ]
 
 
-def load(path, *, variants=(), overrides=None):
+def load(path, *, variants=(), overrides=None, limits=None):
     """Load a diagram file.
 
     Parameters
@@ -41,11 +43,16 @@ def load(path, *, variants=(), overrides=None):
         Named parameter overrides of the file, applied in order.
     overrides : dict, optional
         Parameter name -> value, applied last.
+    limits : blocksim.limits.Limits or dict, optional
+        Resource budgets for this load (a dict changes the ones in force by
+        name, e.g. ``{"max_blocks": 500_000}``); see :mod:`blocksim.limits`.
 
     Returns
     -------
     Diagram
     """
+    from . import limits as _limits
     from .format.loader import load_file
 
-    return load_file(path, variants=variants, overrides=overrides)
+    with _limits.using(limits):
+        return load_file(path, variants=variants, overrides=overrides)

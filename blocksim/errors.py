@@ -24,6 +24,7 @@ __all__ = [
     "AlgebraicLoopError",
     "SimulationError",
     "NonFiniteError",
+    "LimitError",
     "did_you_mean",
     "natural_key",
     "location_fields",
@@ -291,6 +292,31 @@ class AlgebraicLoopError(DiagramError):
             message += "\n  blocks: " + ", ".join(f"{name} ({tname}) at {at}"
                                                  for name, tname, at in self.blocks)
         super().__init__(message, **where)
+
+
+class LimitError(DiagramError):
+    """A resource budget of :mod:`blocksim.limits` would be exceeded.
+
+    Raised before the work is done; the message gives the numbers, the
+    limit's name and what bounds the demand.
+
+    Parameters
+    ----------
+    message : str
+        What would be too large, and what bounds it.
+    limit : str
+        Name of the :class:`~blocksim.limits.Limits` field (``"max_steps"``).
+    needed, allowed : int or float, optional
+        The estimated demand and the limit in force.
+    **where
+        Location fields of :class:`BlocksimError`.
+    """
+
+    def __init__(self, message, *, limit, needed=None, allowed=None, **where):
+        super().__init__(message, **where)
+        self.limit = limit
+        self.needed = needed
+        self.allowed = allowed
 
 
 class OptionError(BlocksimError):

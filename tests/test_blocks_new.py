@@ -372,10 +372,10 @@ def test_signal_generator_breakpoints_and_integral():
     block = blocksim.Diagram("g").add("g", "SignalGenerator", frequency=f, phase=phi, duty=duty)
     starts = (np.arange(0, 8) - phi / (2 * np.pi)) / f
     jumps = np.sort(np.concatenate([starts, starts + duty / f]))
-    np.testing.assert_allclose(block.breakpoints(0.0, 3.0), jumps[(jumps > 0) & (jumps <= 3)],
+    np.testing.assert_allclose(list(block.breakpoints(0.0, 3.0)), jumps[(jumps > 0) & (jumps <= 3)],
                                atol=1e-12)
     saw = blocksim.Diagram("s").add("s", "SignalGenerator", waveform="sawtooth", frequency=f)
-    np.testing.assert_allclose(saw.breakpoints(0.0, 2.0), [0.5, 1.0, 1.5, 2.0])
+    np.testing.assert_allclose(list(saw.breakpoints(0.0, 2.0)), [0.5, 1.0, 1.5, 2.0])
     # the integral of the square wave is piecewise linear: exact with breakpoints
     res = _through("Gain", source=("SignalGenerator", dict(frequency=f, phase=phi,
                                                            duty=duty)), t_final=3.0)

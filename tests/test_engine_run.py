@@ -12,8 +12,11 @@ from helpers import chain
 
 def nan_at_one():
     d = blocksim.Diagram("nan")
-    d.add("bad", "Step", time=1.0, initial=0.0, final=float("nan"))
+    # NaN parameters are refused: the NaN comes from an expression of a step at t = 1
+    d.add("s", "Step", time=1.0)
+    d.add("bad", "Function", expression="nan if u > 0.5 else 0")
     d.add("int", "Integrator")
+    d.connect("s.out", "bad.in")
     d.connect("bad.out", "int.in")
     d.name_signal("y", "int.out")
     return d

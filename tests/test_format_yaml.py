@@ -118,7 +118,8 @@ def test_file_too_large(tmp_path, parser, monkeypatch):
 def test_ten_megabyte_file_refused_fast(tmp_path):
     p = write(tmp_path, "blocksim: 1\n" + "#" * (yamlsafe.MAX_FILE_BYTES + 10) + "\n")
     err = fails(p)
-    assert str(err) == f"{p}: file is larger than 10 MB; a diagram file is expected to be small text"
+    assert str(err) == (f"{p}: file is larger than 10 MB; a diagram file is expected to be small "
+                        f"text (limit max_file_bytes)")
 
 
 def billion_laughs(levels=10):

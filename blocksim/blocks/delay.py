@@ -115,7 +115,9 @@ class Delay(Block):
     def setup(self):
         self.tau = as_positive("delay", self.params["delay"], allow_zero=True)
         self.initial = as_vector("initial", self.params["initial"])
-        self.capacity = as_int("buffer", self.params["buffer"], minimum=8)
+        from .. import limits
+        self.capacity = as_int("buffer", self.params["buffer"], minimum=8,
+                               maximum=limits.current().max_param_elements)
         self.order = as_int("order", self.params["order"])
         if self.order not in (1, 3, 5, 7):
             raise self.param_error("order", f"must be 1, 3, 5 or 7, got {self.order}")

@@ -124,16 +124,18 @@ class SignalGenerator(Block):
         return -1.0 + 4.0 * s if t < self._edge(k) else 3.0 - 4.0 * s
 
     def breakpoints(self, t0, t_final):
+        # a generator: the engine takes no more edges than its budget
         if self.waveform == "chirp":
-            return ()
-        times = []
+            return
         k = self._period(t0)
         while self._start(k) <= t_final:
+            if not self._start(k + 1) > self._start(k):
+                raise self.param_error("frequency", "period below the resolution of the time "
+                                       f"{self._start(k):g} s")
             edges = (self._start(k),) if self.waveform == "sawtooth" else \
                 (self._start(k), self._edge(k))
-            times.extend(e for e in edges if t0 < e <= t_final)
+            yield from (e for e in edges if t0 < e <= t_final)
             k += 1
-        return times
 
     def output(self, t, x, u, y, work):
         y[0][:] = self.bias + self.amplitude * self._wave(t)

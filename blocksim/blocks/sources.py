@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..errors import BlocksimError
+from ..errors import BlocksimError, excerpt
 from .base import REQUIRED, Block, Param, register
 from .checks import as_float, as_int, as_positive, as_vector, broadcast_params
 from .expressions import as_output, compile_param, parse_constants, run_expr
@@ -246,14 +246,16 @@ class Pulse(Block):
         return t < self._fall(k)
 
     def breakpoints(self, t0, t_final):
+        # a generator: the engine takes no more edges than its budget
         k = max(0, int(np.floor((t0 - self.phase_delay) / self.period)) - 1)
-        times = []
         while self._rise(k) <= t_final:
+            if not self._rise(k + 1) > self._rise(k):
+                raise self.param_error("period", f"period {self.period:g} s is below the "
+                                       f"resolution of the time {self._rise(k):g} s")
             for edge in (self._rise(k), self._fall(k)):
                 if t0 < edge <= t_final:
-                    times.append(edge)
+                    yield edge
             k += 1
-        return times
 
     def output(self, t, x, u, y, work):
         y[0][:] = self.amplitude if self._high(t) else 0.0
@@ -460,27 +462,22 @@ class FromTable(Block):
             path = os.fspath(path)
         except TypeError:
             raise self.param_error("path", f"expected a file name, got {path!r}") from None
+        from ..errors import DiagramError
+        from ..files import read_csv_table, read_npz_table
+
         try:
             if path.lower().endswith(".npz"):
-                with np.load(path, allow_pickle=False) as data:
-                    missing = [k for k in ("t", "y") if k not in data.files]
-                    if missing:
-                        raise self.param_error("path", f"{path}: NPZ file has no array "
-                                               f"{missing[0]!r} (it has {data.files})")
-                    return data["t"], data["y"], "path"
-            with open(path, encoding="utf-8") as f:
-                header = f.readline().strip().split(",")
-                if header[0].strip() != "t" or len(header) < 2:
-                    raise self.param_error("path", f"{path}: the CSV header must be 't,name,...',"
-                                           f" got {','.join(header)!r}")
-                table = np.loadtxt(f, delimiter=",", ndmin=2)
-        except OSError as exc:
-            raise self.param_error("path", f"cannot read {path}: {exc.strerror or exc}") \
-                from None
-        except ValueError as exc:
-            raise self.param_error("path", f"{path}: not a numeric table ({exc})") from None
+                data, members = read_npz_table(path)
+                missing = [k for k in ("t", "y") if k not in data]
+                if missing:
+                    raise self.param_error("path", f"{excerpt(path)}: NPZ file has no array "
+                                           f"{missing[0]!r} (it has {excerpt(members)})")
+                return data["t"], data["y"], "path"
+            header, table = read_csv_table(path)
+        except DiagramError as err:
+            raise self.param_error("path", f"{excerpt(path)}: {err.message}") from None
         if table.shape[1] != len(header):
-            raise self.param_error("path", f"{path}: {table.shape[1]} columns for "
+            raise self.param_error("path", f"{excerpt(path)}: {table.shape[1]} columns for "
                                    f"{len(header)} header names")
         return table[:, 0], table[:, 1:], "path"
 

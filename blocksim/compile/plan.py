@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..blocks.base import port_offsets
-from ..errors import DiagramError, OptionError, SimulationError, natural_key
+from ..errors import BlocksimError, DiagramError, OptionError, SimulationError, natural_key
 from ..model import PortRef
 from .graph import check_loops, loop_components, output_dependencies
 from .schedule import schedule
@@ -372,9 +372,18 @@ class Plan:
 
     def breakpoint_sources(self, t0, t_final):
         """``[(t, block)]``: every block breakpoint in ``(t0, t_final]``, sorted."""
+        from .. import limits
+        from ..budget import take_breakpoints
+
         out = []
+        limit = limits.current().max_breakpoints
         for name in self._with_breakpoints:
-            for t in self.diagram.blocks[name].breakpoints(t0, t_final):
+            try:
+                times = take_breakpoints(name, iter(self.diagram.blocks[name].breakpoints(
+                    t0, t_final)), limit, len(out))
+            except BlocksimError as err:
+                raise err.located(block=name)
+            for t in times:
                 t = float(t)
                 if t0 < t <= t_final:
                     out.append((t, name))

@@ -86,8 +86,56 @@ class _WidthSolver:
                 for port, w in outs.items():
                     ref = PortRef(name, port)
                     if w is not None and out_w.get(ref) is None:
-                        out_w[ref] = int(w)
+                        out_w[ref] = self.checked_width(name, port, w)
                         changed = True
+
+    def checked_width(self, name, port, w):
+        """``int(w)``, refused past the budget ``max_width`` of :mod:`blocksim.limits`."""
+        from .. import limits
+        from ..errors import LimitError
+
+        w = int(w)
+        limit = limits.current().max_width
+        if w > limit:
+            raise LimitError(f"output width {w} is more than the limit max_width = {limit} "
+                             f"(raise it with --limit max_width=N)", limit="max_width",
+                             needed=w, allowed=limit, block=name, port=port,
+                             **self.where(name))
+        return w
+
+    def check_dense(self, name, block, ins, outs):
+        """Refuse a linear block whose dense matrices (inputs x outputs) pass the budget.
+
+        A linear block builds its ``D`` (and ``B``, ``C``) densely when it is
+        configured; a scalar gain on a signal of width 10^6 would ask for
+        10^12 entries. The budget is ``max_total_elements``.
+        """
+        from .. import limits
+        from ..errors import LimitError
+
+        if not block.has_hook("linear_model"):
+            return
+        entries = max(1, sum(ins.values())) * max(1, sum(outs.values()))
+        limit = limits.current().max_total_elements
+        if entries > limit:
+            raise LimitError(f"this linear block's matrices would have {entries} entries "
+                             f"(inputs of width {sum(ins.values())} x outputs of width "
+                             f"{sum(outs.values())}), more than the limit max_total_elements "
+                             f"= {limit}", limit="max_total_elements", needed=entries,
+                             allowed=limit, block=name, **self.where(name))
+
+    def check_total(self):
+        """Refuse signals wider in all than ``max_signal_elements`` (:mod:`blocksim.limits`)."""
+        from .. import limits
+        from ..errors import LimitError
+
+        total = sum(w for w in self.out_w.values() if w)
+        limit = limits.current().max_signal_elements
+        if total > limit:
+            raise LimitError(f"the signals of the diagram have {total} elements in all, more "
+                             f"than the limit max_signal_elements = {limit} (raise it with "
+                             f"--limit max_signal_elements=N)", limit="max_signal_elements",
+                             needed=total, allowed=limit)
 
     def conflicts(self, out_w, names):
         """Blocks of ``names`` whose rules or declared inputs disagree with ``out_w``."""
@@ -195,6 +243,7 @@ class _WidthSolver:
 
     def finish(self):
         diagram, out_w = self.diagram, self.out_w
+        self.check_total()
         for name in self.names:
             for port in diagram.blocks[name].outputs:
                 if out_w.get(PortRef(name, port)) is None:  # pragma: no cover - assume_loops
@@ -211,6 +260,7 @@ class _WidthSolver:
                                        f"width {ins[port]}{self.note(name)}", block=name,
                                        port=port, **self.where(name))
             outs = {p: out_w[PortRef(name, p)] for p in block.outputs}
+            self.check_dense(name, block, ins, outs)
             try:
                 block.configure(ins, outs)
             except BlocksimError as err:

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import ast
 import operator
+import re
+import unicodedata
 
 from ..errors import ExpressionError, did_you_mean
 from .functions import FUNCTION_SIGNATURES, FUNCTIONS, SIGNATURES
@@ -238,6 +240,29 @@ def _validate_call(node, src):
     return (*node.args, *(kw.value for kw in node.keywords))
 
 
+_WORD = re.compile(r"[^\W\d]\w*")
+
+
+def _check_normal_form(src):
+    """Refuse a name that Python would silently read as another (NFKC).
+
+    Python identifiers are compared after NFKC normalisation, so a fullwidth
+    ``ｋ`` would be the parameter ``k`` and a script ``ℯ`` the constant
+    ``e``; such a name is refused rather than silently changed.
+    """
+    for line_no, line in enumerate(src.text.split("\n"), 1):
+        for m in _WORD.finditer(line):
+            word = m.group()
+            if word.isascii():
+                continue
+            norm = unicodedata.normalize("NFKC", word)
+            if norm != word:
+                raise ExpressionError(
+                    f"name {word!r}{src.position(line_no, m.start() + 1)} is not in Unicode "
+                    f"normal form (NFKC): Python would read it as {norm!r}; write {norm!r} "
+                    f"if that is meant")
+
+
 def parse(source):
     """Parse ``source`` and validate the tree against the whitelist.
 
@@ -272,6 +297,8 @@ def parse(source):
     src = Source(source)
     if not src.text:
         raise ExpressionError("empty expression")
+    if not src.text.isascii():
+        _check_normal_form(src)
     try:
         tree = ast.parse(src.text, mode="eval")
     except SyntaxError as exc:

@@ -28,6 +28,7 @@ is kept on the diagram as ``diagram.groups`` (see :func:`load_file`).
 
 from __future__ import annotations
 
+import math
 import os
 import re
 
@@ -36,6 +37,7 @@ from ..errors import did_you_mean
 from ..errors import BlocksimError, DiagramError, ParameterError, location_fields
 from ..model import Diagram, listing
 from . import params as _params
+from .expansion import count_instances
 from .yamlsafe import YList, YMap, describe_value, parse_yaml, read_yaml
 
 __all__ = [
@@ -300,6 +302,8 @@ class _Loader:
         for key in d.simulation:
             d.where[("simulation", key)] = self.sim_where[key]
         ctx = _Context(file, self.base_dir, "", scope, None)
+        # every subsystem file read once, the instances counted before expanding
+        _, self.subfiles = count_instances(doc, file, self.base_dir)
         self._body(doc, ctx)
         # The file's own interface (meaningful when it is used as a subsystem);
         # resolved before the check that inports of subsystems are driven, as
@@ -323,7 +327,7 @@ class _Loader:
                                column=doc.where.get("column", 1))
         v = doc["blocksim"]
         where = doc.value_where["blocksim"]
-        if not _is_number(v) or v != int(v):
+        if not _is_number(v) or not math.isfinite(v) or v != int(v):
             raise DiagramError(f"format version: expected the integer {FORMAT_VERSION}, "
                                f"got {describe_value(v)}", **location_fields(where))
         if v != FORMAT_VERSION:
@@ -558,7 +562,7 @@ class _Loader:
                 raise DiagramError(f"subsystem file {spec!r} includes itself (a cycle of "
                                    f"subsystem files)", block=flat, **location_fields(sw))
             try:
-                body = read_yaml(path)
+                body = self.subfiles.read(path)
             except DiagramError as err:
                 if err.line is None:
                     raise DiagramError(f"subsystem file {spec!r}: {err.message}",

@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import did_you_mean
-from ..errors import BlocksimError, ExpressionError, ParameterError, location_fields
+from ..errors import BlocksimError, ExpressionError, ParameterError, excerpt, location_fields
 from .. import expr as _expr
 
 __all__ = [
@@ -76,6 +76,7 @@ PATH_KINDS = frozenset({"path"})
 #: Param kinds holding a mapping name -> number (constants of block expressions).
 MAPPING_KINDS = frozenset({"constants"})
 
+_FLOAT_MAX = 1.7976931348623157e308
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 #: Most elements of an array written as a YAML list in a parameter.
 MAX_LIST_ELEMENTS = _expr.MAX_ELEMENTS
@@ -136,6 +137,9 @@ def normalize(value, where=None, what="value"):
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     if isinstance(value, (int, np.integer)):
+        if abs(int(value)) > _FLOAT_MAX:
+            raise ParameterError(f"{what} is too large ({excerpt(int(value))}, beyond the "
+                                 f"range of a float, +-1.8e308)", **location_fields(where))
         return int(value)
     if isinstance(value, (float, np.floating)):
         return float(value)
@@ -146,7 +150,7 @@ def normalize(value, where=None, what="value"):
     if isinstance(value, (list, tuple, np.ndarray)):
         try:
             arr = np.array(value, dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ParameterError(
                 f"{what} must be a number or a rectangular array of numbers "
                 f"(every row of a matrix the same length), got {_short(value)}",
@@ -174,8 +178,7 @@ def to_plain(value):
 
 
 def _short(value, limit=60):
-    text = repr(to_plain(value))
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return excerpt(to_plain(value), limit)
 
 
 def string_is_expression(kind, text):
@@ -212,7 +215,7 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
     text = source.strip()
     if text.startswith("="):
         text = text[1:].strip()
-    head = (f"{what}: " if what else "") + f"expression {text!r}"
+    head = (f"{what}: " if what else "") + f"expression {excerpt(text)}"
     try:
         try:
             # A parameter named like a built-in constant (e, pi) wins in its scope.

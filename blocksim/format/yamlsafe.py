@@ -23,7 +23,7 @@ import re
 
 import yaml
 
-from ..errors import DiagramError, location_fields
+from ..errors import DiagramError, excerpt, location_fields
 
 __all__ = [
     "MAX_FILE_BYTES",
@@ -141,8 +141,22 @@ def _tagged(text, tag, where):
 PARSER = getattr(yaml, "CSafeLoader", None) or yaml.SafeLoader
 
 
-def read_yaml(path):
+def read_yaml(path, *, require_version=None):
     """Read and parse one diagram file into :class:`YMap` (the top mapping).
+
+    Only a regular file is read (a FIFO or a device is refused before
+    reading), at most ``max_file_bytes`` (:mod:`blocksim.limits`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+    require_version : collection of str, optional
+        The keys a diagram may have. When given, a file with no line starting
+        with ``blocksim:`` is read only if it is a YAML mapping of these keys
+        alone; anything else is refused without quoting any of it (a
+        subsystem path naming a file that is not a diagram, such as
+        ``/etc/passwd``: its content stays out of the message).
 
     Raises
     ------
@@ -150,21 +164,42 @@ def read_yaml(path):
         Missing file, a directory, unreadable, too large, not UTF-8 text,
         malformed YAML, too many nodes or too deep, not a single mapping.
     """
+    from .. import limits as _limits
+    from ..files import read_capped
+
     fname = os.fspath(path)
     where = {"file": fname}
+    if "\x00" in fname:
+        raise DiagramError("file name contains a NUL byte", file=excerpt(fname))
     if os.path.isdir(fname):
         raise DiagramError("is a directory, expected a YAML diagram file", **where)
+    if not os.path.lexists(fname):
+        raise DiagramError("no such file (expected a YAML diagram file)", **where)
+    lim = _limits.current().max_file_bytes
+    # MAX_FILE_BYTES stays the default; a limit set through blocksim.limits wins
+    limit = MAX_FILE_BYTES if lim == _limits.DEFAULTS.max_file_bytes else lim
     try:
-        with open(fname, "rb") as f:
-            data = f.read(MAX_FILE_BYTES + 1)
-    except FileNotFoundError:
-        raise DiagramError("no such file (expected a YAML diagram file)", **where) from None
-    except OSError as exc:
-        raise DiagramError(f"cannot read the file: {exc.strerror or exc}", **where) from None
-    if len(data) > MAX_FILE_BYTES:
-        raise DiagramError(f"file is larger than {MAX_FILE_BYTES // (1024 * 1024)} MB; "
-                           f"a diagram file is expected to be small text", **where)
+        data = read_capped(fname, limit, "diagram file", refuse_larger=False)
+    except DiagramError as err:
+        raise DiagramError(err.message, **where) from None
+    if len(data) > limit:
+        size = (f"{limit // (1024 * 1024)} MB" if limit % (1024 * 1024) == 0
+                else f"{limit} bytes")
+        raise DiagramError(f"file is larger than {size}; a diagram file is expected to be "
+                           f"small text (limit max_file_bytes)", **where)
+    if require_version is not None and not _VERSION_LINE.search(data):
+        try:
+            doc = parse_yaml(decode(data, fname), fname)
+        except DiagramError:
+            doc = None
+        if doc is None or not all(k in require_version for k in doc):
+            raise DiagramError("not a blocksim diagram file: it has no line 'blocksim: 1' "
+                               "(its content is not shown)", **where)
+        return doc
     return parse_yaml(decode(data, fname), fname)
+
+
+_VERSION_LINE = re.compile(rb"(?m)^(?:\xef\xbb\xbf)?[ \t{]*[\"']?blocksim[\"']?[ \t]*:")
 
 
 def decode(data, fname):
@@ -261,8 +296,8 @@ def describe_value(value):
     if value is None:
         return "null"
     if isinstance(value, (int, float)):
-        return f"the number {value!r}"
-    return f"the string {value!r}"
+        return f"the number {excerpt(value)}"
+    return f"the string {excerpt(value)}"
 
 
 class _Frame:

@@ -144,7 +144,10 @@ def run(plan, opts):
         With ``complete=False`` when a :class:`SimulationError` stopped the
         run; that error is then raised with ``err.result`` set.
     """
+    from ..budget import check_run
+
     opts.check()
+    check_run(plan, opts)  # steps, sample hits and log bytes within blocksim.limits
     return _Run(plan, opts).execute()
 
 

@@ -1,0 +1,143 @@
+"""The budgets of one run, checked before it starts (see :mod:`blocksim.limits`).
+
+:func:`check_run` estimates, from the compiled plan and the run's options
+alone, the solver steps, the sample hits of the discrete blocks and the bytes
+of the log, and refuses with a :class:`~blocksim.errors.LimitError` giving
+the numbers and the options that bound them. The block breakpoints are
+counted as they are generated (:func:`take_breakpoints`), never more than the
+budget plus one.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+from .errors import LimitError
+from . import limits as _limits
+
+__all__ = ["check_run", "take_breakpoints", "log_row_bytes"]
+
+
+def _fmt(x):
+    return f"{x:.3g}" if isinstance(x, float) else str(x)
+
+
+def log_row_bytes(plan, opts):
+    """Bytes of one logged point: the logged signals, the states, the time."""
+    width = sum(plan.signal_slices[ref].stop - plan.signal_slices[ref].start
+                for _, ref in plan.logged)
+    if opts.log_states:
+        width += plan.n_states
+    return 8 * (width + 1)
+
+
+def check_run(plan, opts, limits=None):
+    """Refuse a run whose steps, sample hits or log would pass the budgets.
+
+    Parameters
+    ----------
+    plan : blocksim.compile.plan.Plan
+        The compiled diagram.
+    opts : blocksim.solvers.driver.Options
+        The checked options of the run.
+    limits : blocksim.limits.Limits, optional
+        Default: those in force.
+
+    Raises
+    ------
+    LimitError
+        ``max_steps``: ``(t_final - t0) / dt`` for a fixed-step solver, or
+        ``/ max_step`` (the option or a block's bound, such as a transport
+        delay) for an adaptive one; ``max_sample_hits``: the hits of every
+        discrete block together; ``max_log_bytes``: output points times the
+        bytes of a logged row.
+    """
+    lim = limits or _limits.current()
+    span = float(opts.t_final) - float(opts.t0)
+    fixed = opts.dt is not None and opts.solver in _fixed_methods()
+    if fixed:
+        steps = span / opts.dt
+        bound = f"(t_final - t0) / dt = {_fmt(span)} / {_fmt(opts.dt)}"
+        remedy = "a larger dt or a shorter t_final"
+    else:
+        max_step = min(opts.max_step or math.inf, plan.max_step or math.inf)
+        steps = span / max_step if math.isfinite(max_step) else 0.0
+        who = "max_step" if opts.max_step and opts.max_step <= (plan.max_step or math.inf) \
+            else "a block's largest step (a transport delay's)"
+        bound = f"(t_final - t0) / {who} = {_fmt(span)} / {_fmt(max_step)}"
+        remedy = "a larger max_step (or delay) or a shorter t_final"
+    if steps > lim.max_steps:
+        raise LimitError(f"the run would take at least {_fmt(steps)} solver steps, "
+                         f"{bound}; limit max_steps = {lim.max_steps}: use {remedy}, or "
+                         f"raise the limit (--limit max_steps=N)", limit="max_steps",
+                         needed=steps, allowed=lim.max_steps)
+    hits = 0.0
+    for name in plan.sampled:
+        period, offset = (tuple(plan.diagram.blocks[name].sample_time) + (0.0,))[:2]
+        n = max(0.0, (float(opts.t_final) - max(float(opts.t0), float(offset)))) / period + 1
+        hits += n
+        if hits > lim.max_sample_hits:
+            raise LimitError(f"the run would have at least {_fmt(hits)} sample hits (block "
+                             f"'{name}': sample time {_fmt(float(period))} s over "
+                             f"{_fmt(span)} s); limit max_sample_hits = "
+                             f"{lim.max_sample_hits}: use a larger sample time or a shorter "
+                             f"t_final, or raise the limit (--limit max_sample_hits=N)",
+                             limit="max_sample_hits", needed=hits,
+                             allowed=lim.max_sample_hits, block=name)
+    if opts.output_times is not None:
+        rows, how = float(len(opts.output_times)), "output_times"
+    elif opts.output_interval:
+        rows = span / opts.output_interval + 2
+        how = f"(t_final - t0) / output_interval = {_fmt(span)} / {_fmt(opts.output_interval)}"
+    else:
+        # every accepted step is logged: at least the estimated steps
+        rows, how = steps + 2, "every solver step (" + bound + ")"
+    row = log_row_bytes(plan, opts)
+    need = rows * row
+    if need > lim.max_log_bytes:
+        raise LimitError(f"the log would take {_fmt(need)} bytes ({_fmt(rows)} points of "
+                         f"{row} bytes; points: {how}); limit max_log_bytes = "
+                         f"{lim.max_log_bytes}: log fewer points (--output-interval), fewer "
+                         f"signals (--signals, log_states=False), a shorter t_final or a "
+                         f"larger dt, or raise the limit (--limit max_log_bytes=N)",
+                         limit="max_log_bytes", needed=need, allowed=lim.max_log_bytes)
+
+
+def _fixed_methods():
+    from .solvers.fixed import FIXED_METHODS
+    return FIXED_METHODS
+
+
+def take_breakpoints(name, times, limit, already=0):
+    """The breakpoints ``times`` of block ``name``, refused past ``limit`` in all.
+
+    Parameters
+    ----------
+    name : str
+        The block (for the message).
+    times : iterable of float
+        What its :meth:`~blocksim.blocks.base.Block.breakpoints` returned
+        (a generator is consumed no further than the limit).
+    limit : int
+        Most breakpoints of the run.
+    already : int
+        Breakpoints of the run counted so far.
+
+    Returns
+    -------
+    list of float
+
+    Raises
+    ------
+    LimitError
+        ``max_breakpoints``, with the block named.
+    """
+    out = list(itertools.islice(times, max(0, limit - already) + 1))
+    if already + len(out) > limit:
+        raise LimitError(f"more than {limit} breakpoints in the run (limit max_breakpoints): "
+                         f"this block's output jumps too often over [t0, t_final] (a period "
+                         f"too short?); use a longer period or a shorter t_final, or raise "
+                         f"the limit (--limit max_breakpoints=N)", limit="max_breakpoints",
+                         needed=already + len(out), allowed=limit, block=name)
+    return out

@@ -1,0 +1,3 @@
+blocksim: 1
+blocks:
+  m: {type: Mux, inputs: abc}

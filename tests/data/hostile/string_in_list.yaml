@@ -1,0 +1,3 @@
+blocksim: 1
+blocks:
+  c: {type: Constant, value: [1, "abc"]}

@@ -1,0 +1,3 @@
+blocksim: 1
+blocks:
+  s: {type: Sum, signs: ["+", "-"]}

@@ -1,0 +1,3 @@
+blocksim: 1
+blocks:
+  t: {type: FromTable, path: /etc/passwd}

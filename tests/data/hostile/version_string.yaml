@@ -1,0 +1,2 @@
+blocksim: "1"
+blocks: {}
