@@ -56,6 +56,7 @@ def check_run(plan, opts, limits=None):
     lim = limits or _limits.current()
     span = float(opts.t_final) - float(opts.t0)
     fixed = opts.dt is not None and opts.solver in _fixed_methods()
+    culprit = {}
     if fixed:
         steps = span / opts.dt
         bound = f"(t_final - t0) / dt = {_fmt(span)} / {_fmt(opts.dt)}"
@@ -63,15 +64,22 @@ def check_run(plan, opts, limits=None):
     else:
         max_step = min(opts.max_step or math.inf, plan.max_step or math.inf)
         steps = span / max_step if math.isfinite(max_step) else 0.0
-        who = "max_step" if opts.max_step and opts.max_step <= (plan.max_step or math.inf) \
-            else "a block's largest step (a transport delay's)"
+        who, culprit = "max_step", {}
+        if not (opts.max_step and opts.max_step <= (plan.max_step or math.inf)):
+            blocks = plan.diagram.blocks
+            name = min((n for n in blocks if blocks[n].max_step),
+                       key=lambda n: blocks[n].max_step, default=None)
+            who = f"the largest step of block '{name}' (a transport delay?)"
+            culprit = {"block": name, **_block_at(plan, name)}
         bound = f"(t_final - t0) / {who} = {_fmt(span)} / {_fmt(max_step)}"
         remedy = "a larger max_step (or delay) or a shorter t_final"
     if steps > lim.max_steps:
         raise LimitError(f"the run would take at least {_fmt(steps)} solver steps, "
                          f"{bound}; limit max_steps = {lim.max_steps}: use {remedy}, or "
                          f"raise the limit (--limit max_steps=N)", limit="max_steps",
-                         needed=steps, allowed=lim.max_steps)
+                         needed=steps, allowed=lim.max_steps,
+                         **(culprit if not fixed and culprit else
+                            _at(plan, "dt" if fixed else "max_step", "t_final")))
     hits = 0.0
     for name in plan.sampled:
         period, offset = (tuple(plan.diagram.blocks[name].sample_time) + (0.0,))[:2]
@@ -101,7 +109,26 @@ def check_run(plan, opts, limits=None):
                          f"{lim.max_log_bytes}: log fewer points (--output-interval), fewer "
                          f"signals (--signals, log_states=False), a shorter t_final or a "
                          f"larger dt, or raise the limit (--limit max_log_bytes=N)",
-                         limit="max_log_bytes", needed=need, allowed=lim.max_log_bytes)
+                         limit="max_log_bytes", needed=need, allowed=lim.max_log_bytes,
+                         **_at(plan, "output_interval", "output_times", "t_final"))
+
+
+def _at(plan, *keys):
+    """File location of the first of the simulation ``keys`` the diagram file set."""
+    from .errors import location_fields
+
+    where = getattr(plan.diagram, "where", {})
+    for key in keys:
+        if ("simulation", key) in where:
+            return location_fields(where[("simulation", key)])
+    source = getattr(plan.diagram, "source", None)
+    return {"file": source} if source and not str(source).startswith("<") else {}
+
+
+def _block_at(plan, name):
+    from .errors import location_fields
+
+    return location_fields(getattr(plan.diagram, "where", {}).get(("block", name), {}))
 
 
 def _fixed_methods():

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .blocks.base import Block, get_block_type
-from .errors import BlocksimError, DiagramError, did_you_mean, location_fields, natural_key
+from . import limits as _limits
+from .errors import (BlocksimError, DiagramError, LimitError, did_you_mean, location_fields,
+                     natural_key)
 
 __all__ = ["PortRef", "Connection", "Diagram", "listing"]
 
@@ -141,6 +143,7 @@ class Diagram:
         self.variants: dict[str, str] = {}
         self.applied_variants: tuple[str, ...] = ()
         self.groups: dict[str, dict] = {}
+        self._param_elements = 0  # numbers in all block parameters (blocksim.limits)
 
     # -- building -----------------------------------------------------------
     def add(self, name, block, *, where=None, **params):
@@ -168,6 +171,11 @@ class Diagram:
             raise DiagramError(f"invalid block name {name!r}", **location_fields(where))
         if name in self.blocks:
             raise DiagramError("duplicate block name", block=name, **location_fields(where))
+        lim = _limits.current()
+        if len(self.blocks) >= lim.max_blocks:
+            raise LimitError(f"more than {lim.max_blocks} blocks (limit max_blocks)",
+                             limit="max_blocks", needed=len(self.blocks) + 1,
+                             allowed=lim.max_blocks, block=name, **location_fields(where))
         try:
             if isinstance(block, Block):
                 if params:
@@ -177,6 +185,14 @@ class Diagram:
                 inst = get_block_type(block)(**params)
         except BlocksimError as err:
             raise err.located(block=name, **location_fields(where))
+        total = getattr(self, "_param_elements", 0) + getattr(inst, "param_elements", 0)
+        if total > lim.max_total_elements:
+            raise LimitError(f"the block parameters of the diagram hold more than "
+                             f"{lim.max_total_elements} numbers in all (limit "
+                             f"max_total_elements)", limit="max_total_elements", needed=total,
+                             allowed=lim.max_total_elements, block=name,
+                             **location_fields(where))
+        self._param_elements = total
         self.blocks[name] = inst
         self.where[("block", name)] = where
         return inst

@@ -15,7 +15,7 @@ _OPTION_NAMES = ("t_final", "t0", "solver", "dt", "rtol", "atol", "max_step",
 _LOOP_NAMES = ("algebraic_loops", "loop_rtol", "loop_atol", "loop_max_iter")
 
 
-def simulate(diagram, *, fuse=True, **options):
+def simulate(diagram, *, fuse=True, limits=None, **options):
     """Simulate a diagram.
 
     Parameters
@@ -61,6 +61,9 @@ def simulate(diagram, *, fuse=True, **options):
         at the end (for progress bars).
     fuse : bool
         Fold linear blocks into fused matrix products (default True).
+    limits : blocksim.limits.Limits or dict, optional
+        Resource budgets of this run (a dict changes the ones in force by
+        name, e.g. ``{"max_steps": 10**8}``); see :mod:`blocksim.limits`.
     algebraic_loops : {"error", "solve"}
         ``"error"`` (default) rejects an algebraic loop naming its cycles;
         ``"solve"`` solves every loop at every evaluation (a linear solve
@@ -88,6 +91,13 @@ def simulate(diagram, *, fuse=True, **options):
     SimulationError
         The run failed; ``err.result`` holds the result up to then.
     """
+    from . import limits as _limits
+
+    with _limits.using(limits):
+        return _simulate(diagram, fuse, options)
+
+
+def _simulate(diagram, fuse, options):
     from .model import Diagram
 
     known = _OPTION_NAMES + _LOOP_NAMES

@@ -39,13 +39,22 @@ def add_parser(sub, parents):
     return p
 
 
-def _check_simulation_section(diagram):
-    """Validate the file's default simulation options like a run would."""
+def _check_simulation_section(diagram, plan=None):
+    """Validate the file's default simulation options like a run would.
+
+    With ``plan``, the run's budgets (steps, sample hits, log bytes, of
+    :mod:`blocksim.limits`) are checked too, so ``check`` and ``run``
+    refuse the same files with the same exit code.
+    """
+    from blocksim.budget import check_run
     from blocksim.errors import BlocksimError
     from blocksim.simulate import simulation_options
 
     try:
-        simulation_options(diagram)
+        opts = simulation_options(diagram)
+        if plan is not None:
+            check_run(plan, opts)
+            plan.breakpoint_sources(opts.t0, opts.t_final)  # max_breakpoints
     except BlocksimError as err:
         if diagram.source is not None:
             err.located(file=diagram.source)
@@ -214,7 +223,7 @@ def command(args):
     from .run import loop_options
 
     plan = blocksim.compile_diagram(diagram, **loop_options(args))
-    _check_simulation_section(diagram)
+    _check_simulation_section(diagram, plan)
     if not args.quiet:
         for line in describe(args.file, plan):
             say(line)

@@ -109,7 +109,8 @@ def main(argv=None):
     debug = args.debug
     prog = "blocksim"
     try:
-        return args.command(args)
+        with _limits(args), _warnings_as_lines(prog):
+            return args.command(args)
     except KeyboardInterrupt:
         if debug:
             import traceback
@@ -152,6 +153,52 @@ def main(argv=None):
             print(f"{prog}: this is a bug in blocksim; rerun with --debug for the traceback "
                   f"and report it", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+def _limits(args):
+    """The ``--limit NAME=VALUE`` budgets in force for the command."""
+    import blocksim.limits as limits
+    from blocksim.errors import OptionError
+
+    changes = {}
+    for item in getattr(args, "limit", None) or ():
+        try:
+            name, value = limits.parse_assignment(item)
+        except OptionError as err:
+            raise UsageError(err.message) from None
+        changes[name] = value
+    return limits.using(**changes)
+
+
+class _warnings_as_lines:
+    """Python warnings shown as one ``prog: warning: ...`` line each, once.
+
+    A warning never reaches the user raw (with a source line); numerical
+    ones the engine already reports as a non-finite value are not repeated.
+    """
+
+    def __init__(self, prog):
+        self.prog = prog
+        self.seen = set()
+
+    def show(self, message, category, filename, lineno, file=None, line=None):
+        text = str(message).strip().splitlines()[0] if str(message).strip() else \
+            category.__name__
+        if text in self.seen:
+            return
+        self.seen.add(text)
+        print(f"{self.prog}: warning: {text[:200]}", file=sys.stderr)
+
+    def __enter__(self):
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.showwarning = self.show
+        return self
+
+    def __exit__(self, *exc):
+        return self._ctx.__exit__(*exc)
 
 
 def _traceback(debug):

@@ -97,6 +97,9 @@ def add_load_options(p):
                    help="apply the file's variant NAME (repeatable, applied in order)")
     g.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override parameter NAME (repeatable, applied after variants)")
+    g.add_argument("--limit", action="append", default=[], metavar="NAME=VALUE",
+                   help="raise or lower a resource budget, e.g. max_steps=1e8 (repeatable; "
+                        "the budgets are listed in docs/format.md, 'Limits and safety')")
 
 
 def _interval(text):

@@ -303,7 +303,8 @@ def test_simulation_error_writes_no_partial_result(tmp_path):
     out = tmp_path / "new.csv"
     proc = cli("run", NAN, "-o", out)
     assert proc.returncode == 1
-    assert "nan.yaml" in proc.stderr and "block 'g'" in proc.stderr
+    # the NaN is made by src (sqrt of a negative), not by the integrator it feeds
+    assert "nan.yaml" in proc.stderr and "block 'src'" in proc.stderr
     assert "no output written" in proc.stderr
     assert not out.exists()
     assert leftovers(tmp_path) == []

@@ -382,7 +382,9 @@ class Plan:
                 times = take_breakpoints(name, iter(self.diagram.blocks[name].breakpoints(
                     t0, t_final)), limit, len(out))
             except BlocksimError as err:
-                raise err.located(block=name)
+                from ..errors import location_fields
+                raise err.located(block=name, **location_fields(
+                    self.diagram.where.get(("block", name), {})))
             for t in times:
                 t = float(t)
                 if t0 < t <= t_final:

@@ -371,14 +371,15 @@ class Context:
         if np.isfinite(self.buf).all():
             return
         plan = self.plan
-        for st in plan.stages:
-            for ref in st.ports:
-                vals = self.s[plan.signal_slices[ref]]
-                if not np.isfinite(vals).all():
-                    sx = self.x[plan.state_slices[ref.block]]
-                    also = " (its state is non-finite too)" if not np.isfinite(sx).all() else ""
-                    raise NonFiniteError(f"non-finite value {_bad(vals)} at t = {t:.10g}{also}",
-                                         block=ref.block, port=ref.port, time=t)
+        from .blame import origin
+
+        ref = origin(plan, self.s, self.x)  # the same block on the fused and unfused paths
+        if ref is not None:
+            vals = self.s[plan.signal_slices[ref]]
+            sx = self.x[plan.state_slices[ref.block]]
+            also = " (its state is non-finite too)" if not np.isfinite(sx).all() else ""
+            raise NonFiniteError(f"non-finite value {_bad(vals)} at t = {t:.10g}{also}",
+                                 block=ref.block, port=ref.port, time=t)
         for name, sl in plan.state_slices.items():
             if not np.isfinite(self.x[sl]).all():
                 raise NonFiniteError(f"non-finite state {_bad(self.x[sl])} at t = {t:.10g}",

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import os
 
-from ..errors import DiagramError, location_fields
+from ..errors import DiagramError, LimitError, location_fields
 from .. import limits as _limits
 from .yamlsafe import YMap, read_yaml
 
@@ -117,11 +117,13 @@ def count_instances(doc, file, base_dir, files=None, limit=None):
                 _check_path(spec, entry.value_where.get("subsystem"))
                 total += one_file(resolve_path(spec, here))
             if total > limit:
-                raise DiagramError(
-                    f"more than {limit} block instances after expanding the subsystems "
-                    f"(limit max_blocks; each use of a subsystem copies its blocks): "
-                    f"raise it with --limit max_blocks=N or blocksim.limits.using("
-                    f"max_blocks=N) if this is intended", file=file)
+                raise LimitError(
+                    f"more than {limit} block instances"
+                    + (" after expanding the subsystems (each use of a subsystem copies its "
+                       "blocks)" if memo or active else "")
+                    + f"; limit max_blocks: raise it with --limit max_blocks=N or "
+                      f"blocksim.limits.using(max_blocks=N) if this is intended",
+                    limit="max_blocks", needed=total, allowed=limit, file=file)
         return total
 
     def one_file(path):

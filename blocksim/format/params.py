@@ -238,7 +238,10 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
                    (f" (known parameters: {', '.join(sorted(env))})" if env
                     else " (no parameters are defined here)")))
         try:
-            value = compiled.evaluate(env)
+            # an overflow gives inf, refused with the parameter named by the checks
+            # of blocksim.values; no raw RuntimeWarning
+            with np.errstate(all="ignore"):
+                value = compiled.evaluate(env)
         except ExpressionError as err:
             raise ExpressionError(f"{head}: {err.message}") from None
     except BlocksimError as err:
