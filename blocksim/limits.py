@@ -17,7 +17,7 @@ Examples
 --------
 >>> import blocksim.limits as limits
 >>> limits.current().max_blocks
-100000
+20000
 >>> with limits.using(max_blocks=500_000):
 ...     limits.current().max_blocks
 500000
@@ -82,7 +82,7 @@ class Limits:
     max_table_bytes: int = 100 * 1024 * 1024
     max_param_elements: int = 1_000_000
     max_total_elements: int = 5_000_000
-    max_blocks: int = 100_000
+    max_blocks: int = 20_000
     max_ports: int = 10_000
     max_width: int = 1_000_000
     max_signal_elements: int = 10_000_000

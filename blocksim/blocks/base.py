@@ -179,9 +179,14 @@ def register(cls):
     return cls
 
 
+_LIBRARY_LOADED = False
+
+
 def _load_library():
     # Importing the family modules runs their @register decorators.
+    global _LIBRARY_LOADED
     from . import library  # noqa: F401
+    _LIBRARY_LOADED = True
 
 
 def block_types():
@@ -198,6 +203,8 @@ def get_block_type(name):
     DiagramError
         Unknown type, with a did-you-mean suggestion.
     """
+    if name in _REGISTRY and _LIBRARY_LOADED:
+        return _REGISTRY[name]
     types = block_types()
     try:
         return types[name]

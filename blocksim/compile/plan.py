@@ -238,8 +238,12 @@ class Plan:
                 continue
             total, internal, r0, r1 = self._batch_parts(st.ports)
             term = total
+            if not isinstance(total, np.ndarray) and _nnz(internal):
+                from .fusion import close_batch
+                # row by row in topological order: linear for a chain of blocks
+                total, term = close_batch(total, internal), None
             # D_int is nilpotent (no algebraic loop): the Neumann series ends.
-            for _ in range(r1 - r0):
+            for _ in range(r1 - r0 if term is not None else 0):
                 if _nnz(internal) == 0 or _nnz(term) == 0:
                     break
                 term = internal @ term

@@ -33,6 +33,14 @@ class SubsystemFiles:
 
     def __init__(self):
         self._docs = {}
+        self._real = {}
+
+    def realpath(self, path):
+        """``os.path.realpath(path)``, cached (a subsystem used 10^4 times resolves once)."""
+        real = self._real.get(path)
+        if real is None:
+            real = self._real[path] = os.path.realpath(path)
+        return real
 
     def read(self, path):
         """The top mapping of the subsystem file ``path`` (see :func:`read_yaml`).
@@ -45,7 +53,7 @@ class SubsystemFiles:
             without quoting it).
         """
         try:
-            key = os.path.realpath(path)
+            key = self.realpath(path)
         except (ValueError, OSError):
             key = path
         if key not in self._docs:
@@ -128,7 +136,7 @@ def count_instances(doc, file, base_dir, files=None, limit=None):
 
     def one_file(path):
         try:
-            real = os.path.realpath(path)
+            real = files.realpath(path)
         except (ValueError, OSError):
             return 0
         if real in memo:

@@ -557,7 +557,7 @@ class _Loader:
         sw = entry.value_where["subsystem"]
         if isinstance(spec, str):
             path = _params.resolve_path(spec, ctx.base_dir)
-            real = os.path.realpath(path)
+            real = self.subfiles.realpath(path)
             if real in self.files:
                 raise DiagramError(f"subsystem file {spec!r} includes itself (a cycle of "
                                    f"subsystem files)", block=flat, **location_fields(sw))

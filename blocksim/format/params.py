@@ -219,7 +219,7 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
     try:
         try:
             # A parameter named like a built-in constant (e, pi) wins in its scope.
-            shadow = {n: env[n] for n in env if n in _expr.CONSTANTS}
+            shadow = {n: env[n] for n in _expr.CONSTANTS if n in env}
             compiled = _expr.compile_expr(text, bound=shadow or None)
         except ExpressionError as err:
             raise ExpressionError(f"{head}: {err.message}") from None
@@ -235,7 +235,7 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
             raise ExpressionError(
                 f"{head}: unknown name {name!r}"
                 + (did_you_mean(name, env) or
-                   (f" (known parameters: {', '.join(sorted(env))})" if env
+                   (f" (known parameters: {_names(env)})" if env
                     else " (no parameters are defined here)")))
         try:
             # an overflow gives inf, refused with the parameter named by the checks
@@ -247,6 +247,12 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
     except BlocksimError as err:
         raise _relocate(err, where)
     return value
+
+
+def _names(env, most=20):
+    names = sorted(env)
+    shown = ", ".join(names[:most])
+    return shown + (f" and {len(names) - most} more" if len(names) > most else "")
 
 
 def _relocate(err, where):
@@ -362,6 +368,21 @@ def resolve_path(text, base_dir):
 # Scopes and layers
 # ---------------------------------------------------------------------------
 
+class _Later:
+    """The parameters defined below position ``k``: name -> where (a lazy view)."""
+
+    def __init__(self, defs, index, k):
+        self.defs, self.index, self.k = defs, index, k
+
+    def __contains__(self, name):
+        return self.index.get(name, -1) > self.k
+
+    def __getitem__(self, name):
+        if name not in self:
+            raise KeyError(name)
+        return self.defs[name].where
+
+
 @dataclass
 class Definition:
     """One parameter definition: its raw YAML value and where it came from.
@@ -416,6 +437,7 @@ class Scope:
         """Evaluate every definition in order; return ``{name: value}``."""
         env = {}
         names = list(self.defs)
+        index = {n: k for k, n in enumerate(names)}
         for k, name in enumerate(names):
             d = self.defs[name]
             if d.value is None:
@@ -426,7 +448,7 @@ class Scope:
             if d.evaluated:
                 value = normalize(d.value, d.where, f"parameter {name!r}")
             else:
-                later = {n: self.defs[n].where for n in names[k + 1:]}
+                later = _Later(self.defs, index, k)  # read only on an error: O(1) here
                 value = parameter_value(d.value, env, d.where, name=name, later=later)
             env[name] = value
         self.values = env
