@@ -66,28 +66,54 @@ class _WidthSolver:
         self.outputs = [PortRef(n, p) for n in self.names for p in diagram.blocks[n].outputs]
         # (loop as block names, blocks whose widths came from the assumption)
         self.assumed: list[tuple[list[str], set[str]]] = []
+        self._consumers = None
 
     # -- propagation --------------------------------------------------------
     def inputs_of(self, name, out_w):
         block = self.diagram.blocks[name]
         return {p: out_w.get(self.drivers[PortRef(name, p)]) for p in block.inputs}
 
-    def propagate(self, out_w):
-        """Apply every block's transfer rule until nothing changes (in place)."""
-        changed = True
-        while changed:
-            changed = False
-            for name in self.names:
-                block = self.diagram.blocks[name]
-                try:
-                    outs = block.output_widths(self.inputs_of(name, out_w))
-                except BlocksimError as err:
-                    raise err.located(block=name, **self.where(name))
-                for port, w in outs.items():
-                    ref = PortRef(name, port)
-                    if w is not None and out_w.get(ref) is None:
-                        out_w[ref] = self.checked_width(name, port, w)
-                        changed = True
+    def consumers(self):
+        """Output port -> names of the blocks it drives (built once)."""
+        if self._consumers is None:
+            self._consumers = {}
+            for dst, src in self.drivers.items():
+                self._consumers.setdefault(src, []).append(dst.block)
+        return self._consumers
+
+    def propagate(self, out_w, seeds=None):
+        """Apply the blocks' transfer rules until nothing changes (in place).
+
+        A worklist: every block (``seeds``: only these) once in file order,
+        then again each block whose input just got a width, so the cost is
+        proportional to what changes, not to the diagram times the passes.
+        Returns the output ports that got a width, in order.
+        """
+        from collections import deque
+
+        new = []
+        consumers = self.consumers()
+        queue = deque(self.names if seeds is None else seeds)
+        queued = set(queue)
+        blocks = self.diagram.blocks
+        while queue:
+            name = queue.popleft()
+            queued.discard(name)
+            block = blocks[name]
+            try:
+                outs = block.output_widths(self.inputs_of(name, out_w))
+            except BlocksimError as err:
+                raise err.located(block=name, **self.where(name))
+            for port, w in outs.items():
+                ref = PortRef(name, port)
+                if w is not None and out_w.get(ref) is None:
+                    out_w[ref] = self.checked_width(name, port, w)
+                    new.append(ref)
+                    for nxt in consumers.get(ref, ()):
+                        if nxt not in queued:
+                            queued.add(nxt)
+                            queue.append(nxt)
+        return new
 
     def checked_width(self, name, port, w):
         """``int(w)``, refused past the budget ``max_width`` of :mod:`blocksim.limits`."""
@@ -175,35 +201,56 @@ class _WidthSolver:
         return g
 
     def assume_loops(self):
-        """Give width 1 to the loops nothing fixes, one loop at a time."""
+        """Give width 1 to the loops nothing fixes, one loop at a time.
+
+        The unknown outputs fall apart into weakly connected parts that cannot
+        influence each other; each part is re-examined only after an
+        assumption inside it, and the loop taken next is, over all parts, the
+        root loop with the first output in file order (as if the whole graph
+        were examined each time). When only roots that are not loops remain,
+        the first of them in file order is the error.
+        """
+        import heapq
+
         import networkx as nx
 
         rank = {ref: k for k, ref in enumerate(self.outputs)}
-        while True:
-            g = self.unknown_graph()
-            if not g:
+        g0 = self.unknown_graph()
+        if not g0:
+            return
+        parts = [sorted(c, key=rank.get) for c in nx.weakly_connected_components(g0)]
+        heap, stuck = [], []
+
+        def examine(idx):
+            left = [r for r in parts[idx] if self.out_w.get(r) is None]
+            if not left:
                 return
+            g = g0.subgraph(left)
             cond = nx.condensation(g)
             roots = [cond.nodes[c]["members"] for c in cond if cond.in_degree(c) == 0]
             cyclic = [m for m in roots if len(m) > 1 or g.has_edge(*(2 * list(m)))]
             if not cyclic:
-                ref = min((r for m in roots for r in m), key=rank.get)
-                raise DiagramError("cannot determine the width of this output: connect a "
-                                   "source of known width, or give the block a width",
-                                   block=ref.block, port=ref.port, **self.where(ref.block))
+                stuck.append(min((r for m in roots for r in m), key=rank.get))
+                return
             members = min(cyclic, key=lambda m: min(rank[r] for r in m))
+            heapq.heappush(heap, (min(rank[r] for r in members), idx, members, g))
+
+        for idx in range(len(parts)):
+            examine(idx)
+        consumers = self.consumers()
+        while heap:
+            _, idx, members, g = heapq.heappop(heap)
             sub = g.subgraph(members)
             candidates = sorted(members, key=rank.get)
             for ref in candidates:
                 trial = dict(self.out_w)
                 trial[ref] = 1
                 try:
-                    self.propagate(trial)
+                    new = [ref] + self.propagate(trial, seeds=consumers.get(ref, ()))
                 except BlocksimError:
                     continue
-                touched = {r.block for r in trial if self.out_w.get(r) is None}
-                touched |= {dst.block for dst, src in self.drivers.items()
-                            if src.block in touched}
+                touched = {r.block for r in new}
+                touched |= {b for r in new for b in consumers.get(r, ())}
                 if self.conflicts(trial, touched) - self.conflicts(self.out_w, touched):
                     continue
                 self.out_w = trial
@@ -216,6 +263,12 @@ class _WidthSolver:
                                    f"the width of the loop {loop}, and width 1 does not fit it; "
                                    f"{REMEDY}", block=ref.block, port=ref.port,
                                    **self.where(ref.block))
+            examine(idx)
+        if stuck:
+            ref = min(stuck, key=rank.get)
+            raise DiagramError("cannot determine the width of this output: connect a "
+                               "source of known width, or give the block a width",
+                               block=ref.block, port=ref.port, **self.where(ref.block))
 
     @staticmethod
     def loop_names(sub, ref):
