@@ -68,7 +68,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..errors import DiagramError, ParameterError, did_you_mean
+from ..errors import DiagramError, ParameterError, did_you_mean, excerpt
 from ..values import check_param
 
 __all__ = [
@@ -180,6 +180,11 @@ def register(cls):
 
 
 _LIBRARY_LOADED = False
+
+#: Exceptions a block's checks may leak on a value they did not foresee; turned
+#: into a :class:`ParameterError` of the block (see :meth:`Block.__init__`).
+_UNEXPECTED = (ArithmeticError, LookupError, ValueError, TypeError, MemoryError,
+               np.linalg.LinAlgError)
 
 
 def _load_library():
@@ -325,7 +330,15 @@ class Block:
         self.sample_time = None
         self.max_step = None
         self._feedthrough: set | None = None
-        self.setup()
+        try:
+            self.setup()
+        except DiagramError:
+            raise
+        except _UNEXPECTED as exc:
+            # a safety net: a value the block's own checks missed is still refused
+            # as a parameter error of this block, never an internal error
+            raise ParameterError(f"invalid parameters for {self.type_name} "
+                                 f"({type(exc).__name__}: {excerpt(str(exc), 120)})") from exc
 
     # -- description -------------------------------------------------------
     def setup(self):

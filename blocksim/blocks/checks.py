@@ -110,6 +110,9 @@ def as_proper_tf(num, den):
     """
     num = as_vector("num", num)
     den = as_vector("den", den)
+    for name, v in (("num", num), ("den", den)):
+        if v.size == 0:
+            raise ParameterError("needs at least one coefficient", param=name)
     if den[0] == 0:
         raise ParameterError(f"leading coefficient must be non-zero, got {den.tolist()}",
                              param="den")

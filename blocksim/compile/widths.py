@@ -18,6 +18,7 @@ Widths are solved over the whole graph, feedback loops included:
 
 from __future__ import annotations
 
+from ..blocks.base import _UNEXPECTED
 from ..errors import BlocksimError, DiagramError, location_fields
 from ..model import PortRef
 
@@ -26,6 +27,14 @@ __all__ = ["resolve_widths", "REMEDY"]
 REMEDY = ("fix the width of one block of the loop, e.g. a matrix gain (K: [[-1]] is width 1), "
           "an Integrator x0 with one value per element, or width: on a Function")
 """How a user fixes the width of a loop, quoted by the errors."""
+
+
+def _unexpected(exc, what, name, where):
+    """A block's unforeseen exception as a located :class:`DiagramError`."""
+    from ..errors import excerpt
+
+    return DiagramError(f"{what} failed ({type(exc).__name__}: {excerpt(str(exc), 120)})",
+                        block=name, **where)
 
 
 def resolve_widths(diagram, drivers):
@@ -104,6 +113,8 @@ class _WidthSolver:
                 outs = block.output_widths(self.inputs_of(name, out_w))
             except BlocksimError as err:
                 raise err.located(block=name, **self.where(name))
+            except _UNEXPECTED as exc:
+                raise _unexpected(exc, "width rule", name, self.where(name)) from exc
             for port, w in outs.items():
                 ref = PortRef(name, port)
                 if w is not None and out_w.get(ref) is None:
@@ -315,7 +326,10 @@ class _WidthSolver:
             outs = {p: out_w[PortRef(name, p)] for p in block.outputs}
             self.check_dense(name, block, ins, outs)
             try:
-                block.configure(ins, outs)
+                try:
+                    block.configure(ins, outs)
+                except _UNEXPECTED as exc:
+                    raise _unexpected(exc, "configuration", name, {}) from exc
             except BlocksimError as err:
                 if self.note(name):
                     err.message += self.note(name)

@@ -28,7 +28,6 @@ is kept on the diagram as ``diagram.groups`` (see :func:`load_file`).
 
 from __future__ import annotations
 
-import math
 import os
 import re
 
@@ -327,7 +326,7 @@ class _Loader:
                                column=doc.where.get("column", 1))
         v = doc["blocksim"]
         where = doc.value_where["blocksim"]
-        if not _is_number(v) or not math.isfinite(v) or v != int(v):
+        if not _is_number(v) or not abs(v) <= 1e308 or v != int(v):  # NaN, inf, huge
             raise DiagramError(f"format version: expected the integer {FORMAT_VERSION}, "
                                f"got {describe_value(v)}", **location_fields(where))
         if v != FORMAT_VERSION:
@@ -420,7 +419,7 @@ class _Loader:
         if isinstance(value, str):
             value = _params.evaluate_expression(value, env, where, what=f"simulation {key!r}")
             value = _params.to_plain(value)
-        if not _is_number(value) or value != value or value in (float("inf"), float("-inf")):
+        if not _is_number(value) or not abs(value) <= 1.7976931348623157e308:  # NaN, inf, huge
             raise DiagramError(f"simulation '{key}': expected a finite number, got "
                                f"{describe_value(value)}", **location_fields(where))
         if key in _POSITIVE and not value > 0:
