@@ -8,7 +8,7 @@ random seed each time. A failure prints the shrunk mutant; add it to
 
 Usage::
 
-    python bench/fuzz_diagrams.py -n 5000 [--seed 1]
+    python bench/fuzz_diagrams.py -n 5000 [--seed 1] [--run]
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-n", type=int, default=2000, help="examples (default 2000)")
     ap.add_argument("--seed", type=int, default=None, help="random seed")
+    ap.add_argument("--run", action="store_true", help="also simulate the valid mutants")
     args = ap.parse_args(argv)
     docs = fm.shipped_documents()
     outcomes = collections.Counter()
@@ -43,7 +44,7 @@ def main(argv=None):
     def campaign(case):
         name, text = case
         t0 = time.perf_counter()
-        err = fm.check_one(text, folder)
+        err = fm.check_one(text, folder, run=args.run)
         dt = time.perf_counter() - t0
         if dt > slowest[0]:
             slowest[:] = [dt, name]

@@ -116,8 +116,11 @@ def mutated(draw, docs):
 MAX_MESSAGE = 2100
 
 
-def check_one(text, folder, *, name="mutant.yaml"):
+def check_one(text, folder, *, name="mutant.yaml", run=False):
     """Write ``text`` in ``folder`` and check it like ``blocksim check`` does.
+
+    With ``run``, a valid diagram is also simulated (under small budgets:
+    ``max_steps`` 200 000, ``max_log_bytes`` 100 MB).
 
     Returns
     -------
@@ -146,6 +149,9 @@ def check_one(text, folder, *, name="mutant.yaml"):
             opts = simulation_options(d)
             check_run(plan, opts)
             plan.breakpoint_sources(opts.t0, opts.t_final)
+            if run:
+                blocksim.simulate(plan, limits={"max_steps": 200_000,
+                                                "max_log_bytes": 100 * 2 ** 20})
         except BlocksimError as err:
             message = str(err)
             assert len(message) <= MAX_MESSAGE, message[:300]

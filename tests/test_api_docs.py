@@ -130,7 +130,8 @@ def test_the_checker_catches_an_undocumented_and_a_stale_parameter():
 
 def test_simulate_documents_every_option_and_only_those():
     documented = set(documented_parameters(blocksim.simulate)) - {"diagram"}
-    accepted = set(simulate_module._OPTION_NAMES) | set(simulate_module._LOOP_NAMES) | {"fuse"}
+    accepted = (set(simulate_module._OPTION_NAMES) | set(simulate_module._LOOP_NAMES)
+                | {"fuse", "limits"})
     assert documented == accepted
 
 
@@ -148,7 +149,8 @@ def test_public_names_exist_and_have_docstrings():
 
 @pytest.mark.parametrize("module", ["blocksim.errors", "blocksim.blocks.base",
                                     "blocksim.blocks.catalog", "blocksim.expr",
-                                    "blocksim.expr.validate", "blocksim.testing"])
+                                    "blocksim.expr.validate", "blocksim.testing",
+                                    "blocksim.limits"])
 def test_docstring_examples_hold(module):
     import doctest
 
