@@ -366,8 +366,22 @@ def _ss2tf(A, B, C, D):
             f"ss2tf(): only single-input single-output systems are supported "
             f"(B is {B.shape[0]}x{B.shape[1] if B.ndim == 2 else 1}, "
             f"C is {C.shape[0]}x{C.shape[1]}, D has {D.size} elements)")
+    check_work(10 * n ** 3, "ss2tf()")  # eigenvalues of A and of A - B C
     num, den = signal.ss2tf(A, B, C, D)
     return np.atleast_1d(np.squeeze(num)), np.atleast_1d(den)
+
+
+def _cubic(func, name):
+    """``func`` of one or two matrices, refused when its O(m n min(m, n)) cost is too high."""
+    def checked(A, *rest):
+        shape = np.shape(A)
+        if len(shape) >= 2:
+            m, n = shape[-2], shape[-1]
+            check_work(m * n * min(m, n), f"{name}()")
+        return func(A, *rest)
+    checked.__name__ = name
+    checked.__doc__ = func.__doc__
+    return checked
 
 
 _TABLE = []
@@ -455,10 +469,10 @@ _fn("dot", _dot, "a, b", "dot product (numpy.dot)")
 _fn("matmul", _matmul, "a, b", "matrix product, same as a @ b")
 _fn("outer", _outer, "a, b", "outer product of two vectors")
 _fn("kron", _kron, "a, b", "Kronecker product")
-_fn("inv", np.linalg.inv, "A", "inverse of a square matrix")
-_fn("det", np.linalg.det, "A", "determinant of a square matrix")
-_fn("solve", np.linalg.solve, "A, b", "solution x of A @ x = b")
-_fn("pinv", np.linalg.pinv, "A", "Moore-Penrose pseudo-inverse")
+_fn("inv", _cubic(np.linalg.inv, "inv"), "A", "inverse of a square matrix")
+_fn("det", _cubic(np.linalg.det, "det"), "A", "determinant of a square matrix")
+_fn("solve", _cubic(np.linalg.solve, "solve"), "A, b", "solution x of A @ x = b")
+_fn("pinv", _cubic(np.linalg.pinv, "pinv"), "A", "Moore-Penrose pseudo-inverse")
 # Polynomials (coefficients highest power first, as in numpy).
 _fn("polymul", _polymul, "a, b", "product of two polynomials")
 _fn("polyadd", _polyadd, "a, b", "sum of two polynomials")
