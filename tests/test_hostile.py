@@ -320,3 +320,11 @@ def test_cli_limit_option(capsys):
     code, _, _ = cli(capsys, "check", "-q", os.path.join(HERE, "..", "diagrams", "rohrs.yaml"),
                      "--limit", "max_blocks=3")
     assert code == 1
+
+
+def test_steps_are_counted_during_an_adaptive_run():
+    # nothing bounds the steps of an adaptive solver in advance: they are counted
+    d = blocksim.load(os.path.join(HERE, "..", "diagrams", "examples", "van_der_pol.yaml"))
+    with pytest.raises(errors.LimitError, match="more than 50 solver steps") as info:
+        blocksim.simulate(d, limits={"max_steps": 50})
+    assert info.value.limit == "max_steps"

@@ -268,6 +268,8 @@ class _Run:
         self.recent = {}
         self.logged = {}
         self.step_bound = math.inf
+        from .. import limits
+        self.max_steps_budget = limits.current().max_steps  # counted as the run goes
         self.max_step = min(opts.max_step or math.inf, plan.max_step or math.inf)
         if not self.fixed and ctx.n_witnesses:
             self.max_step = min(self.max_step, span / WITNESS_STEPS)
@@ -324,6 +326,8 @@ class _Run:
                     raise _solver_failure(ctx, opts.solver, t_prev, message)
                 t_new = solver.t
                 self.stats["steps"] += 1
+                if self.stats["steps"] > self.max_steps_budget:
+                    raise _too_many_steps(self.max_steps_budget, t_new, opts)
                 if solver.step_size:
                     h = solver.step_size
                 at_bound = t_new >= t_bound - tol
@@ -641,6 +645,16 @@ class _Run:
         return Result(t, signals, states, plan.state_names() if opts.log_states else [],
                       complete=error is None, error=None if error is None else str(error),
                       stats=self.stats, events=list(self.events))
+
+
+def _too_many_steps(limit, t, opts):
+    from ..errors import LimitError
+
+    return LimitError(f"the run took more than {limit} solver steps (reached t = {t:.6g} of "
+                      f"t_final = {opts.t_final:g}; limit max_steps): a stiff or chattering "
+                      f"system? try another solver, looser tolerances or a shorter t_final, "
+                      f"or raise the limit (--limit max_steps=N)", limit="max_steps",
+                      needed=limit + 1, allowed=limit)
 
 
 def _solver_failure(ctx, method, t, message):
