@@ -33,7 +33,7 @@ import re
 
 from ..blocks.base import get_block_type
 from ..errors import did_you_mean
-from ..errors import BlocksimError, DiagramError, ParameterError, location_fields
+from ..errors import BlocksimError, DiagramError, ParameterError, excerpt, location_fields
 from ..model import Diagram, listing
 from . import params as _params
 from .expansion import count_instances
@@ -716,13 +716,13 @@ class _Loader:
                                f"{describe_value(item)}", **location_fields(where))
         parts = item.split("->")
         if len(parts) != 2:
-            raise DiagramError(f"connection {item!r}: expected exactly one '->' as in "
+            raise DiagramError(f"connection {excerpt(item)}: expected exactly one '->' as in "
                                f"'src.port -> dst.port' or 'src.port -> a.in, b.in'",
                                **location_fields(where))
         left, right = parts
         src_text = left.strip()
         if not src_text or "," in src_text:
-            raise DiagramError(f"connection {item!r}: expected one source port before '->'",
+            raise DiagramError(f"connection {excerpt(item)}: expected one source port before '->'",
                                **location_fields(where))
         sw = _sub_where(where, style, item, left)
         src = self._source(src_text, sw, ctx)
@@ -733,7 +733,7 @@ class _Loader:
             pw = _sub_where(where, style, item, piece, offset)
             offset += len(piece) + 1
             if not text:
-                raise DiagramError(f"connection {item!r}: empty destination (expected "
+                raise DiagramError(f"connection {excerpt(item)}: empty destination (expected "
                                    f"'block.port' after '->' and after each ',')",
                                    **location_fields(pw))
             for dst in self._resolve(text, pw, ctx, "input"):
