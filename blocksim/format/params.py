@@ -215,14 +215,16 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
     text = source.strip()
     if text.startswith("="):
         text = text[1:].strip()
-    head = (f"{what}: " if what else "") + f"expression {excerpt(text)}"
+    def head():  # built only for a message
+        return (f"{what}: " if what else "") + f"expression {excerpt(text)}"
+
     try:
         try:
             # A parameter named like a built-in constant (e, pi) wins in its scope.
             shadow = {n: env[n] for n in _expr.CONSTANTS if n in env}
             compiled = _expr.compile_expr(text, bound=shadow or None)
         except ExpressionError as err:
-            raise ExpressionError(f"{head}: {err.message}") from None
+            raise ExpressionError(f"{head()}: {err.message}") from None
         missing = sorted(n for n in compiled.names if n not in env)
         if missing:
             name = missing[0]
@@ -230,10 +232,10 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
                 line = later[name].get("line")
                 at = f" (line {line})" if line else ""
                 raise ExpressionError(
-                    f"{head} uses {name!r}, which is defined later{at}; a parameter can use "
+                    f"{head()} uses {name!r}, which is defined later{at}; a parameter can use "
                     f"only the parameters above it")
             raise ExpressionError(
-                f"{head}: unknown name {name!r}"
+                f"{head()}: unknown name {name!r}"
                 + (did_you_mean(name, env) or
                    (f" (known parameters: {_names(env)})" if env
                     else " (no parameters are defined here)")))
@@ -243,7 +245,7 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
             with np.errstate(all="ignore"):
                 value = compiled.evaluate(env)
         except ExpressionError as err:
-            raise ExpressionError(f"{head}: {err.message}") from None
+            raise ExpressionError(f"{head()}: {err.message}") from None
     except BlocksimError as err:
         raise _relocate(err, where)
     return value
