@@ -58,6 +58,9 @@ class Limits:
         Most block instances after subsystem expansion (counted before
         expanding: a file including another twice, 20 levels deep, is
         refused at once).
+    max_string_chars : int
+        Longest string in a block parameter (a ``str`` parameter, the signs
+        of a Sum...), characters.
     max_ports : int
         Most input or output ports of one block (``inputs: 10000``, a Sum
         of 600 signs).
@@ -83,6 +86,7 @@ class Limits:
     max_param_elements: int = 1_000_000
     max_total_elements: int = 5_000_000
     max_blocks: int = 20_000
+    max_string_chars: int = 100_000
     max_ports: int = 10_000
     max_width: int = 1_000_000
     max_signal_elements: int = 10_000_000

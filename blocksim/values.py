@@ -20,7 +20,7 @@ adds file, line, column and block):
 * ``str``, ``path``: anything but a string; a path with a NUL byte;
 * ``constants``: anything but a mapping of names to numbers;
 * ``any``, ``expr``: nested data with a NaN or an integer too large, strings
-  longer than :data:`MAX_STRING`, more than ``max_param_elements`` leaves.
+  longer than ``max_string_chars``, more than ``max_param_elements`` leaves.
 
 Values are returned unchanged (blocks convert them as they always did); the
 count of numbers feeds the diagram's total budget
@@ -39,8 +39,9 @@ from . import limits as _limits
 
 __all__ = ["check_param", "MAX_STRING", "MAX_PATH", "MAX_INT", "describe"]
 
-#: Longest string parameter, characters.
-MAX_STRING = 100_000
+#: Longest string parameter, characters, by default (the budget is
+#: :attr:`~blocksim.limits.Limits.max_string_chars`).
+MAX_STRING = _limits.DEFAULTS.max_string_chars
 #: Longest file name, characters.
 MAX_PATH = 4096
 #: Largest magnitude of an ``int`` parameter (every integer below is exact as a float).
@@ -116,9 +117,10 @@ def check_param(param, value, limits=None):
         if not isinstance(value, str):
             what = "a file name" if kind == "path" else "a string"
             raise ParameterError(f"expected {what}, got {describe(value)}", param=name)
-        limit = MAX_PATH if kind == "path" else MAX_STRING
+        limit = MAX_PATH if kind == "path" else lim.max_string_chars
         if len(value) > limit:
-            raise ParameterError(f"string too long ({len(value)} characters, limit {limit})",
+            raise ParameterError(f"string too long ({len(value)} characters, limit {limit}"
+                                 + (")" if kind == "path" else " = max_string_chars)"),
                                  param=name)
         if kind == "path" and "\x00" in value:
             raise ParameterError(f"file name {excerpt(value)} contains a NUL byte",
@@ -300,7 +302,7 @@ def _data(param, value, lim):
             if math.isnan(v):
                 raise ParameterError("NaN is not a valid value", param=name)
         elif isinstance(v, str):
-            if len(v) > MAX_STRING:
+            if len(v) > lim.max_string_chars:
                 raise ParameterError(f"string too long ({len(v)} characters, limit "
-                                     f"{MAX_STRING})", param=name)
+                                     f"max_string_chars = {lim.max_string_chars})", param=name)
     return count
