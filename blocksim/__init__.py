@@ -7,12 +7,13 @@ The data path, one module per step::
 
 Public API: :class:`Diagram`, :func:`load`, :func:`simulate`,
 :func:`compile_diagram`, :class:`Result`, :func:`linearize`, :func:`trim`,
-:class:`LinearSystem`, :func:`block_types`, and the error
-classes.
+:class:`LinearSystem`, :func:`simulate_ensemble`, :class:`EnsembleResult`,
+:func:`grid`, :func:`sample`, :func:`block_types`, and the error classes.
 """
 
 from .blocks.base import Block, block_types, register
 from .compile import compile_diagram
+from .ensemble import EnsembleResult, Normal, Uniform, grid, sample, simulate_ensemble
 from .errors import (AlgebraicLoopError, BlocksimError, DiagramError, ExpressionError,
                      NonFiniteError, OptionError, ParameterError, SimulationError)
 from .linear_system import LinearSystem
@@ -25,7 +26,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Diagram", "load", "simulate", "compile_diagram", "Result", "Block", "block_types",
-    "register", "linearize", "trim", "LinearSystem", "TrimResult", "BlocksimError", "DiagramError", "ParameterError", "ExpressionError",
+    "register", "linearize", "trim", "LinearSystem", "TrimResult", "simulate_ensemble",
+    "EnsembleResult", "grid", "sample", "Uniform", "Normal", "BlocksimError", "DiagramError", "ParameterError", "ExpressionError",
     "AlgebraicLoopError", "OptionError", "SimulationError", "NonFiniteError",
 ]
 

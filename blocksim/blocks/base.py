@@ -54,6 +54,21 @@ directions are located (a block must see each to keep its memory right);
 inactive, ``0``: both) says which ones are events worth logging (a reset on a
 falling edge logs only those).
 
+Batches (ensembles)
+-------------------
+An ensemble runs ``M`` parameter sets of one diagram through one plan (see
+:mod:`blocksim.compile.batch`). A block class with ``batched = True``
+computes all ``M`` runs in one call of each runtime method: ``x`` is then
+``(M, n_states)``, every ``u[i]`` and ``y[i]`` is ``(M, width)``, ``dx`` is
+``(M, n_states)``, the witness array ``w`` is ``(M, n_witnesses)`` and
+``work`` comes from :meth:`start_batch`; row ``m`` must be what the single
+run of ``runs[m]`` computes (a scalar fast path must check ``u[0].ndim``).
+Parameters named in ``batch_varying`` may differ between the runs of one
+call (their per-run values live in the batched ``work``); runs that differ
+in any other parameter are called one by one, as are blocks without a
+batched form. Step bounds (:meth:`max_step_after`) return one bound for
+the batch, and :meth:`update_mode` may return a per-run boolean array.
+
 A block whose dynamics are linear and time-invariant returns its matrices
 from :meth:`linear_model`; the compiler may then fuse it with its linear
 neighbours into one matrix product. Its :meth:`output` and
@@ -287,6 +302,11 @@ class Block:
     #: ``-1`` the reverse, ``0`` both. Every crossing is located either way.
     witness_directions = None
 
+    #: The runtime methods also compute a batch of runs at once (see "Batches").
+    batched: ClassVar[bool] = False
+    #: Parameters that may differ between the runs of one batched call.
+    batch_varying: ClassVar[tuple] = ()
+
     def __init__(self, **params):
         declared = {p.name: p for p in self.parameters}
         for key in params:
@@ -437,6 +457,29 @@ class Block:
             ``None``.
         """
         return None
+
+    def start_batch(self, t0, runs):
+        """Per-run memory of ``M`` runs computed at once (``batched`` blocks).
+
+        Parameters
+        ----------
+        t0 : float
+            Start time, s.
+        runs : list of Block
+            The ``M`` configured instances of this block, one per run (this
+            block is ``runs[0]``); they differ at most in the parameters of
+            ``batch_varying``.
+
+        Returns
+        -------
+        object
+            The ``work`` of the batched runtime calls. Default: ``start(t0)``
+            of a block without per-run memory (``None``).
+        """
+        if self.has_hook("start"):
+            raise NotImplementedError(f"{self.type_name} has per-run memory: it must "
+                                      "define start_batch to be batched")
+        return self.start(t0)
 
     def output(self, t, x, u, y, work):
         """Write the outputs at time ``t`` into the arrays of ``y``.

@@ -20,9 +20,9 @@ class _DelayMemory:
     __slots__ = ("t", "v", "n", "k", "t_switch", "initial", "j0", "bw", "extrapolations",
                  "jumps", "jump_times")
 
-    def __init__(self, capacity, width, t_switch, initial):
+    def __init__(self, capacity, shape, t_switch, initial):
         self.t = np.empty(capacity)
-        self.v = np.empty((capacity, width))
+        self.v = np.empty((capacity,) + tuple(shape))   # (width,), or (runs, width) in a batch
         self.n = 0              # points stored in t[:n], v[:n]
         self.k = 0              # cursor: interval of the last lookup
         self.t_switch = t_switch
@@ -105,6 +105,9 @@ class Delay(Block):
     step stays a step and every method keeps its order.
     """
 
+    batched = True
+    batch_varying = ("initial", "buffer")
+
     parameters = (
         Param("delay", 1.0, "delay tau, s (>= 0)", "number"),
         Param("initial", 0.0, "output for t - tau < t0", "vector"),
@@ -149,7 +152,17 @@ class Delay(Block):
             return None
         w = self.outputs["out"]
         initial = np.broadcast_to(self.initial, (w,)).astype(float)
-        return _DelayMemory(self.capacity, w, t0 + self.tau, initial)
+        return _DelayMemory(self.capacity, (w,), t0 + self.tau, initial)
+
+    def start_batch(self, t0, runs):
+        # The runs of a batch share the accepted points: one history of times,
+        # the values of every run side by side.
+        if self.tau == 0:
+            return None
+        w = self.outputs["out"]
+        initial = np.array([np.broadcast_to(r.initial, (w,)) for r in runs], dtype=float)
+        return _DelayMemory(max(r.capacity for r in runs), (len(runs), w), t0 + self.tau,
+                            initial)
 
     def on_step(self, t, x, u, work):
         if work is None:
@@ -198,8 +211,10 @@ class Delay(Block):
             return self.tau / 64.0       # just after a jump: start afresh
         ts = work.t[n - m:n]
         dd = np.array(work.v[n - m:n], dtype=float)
+        trail = (1,) * (dd.ndim - 1)
         for k in range(1, m):
-            dd[:m - k] = (dd[1:m - k + 1] - dd[:m - k]) / (ts[k:] - ts[:m - k])[:, None]
+            dd[:m - k] = (dd[1:m - k + 1] - dd[:m - k]) / (ts[k:] - ts[:m - k]).reshape(
+                (-1,) + trail)
         d = float(np.max(np.abs(dd[0])))
         tol = atol + rtol * float(np.max(np.abs(work.v[n - m:n])))
         if d == 0.0 or not math.isfinite(d):
@@ -227,7 +242,7 @@ class Delay(Block):
         else:
             cap = 2 * T.size
             t_new = np.empty(cap)
-            v_new = np.empty((cap, work.v.shape[1]))
+            v_new = np.empty((cap,) + work.v.shape[1:])
             t_new[:n] = T[:n]
             v_new[:n] = work.v[:n]
             work.t, work.v = t_new, v_new
@@ -320,7 +335,7 @@ class Delay(Block):
             w1 = qa * qc * qe / ((b - a) * (b - c) * (b - e))
             w2 = qa * qb * qe / ((c - a) * (c - b) * (c - e))
             w3 = qa * qb * qc / ((e - a) * (e - b) * (e - c))
-            if V.shape[1] == 1:
+            if V.ndim == 2 and V.shape[1] == 1:
                 v0, v1, v2, v3 = V[j0:j0 + 4, 0].tolist()
                 y[0][0] = w0 * v0 + w1 * v1 + w2 * v2 + w3 * v3
             else:
@@ -341,5 +356,8 @@ class Delay(Block):
         d = q - T[j0:j0 + m]
         wts = work.bw / d
         out = y[0]
-        np.dot(wts, V[j0:j0 + m], out=out)
+        if V.ndim == 2:
+            np.dot(wts, V[j0:j0 + m], out=out)
+        else:
+            out[:] = np.tensordot(wts, V[j0:j0 + m], axes=1)
         out /= wts.sum()

@@ -22,6 +22,21 @@ from .modes import Modes, at_least, check_width
 __all__ = ["Saturation", "DeadZone", "RateLimiter", "Relay", "Switch"]
 
 
+class _BatchLimits(Modes):
+    """Modes of a batch of saturations, with each run's limits, shape (M, width).
+
+    ``up``/``down`` are the masks of the upper/lower branch (set with the modes).
+    """
+
+    __slots__ = ("lower", "upper", "up", "down", "n_up", "n_down")
+
+    def __init__(self, shape):
+        self.m = np.zeros(shape, dtype=np.int8)
+        self.up = np.zeros(shape, dtype=bool)
+        self.down = np.zeros(shape, dtype=bool)
+        self.n_up = self.n_down = 0
+
+
 @register
 class Saturation(Block):
     """Clip the input to ``[lower, upper]`` elementwise.
@@ -49,6 +64,8 @@ class Saturation(Block):
     """
 
     memoryless_modes = True
+    batched = True
+    batch_varying = ("lower", "upper")
 
     parameters = (
         Param("lower", -1.0, "lower limit", "vector"),
@@ -77,43 +94,69 @@ class Saturation(Block):
     def start(self, t0):
         return Modes(self.inputs["in"])
 
+    def start_batch(self, t0, runs):
+        w = self.inputs["in"]
+        work = _BatchLimits((len(runs), w))
+        work.lower = np.array([np.broadcast_to(r.lower, (w,)) for r in runs], dtype=float)
+        work.upper = np.array([np.broadcast_to(r.upper, (w,)) for r in runs], dtype=float)
+        return work
+
+    def _limits(self, work):
+        if isinstance(work, _BatchLimits):
+            return work.lower, work.upper
+        return self.lower, self.upper
+
     def witness(self, t, x, u, work, w):
         # active: above upper (w[:n]) / below lower (w[n:])
-        if self._scalar:
+        if self._scalar and u[0].ndim == 1:
             v = u[0][0]
             w[0] = v - self.upper
             w[1] = self.lower - v
         else:
-            n = u[0].size
-            np.subtract(u[0], self.upper, out=w[:n])
-            np.subtract(self.lower, u[0], out=w[n:])
+            lo, hi = self._limits(work)
+            n = u[0].shape[-1]
+            np.subtract(u[0], hi, out=w[..., :n])
+            np.subtract(lo, u[0], out=w[..., n:])
 
     def update_mode(self, t, x, u, work):
         v = u[0]
-        if self._scalar:
+        if self._scalar and v.ndim == 1:
             s = v.item(0)
             work.m[0] = 1 if s > self.upper else (-1 if s < self.lower else 0)
         else:
-            work.m[:] = np.where(v > self.upper, 1, np.where(v < self.lower, -1, 0))
+            lo, hi = self._limits(work)
+            work.m[:] = np.where(v > hi, 1, np.where(v < lo, -1, 0))
+            if isinstance(work, _BatchLimits):
+                np.greater(work.m, 0, out=work.up)
+                np.less(work.m, 0, out=work.down)
+                work.n_up, work.n_down = int(work.up.sum()), int(work.down.sum())
         return False
 
     def output(self, t, x, u, y, work):
         m = work.m
-        if self._scalar:
+        if self._scalar and m.ndim == 1:
             k = m.item(0)
             y[0][0] = self.upper if k > 0 else (self.lower if k < 0 else u[0][0])
+        elif isinstance(work, _BatchLimits):
+            out = y[0]
+            np.copyto(out, u[0])
+            if work.n_up:
+                np.copyto(out, work.upper, where=work.up)
+            if work.n_down:
+                np.copyto(out, work.lower, where=work.down)
         else:
             y[0][:] = np.where(m > 0, self.upper, np.where(m < 0, self.lower, u[0]))
 
 
     def output_unlocked(self, t, x, u, y, work):
-        if self._scalar:
+        if self._scalar and u[0].ndim == 1:
             v = u[0][0]
             lo, hi = self.lower, self.upper
             y[0][0] = lo if v < lo else (hi if v > hi else v)   # NaN passes through
         else:
-            np.maximum(u[0], self.lower, out=y[0])
-            np.minimum(y[0], self.upper, out=y[0])
+            lo, hi = self._limits(work)
+            np.maximum(u[0], lo, out=y[0])
+            np.minimum(y[0], hi, out=y[0])
 
 
 def _scalar_or_vector(v):

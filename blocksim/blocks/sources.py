@@ -31,6 +31,7 @@ class Constant(Block):
 
     parameters = (Param("value", 1.0, "output value; scalar or vector", "vector"),)
     constant_output = True
+    batched = True
 
     def setup(self):
         self.value = as_vector("value", self.params["value"], finite=False)
@@ -60,6 +61,7 @@ class Step(Block):
     ``time`` is a breakpoint: the solver lands on it and restarts.
     """
 
+    batched = True
     parameters = (
         Param("time", 1.0, "switch time, s", "number"),
         Param("initial", 0.0, "value for t < time", "vector"),
@@ -102,6 +104,7 @@ class Sine(Block):
     bias : float or array_like
     """
 
+    batched = True
     parameters = (
         Param("amplitude", 1.0, "amplitude", "vector"),
         Param("frequency", 1.0, "angular frequency, rad/s", "vector"),
@@ -124,7 +127,7 @@ class Sine(Block):
         self.declare_ports(outputs={"out": self.amplitude.size})
 
     def output(self, t, x, u, y, work):
-        if self._scalar is not None:
+        if self._scalar is not None and y[0].ndim == 1:
             a, w, p, b = self._scalar
             y[0][0] = a * math.sin(w * t + p) + b
         else:
@@ -520,6 +523,17 @@ class NoiseMemory:
         self.drawn = 0
 
 
+class _BatchNoise:
+    """Memory of a batch of :class:`SampledNoise` runs: a generator per run."""
+
+    __slots__ = ("rngs", "y", "drawn", "chunk", "ahead", "base", "have")
+
+    def __init__(self, rngs, y, chunk):
+        self.rngs, self.y, self.chunk = rngs, y, chunk
+        self.drawn = self.base = self.have = 0
+        self.ahead = None
+
+
 class SampledNoise(Block):
     """Base of seeded noise held over each sample interval (not registered).
 
@@ -545,6 +559,42 @@ class SampledNoise(Block):
             self._raw(work.rng, n * w)
             work.drawn += n
 
+    batched = True
+    batch_varying = ("seed",)
+    #: Samples drawn ahead per run and refill in a batch (one generator call each).
+    BATCH_CHUNK = 1024
+
+    def start_batch(self, t0, runs):
+        # Each run keeps its own generator; the batch draws BATCH_CHUNK samples of
+        # every run at a time (the stream is the same as drawn one by one).
+        w = self.outputs["out"]
+        work = _BatchNoise([np.random.default_rng(r.seed) for r in runs],
+                           np.zeros((len(runs), w)), self.BATCH_CHUNK)
+        ts = self.sample_time[0]
+        first = self.first_tick(t0)
+        if first >= 1 and first * ts > t0 + 1e-9 * ts:
+            self.on_sample(t0, first - 1, (), work)
+        return work
+
+    def _batch_sample(self, tick, work):
+        """Sample ``tick`` of every run from the chunks drawn ahead."""
+        w = self.outputs["out"]
+        if tick < work.base:
+            raise ValueError("a batched noise block cannot go back in its stream")
+        if tick >= work.base + work.have:
+            for rng in work.rngs:
+                skip = tick - work.drawn      # samples between the last chunk and tick
+                while skip > 0:
+                    n = min(skip, 1 << 16)
+                    self._raw(rng, n * w)
+                    skip -= n
+            work.base = tick
+            work.have = work.chunk
+            work.ahead = np.stack([self._raw(rng, work.chunk * w).reshape(work.chunk, w)
+                                   for rng in work.rngs], axis=1)      # (chunk, M, w)
+            work.drawn = tick + work.chunk
+        work.y[:] = self._value(work.ahead[tick - work.base])
+
     def start(self, t0):
         work = NoiseMemory(np.random.default_rng(self.seed), np.zeros(self.outputs["out"]))
         ts = self.sample_time[0]
@@ -556,6 +606,9 @@ class SampledNoise(Block):
         return work
 
     def on_sample(self, t, tick, u, work):
+        if isinstance(work, _BatchNoise):
+            self._batch_sample(tick, work)
+            return
         self._skip(work, tick)
         work.y[:] = self._value(self._raw(work.rng, self.outputs["out"]))
         work.drawn = tick + 1

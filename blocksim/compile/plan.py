@@ -248,6 +248,30 @@ class Plan:
                 total = total + term
             self.batch_ops[idx] = (LinearOp(total), r0, r1)
 
+    def linear_ops_for(self, diagram):
+        """The fused operations of another run of this plan's diagram.
+
+        Parameters
+        ----------
+        diagram : Diagram
+            The same diagram with other parameter values, its blocks
+            configured with this plan's widths
+            (:func:`~blocksim.compile.batch.configure_like`).
+
+        Returns
+        -------
+        (LinearOp, dict)
+            The derivative operation and the output batches, laid out as
+            :attr:`deriv_op` and :attr:`batch_ops`.
+        """
+        import copy
+
+        other = copy.copy(self)
+        other.diagram = diagram
+        other.models = {n: diagram.blocks[n].linear_model() for n in self.fused}
+        other._build_linear_ops()
+        return other.deriv_op, other.batch_ops
+
     def _port_rows(self, ports):
         """Triplets of ``[C | D]`` over the buffer for fused output ``ports``.
 

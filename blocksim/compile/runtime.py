@@ -37,31 +37,51 @@ class Context:
     def __init__(self, plan, t0, zero_crossings=True):
         self.plan = plan
         self.t0 = float(t0)
-        d = plan.diagram
+        #: Block name -> the object the context calls (the diagram's blocks).
+        self.blocks = plan.diagram.blocks
+        self._allocate()
+        self.works = {n: self.blocks[n].start(self.t0) for n in plan.called}
+        self._build(zero_crossings)
+
+    def _allocate(self):
+        """The buffer ``[states | signals]``, the derivative and every block's views."""
+        plan = self.plan
         ns = plan.n_states
         self.buf = np.zeros(ns + plan.n_signals)
         self.x = self.buf[:ns]
         self.s = self.buf[ns:]
         self.dx = np.zeros(ns)
+        self._dx_rows = self.dx      # the derivatives as the fused product writes them
         self.x[:] = plan.x0
-        self.seg_end = np.inf
-        self.seg_end_minus = np.inf
-        self.works = {n: d.blocks[n].start(self.t0) for n in plan.called}
-        self.ticks = {}
-        for n in plan.sampled:
-            self.ticks[n] = d.blocks[n].first_tick(self.t0)
-        self.n_rhs = 0
-        self._sum = np.add.reduce
-
-        blocks = d.blocks
         self._views = {}
         for name in plan.called:
-            b = blocks[name]
+            b = self.blocks[name]
             sx = plan.state_slices[name]
             u = tuple(self.s[plan.signal_slices[plan.drivers[PortRef(name, p)]]]
                       for p in b.inputs)
             y = tuple(self.s[plan.signal_slices[PortRef(name, p)]] for p in b.outputs)
             self._views[name] = (self.x[sx], u, y, self.dx[sx])
+
+    def _bind(self, op, out):
+        """The callable computing ``out[:] = op @ buf`` (see :class:`LinearOp`)."""
+        return op.bind(self.buf, out)
+
+    def _witness_array(self, n):
+        """``(w, views)``: the witness vector and one slice of it per moded block."""
+        w = np.zeros(n)
+        return w, {name: w[sl] for name, sl in self.witness_slices.items()}
+
+    def _build(self, zero_crossings):
+        """The output, derivative and witness passes over the allocated views."""
+        plan = self.plan
+        self.seg_end = np.inf
+        self.seg_end_minus = np.inf
+        self.ticks = {}
+        for n in plan.sampled:
+            self.ticks[n] = self.blocks[n].first_tick(self.t0)
+        self.n_rhs = 0
+        self._sum = np.add.reduce
+        blocks = self.blocks
 
         # Output pass: one callable per stage; constant blocks run once, here.
         self._steps = []
@@ -81,7 +101,7 @@ class Context:
         for idx, st in enumerate(plan.stages):
             if st.kind == "linear":
                 op, r0, r1 = plan.batch_ops[idx]
-                self._steps.append((op.bind(self.buf, self.s[r0:r1]), None, None, None, None))
+                self._steps.append((self._bind(op, self.s[..., r0:r1]), None, None, None, None))
                 self._stage_block.append(None)
                 continue
             if st.kind == "loop":
@@ -102,7 +122,7 @@ class Context:
 
         # Derivative pass: the fused states in one product, then the others.
         nf = plan.n_fused_states
-        self._deriv_linear = plan.deriv_op.bind(self.buf, self.dx[:nf])
+        self._deriv_linear = self._bind(plan.deriv_op, self._dx_rows[..., :nf])
         self._dsteps, self._dblocks = [], []
         for name in plan.called:
             if blocks[name].n_states == 0:
@@ -122,21 +142,57 @@ class Context:
             nw = int(blocks[name].n_witnesses)
             self.witness_slices[name] = slice(k, k + nw)
             k += nw
-        self.n_witnesses = k
-        self.w = np.zeros(k)
-        self.witness_directions = np.zeros(k, dtype=int)
-        self.witness_owner = np.empty(k, dtype=object)
+        self.w, wviews = self._witness_array(k)
+        self.n_witnesses = self.w.size
+        self.witness_directions = np.zeros(self.n_witnesses, dtype=int)
+        self.witness_owner = np.empty(self.n_witnesses, dtype=object)
         for name in self._moded:
             b, sl = blocks[name], self.witness_slices[name]
             if sl.stop > sl.start:
                 x, u, _, _ = self._views[name]
-                self._wsteps.append((b.witness, x, u, self.works[name], self.w[sl]))
-                self.witness_owner[sl] = name
-                if b.witness_directions is not None:
-                    self.witness_directions[sl] = b.witness_directions
+                self._wsteps.append((b.witness, x, u, self.works[name], wviews[name]))
+                self._own_witnesses(name, sl, b.witness_directions)
         self.has_modes = bool(self._moded)
         #: Blocks whose state an event reset at the last mode update (cleared by the driver).
         self.resets = set()
+
+    def _own_witnesses(self, name, sl, directions):
+        """Record the owner and logged directions of witnesses ``sl`` of block ``name``."""
+        self.witness_owner[sl] = name
+        if directions is not None:
+            self.witness_directions[sl] = directions
+
+    # -- what the driver asks of the run (one run here; a batch in BatchContext) ----
+    def breakpoint_sources(self, t0, t_final):
+        """``[(t, block)]``: every block breakpoint in ``(t0, t_final]``, sorted."""
+        return self.plan.breakpoint_sources(t0, t_final)
+
+    @property
+    def delay_reach(self):
+        """Block -> ``[(delay, tau)]`` of the transport delays its outputs reach."""
+        return self.plan.delay_reach
+
+    @property
+    def max_step(self):
+        """Largest step the blocks tolerate (s), or None."""
+        return self.plan.max_step
+
+    def max_step_after(self, t, rtol, atol):
+        """The least step bound of the blocks after an accepted point ``t`` (s)."""
+        bound = math.inf
+        for name in self.plan.step_bounded:
+            bound = min(bound, self.blocks[name].max_step_after(t, self.works[name], rtol,
+                                                                atol))
+        return bound
+
+    def log_index(self, log_states):
+        """Buffer positions of the logged signals (in ``plan.logged`` order), then states."""
+        plan = self.plan
+        index = [plan.n_states + i for _, ref in plan.logged
+                 for i in range(plan.signal_slices[ref].start, plan.signal_slices[ref].stop)]
+        if log_states:
+            index += list(range(plan.n_states))
+        return index
 
     def _loop_step(self, st, spec, block_step):
         """The output-pass callable of loop stage ``st`` (see :meth:`Plan._loop_op`)."""
@@ -200,7 +256,7 @@ class Context:
     def due_hits(self, t, tol):
         """``[(block, tick)]`` of discrete blocks with a sample hit at ``t``."""
         hits = []
-        blocks = self.plan.diagram.blocks
+        blocks = self.blocks
         for name in self.plan.sampled:
             period, offset = blocks[name].sample_time
             k = self.ticks[name]
@@ -210,7 +266,7 @@ class Context:
 
     def next_hit(self, after, tol):
         """Earliest sample-hit time strictly after ``after`` (``inf`` if none)."""
-        blocks = self.plan.diagram.blocks
+        blocks = self.blocks
         best = np.inf
         for name in self.plan.sampled:
             period, offset = blocks[name].sample_time
@@ -300,7 +356,7 @@ class Context:
         """``on_update`` of the blocks with a sample hit, then advance their ticks."""
         name = None
         try:
-            blocks = self.plan.diagram.blocks
+            blocks = self.blocks
             for name, tick in hits:
                 blocks[name].on_update(t, tick, self._views[name][1], self.works[name])
                 self.ticks[name] = tick + 1
@@ -324,7 +380,7 @@ class Context:
         and the outputs are computed again, until no signal changes (a mode
         change downstream of another one needs a second round).
         """
-        blocks = self.plan.diagram.blocks
+        blocks = self.blocks
         pending = dict(hits)
         for k, ((fn, x, u, y, w), name) in enumerate(zip(self._steps, self._stage_block)):
             for n in self._loop_members.get(k, (name,)):
@@ -341,12 +397,15 @@ class Context:
             for name in self._moded:
                 r = self._mode(blocks[name], name, t)
                 if r == "reset":
-                    self.resets.add(name)
+                    self._note_reset(name)
                 reset |= bool(r)
             self.outputs(t)
             if np.array_equal(self.buf, before, equal_nan=True):
                 break
         return reset
+
+    def _note_reset(self, name):
+        self.resets.add(name)
 
     def _hook(self, fn, name, t, tick):
         try:

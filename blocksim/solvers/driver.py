@@ -34,7 +34,7 @@ from ..result import Recorder, Result
 from .adaptive import ADAPTIVE_METHODS, make_solver
 from .fixed import FIXED_METHODS, FixedStepSolver
 
-__all__ = ["Options", "SOLVERS", "run"]
+__all__ = ["Options", "SOLVERS", "run", "Run"]
 
 SOLVERS = tuple(FIXED_METHODS) + ADAPTIVE_METHODS
 
@@ -145,7 +145,7 @@ def run(plan, opts):
         run; that error is then raised with ``err.result`` set.
     """
     opts.check()
-    return _Run(plan, opts).execute()
+    return Run(plan, opts).execute()
 
 
 class _Breakpoints:
@@ -158,9 +158,9 @@ class _Breakpoints:
 
     def __init__(self, plan, ctx, opts, tol):
         self.ctx, self.tol, self.t_final = ctx, tol, opts.t_final
-        self.heap = [(t, name, 0) for t, name in plan.breakpoint_sources(opts.t0, opts.t_final)]
+        self.heap = [(t, name, 0) for t, name in ctx.breakpoint_sources(opts.t0, opts.t_final)]
         heapq.heapify(self.heap)
-        self.reach = plan.delay_reach
+        self.reach = ctx.delay_reach
         self.scheduled = set()
         self.real = False
 
@@ -194,7 +194,8 @@ class _Breakpoints:
         for name, depth in origins:
             if depth >= DELAY_DEPTH:
                 continue
-            for delay, tau in self.reach.get(name, ()):
+            # (in a batch an owner is one run's RunLabel: its block's delays)
+            for delay, tau in self.reach.get(getattr(name, "block", name), ()):
                 t_new = t + tau
                 key = (t_new, delay)
                 if t_new <= self.t_final + self.tol and key not in self.scheduled:
@@ -223,12 +224,26 @@ class _NoStates:
         return lambda t: np.zeros((0, np.size(t))) if np.ndim(t) else np.zeros(0)
 
 
-class _Run:
-    """One simulation: the loop and what it records."""
+class Run:
+    """One simulation: the loop and what it records.
 
-    def __init__(self, plan, opts):
+    Parameters
+    ----------
+    plan : Plan
+    opts : Options
+        Checked (:meth:`Options.check`).
+    ctx : Context, optional
+        The run-time context (default: a fresh one of ``plan``; an ensemble
+        passes a :class:`~blocksim.compile.batch.BatchContext`).
+
+    After :meth:`execute`: ``rec`` (the log), ``stats`` and ``events``.
+    """
+
+    def __init__(self, plan, opts, ctx=None):
         self.plan, self.opts = plan, opts
-        self.ctx = ctx = plan.new_context(opts.t0, zero_crossings=opts.zero_crossings)
+        if ctx is None:
+            ctx = plan.new_context(opts.t0, zero_crossings=opts.zero_crossings)
+        self.ctx = ctx
         self.fixed = opts.solver in FIXED_METHODS
         span = opts.t_final - opts.t0
         scale = max(1.0, abs(opts.t_final), abs(opts.t0))
@@ -236,10 +251,7 @@ class _Run:
         self.bps = _Breakpoints(plan, ctx, opts, self.tol)
         self.zc = opts.zero_crossings and ctx.n_witnesses > 0
         self.moded = ctx.has_modes
-        index = [plan.n_states + i for _, ref in plan.logged
-                 for i in range(plan.signal_slices[ref].start, plan.signal_slices[ref].stop)]
-        if opts.log_states:
-            index += list(range(plan.n_states))
+        index = ctx.log_index(opts.log_states)
         if opts.output_times is not None:
             self.out_times = np.asarray(opts.output_times, dtype=float)
             capacity = self.out_times.size
@@ -265,7 +277,7 @@ class _Run:
         self.recent = {}
         self.logged = {}
         self.step_bound = math.inf
-        self.max_step = min(opts.max_step or math.inf, plan.max_step or math.inf)
+        self.max_step = min(opts.max_step or math.inf, ctx.max_step or math.inf)
         if not self.fixed and ctx.n_witnesses:
             self.max_step = min(self.max_step, span / WITNESS_STEPS)
 
@@ -296,7 +308,7 @@ class _Run:
         plan, ctx, opts, tol = self.plan, self.ctx, self.opts, self.tol
         bps = self.bps
         t = opts.t0
-        x = plan.x0.copy()
+        x = ctx.x.copy()
         ctx.set_segment(bps.next_after(t))
         ctx.major(t, x, ctx.due_hits(t, tol), modes=self.moded)
         x = ctx.x.copy()
@@ -305,7 +317,7 @@ class _Run:
         if plan.step_bounded and not self.fixed:
             self._bound_step(None, t)
         w_prev = ctx.witnesses(t).copy() if self.zc or self.moded else None
-        method = FIXED_METHODS[opts.solver](plan.n_states) if self.fixed else None
+        method = FIXED_METHODS[opts.solver](ctx.x.size) if self.fixed else None
         h = None
         while t < opts.t_final - tol:
             t_bound = bps.next_after(t)
@@ -376,18 +388,15 @@ class _Run:
             return FixedStepSolver(method, self.ctx.rhs_in_place, self.ctx.x, t, x, t_bound,
                                    opts.t0, float(opts.dt), self.tol)
         max_step = min(self.max_step, self.step_bound)
-        if plan.n_states == 0:
+        if self.ctx.x.size == 0:
             return _NoStates(t, t_bound, max_step)
         return make_solver(opts.solver, self.ctx.rhs, t, x, t_bound, rtol=opts.rtol,
                            atol=opts.atol, max_step=max_step, first_step=h)
 
     def _bound_step(self, solver, t):
         """Let blocks bound the next step (a delay resolving its input)."""
-        ctx, opts = self.ctx, self.opts
-        bound = math.inf
-        for name in self.plan.step_bounded:
-            b = self.plan.diagram.blocks[name]
-            bound = min(bound, b.max_step_after(t, ctx.works[name], opts.rtol, opts.atol))
+        opts = self.opts
+        bound = self.ctx.max_step_after(t, opts.rtol, opts.atol)
         self.step_bound = bound
         if solver is not None:
             solver.max_step = min(self.max_step, bound)

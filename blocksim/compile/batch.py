@@ -1,0 +1,446 @@
+"""One plan, ``M`` runs at once: the batch axis of the run-time context.
+
+An ensemble loads the diagram once per run (each run its own parameters);
+runs whose structure matches a compiled plan (same blocks, widths, states,
+sample times, fused set) share that plan and run as one batch:
+
+- the buffer holds every run: the states of all runs ``X`` of shape
+  ``(M, n_states)`` (flat, so the solvers integrate one vector of
+  ``M * n_states``), then the signals ``S`` of shape ``(M, n_signals)``;
+- a fused linear operation is one matrix product over the batch when its
+  matrix is the same in every run, a batched product (``(M, rows, cols)``)
+  where the runs' matrices differ;
+- a block with a batched form (``Block.batched``) is called once for all
+  runs; any other block, or one whose runs differ in a parameter outside its
+  ``batch_varying``, is called once per run on row views (:class:`LoopedBlock`).
+
+The batch shares one step sequence: every breakpoint, sample hit and located
+zero crossing of any run is a step boundary of all runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import NonFiniteError
+from ..model import PortRef
+from .runtime import Context
+
+__all__ = ["BatchContext", "LoopedBlock", "RunLabel", "configure_like", "same_params",
+           "structure_key"]
+
+
+class RunLabel(str):
+    """The name of a block in one run of a batch: ``"sat (run 3)"``.
+
+    Owners of witnesses, events and resets in a batch; ``block`` and
+    ``run`` give the parts.
+    """
+
+    def __new__(cls, block, run):
+        label = super().__new__(cls, f"{block} (run {run})")
+        label.block, label.run = block, int(run)
+        return label
+
+
+# -- runs of one plan ------------------------------------------------------------------
+def configure_like(plan, diagram):
+    """Configure the blocks of ``diagram`` with the port widths of ``plan``.
+
+    ``diagram`` is another run of the same file (other parameter values).
+    Returns ``None`` when it fits the plan, else a short reason why it
+    needs its own plan (its wiring or a width differs). Blocks are
+    configured only when everything fits.
+    """
+    if set(diagram.blocks) != set(plan.diagram.blocks):
+        return "the blocks differ"
+    try:
+        drivers = diagram.validate()
+    except Exception:      # the run's own compile reports it properly
+        return "the wiring differs"
+    if drivers != plan.drivers:
+        return "the wiring differs"
+    widths = plan.widths
+    todo = []
+    for name in sorted(diagram.blocks):
+        b, b0 = diagram.blocks[name], plan.diagram.blocks[name]
+        if type(b) is not type(b0) or list(b.inputs) != list(b0.inputs) \
+                or list(b.outputs) != list(b0.outputs):
+            return f"block {name!r} differs"
+        ins = {p: widths[drivers[PortRef(name, p)]] for p in b.inputs}
+        outs = {p: widths[PortRef(name, p)] for p in b.outputs}
+        for p, w in b.expected_input_widths().items():
+            if w is not None and w != ins[p]:
+                return f"the width of {name}.{p} differs"
+        for p, w in b.output_widths(ins).items():
+            if w is not None and w != outs[p]:
+                return f"the width of {name}.{p} differs"
+        todo.append((b, ins, outs))
+    for b, ins, outs in todo:
+        b.configure(ins, outs)
+    return None
+
+
+def structure_key(block):
+    """What must agree between two runs of a block for them to share a plan."""
+    sample = None if block.sample_time is None else tuple(map(float, block.sample_time))
+    return (type(block).__name__, tuple(block.inputs.items()), tuple(block.outputs.items()),
+            int(block.n_states), sample, block.linear_model() is None,
+            int(block.n_witnesses), bool(block.constant_output),
+            block.transport_delay is None, frozenset(block.feedthrough()))
+
+
+def same_params(a, b, skip=()):
+    """Whether parameter dicts ``a`` and ``b`` are equal (arrays by value), ignoring ``skip``."""
+    if a.keys() != b.keys():
+        return False
+    for key, va in a.items():
+        if key in skip:
+            continue
+        vb = b[key]
+        if va is vb:
+            continue
+        try:
+            if isinstance(va, (str, bytes)) or isinstance(vb, (str, bytes)):
+                if va != vb:
+                    return False
+                continue
+            if callable(va) or callable(vb):
+                return False
+            xa, xb = np.asarray(va), np.asarray(vb)
+            if xa.dtype == object or xb.dtype == object:
+                if repr(va) != repr(vb):
+                    return False
+            elif xa.shape != xb.shape or not np.array_equal(xa, xb):
+                return False
+        except Exception:
+            return False
+    return True
+
+
+# -- blocks called run by run ----------------------------------------------------------
+class LoopedBlock:
+    """``M`` instances of one block presented as one batched block.
+
+    Every runtime call is made once per run, on the rows of the batch views
+    (a block without a batched form, or runs that differ in a parameter).
+    Attributes other than the runtime methods are those of ``runs[0]``.
+    """
+
+    batched = True
+
+    def __init__(self, runs):
+        self.runs = list(runs)
+        self.reset_runs = []
+        self._rows = {}
+
+    def __getattr__(self, name):
+        return getattr(self.runs[0], name)
+
+    def has_hook(self, name):
+        return self.runs[0].has_hook(name)
+
+    def start(self, t0):
+        return [b.start(t0) for b in self.runs]
+
+    def _r(self, arr):
+        """The rows of a batch view (cached: the context passes the same arrays)."""
+        key = id(arr)
+        rows = self._rows.get(key)
+        if rows is None:
+            rows = self._rows[key] = (arr, [arr[m] for m in range(arr.shape[0])])
+        return rows[1]
+
+    def _ru(self, u):
+        key = ("u",) + tuple(id(a) for a in u)
+        rows = self._rows.get(key)
+        if rows is None:
+            per = [self._r(a) for a in u]
+            rows = self._rows[key] = (u, [tuple(p[m] for p in per) for m in range(len(self.runs))])
+        return rows[1]
+
+    def output(self, t, x, u, y, work):
+        for b, xm, um, ym, wm in zip(self.runs, self._r(x), self._ru(u), self._ru(y), work):
+            b.output(t, xm, um, ym, wm)
+
+    def output_unlocked(self, t, x, u, y, work):
+        for b, xm, um, ym, wm in zip(self.runs, self._r(x), self._ru(u), self._ru(y), work):
+            b.output_unlocked(t, xm, um, ym, wm)
+
+    def derivative(self, t, x, u, dx, work):
+        for b, xm, um, dm, wm in zip(self.runs, self._r(x), self._ru(u), self._r(dx), work):
+            b.derivative(t, xm, um, dm, wm)
+
+    def on_sample(self, t, tick, u, work):
+        for b, um, wm in zip(self.runs, self._ru(u), work):
+            b.on_sample(t, tick, um, wm)
+
+    def on_update(self, t, tick, u, work):
+        for b, um, wm in zip(self.runs, self._ru(u), work):
+            b.on_update(t, tick, um, wm)
+
+    def on_step(self, t, x, u, work):
+        for b, xm, um, wm in zip(self.runs, self._r(x), self._ru(u), work):
+            b.on_step(t, xm, um, wm)
+
+    def witness(self, t, x, u, work, w):
+        for b, xm, um, wm, ww in zip(self.runs, self._r(x), self._ru(u), work, self._r(w)):
+            b.witness(t, xm, um, wm, ww)
+
+    def update_mode(self, t, x, u, work):
+        out, self.reset_runs = False, []
+        for m, (b, xm, um, wm) in enumerate(zip(self.runs, self._r(x), self._ru(u), work)):
+            r = b.update_mode(t, xm, um, wm)
+            if r == "reset":
+                self.reset_runs.append(m)
+                out = "reset"
+            elif r and out is False:
+                out = True
+        return out
+
+    def max_step_after(self, t, work, rtol, atol):
+        return min((b.max_step_after(t, wm, rtol, atol) for b, wm in zip(self.runs, work)),
+                   default=math.inf)
+
+
+# -- the context -----------------------------------------------------------------------
+class BatchContext(Context):
+    """Run-time state of ``M`` runs of one plan (see the module docstring).
+
+    Parameters
+    ----------
+    plan : Plan
+        Compiled from the first run's diagram.
+    t0 : float
+        Start time, s.
+    diagrams : list of Diagram
+        The ``M`` runs, each configured for ``plan`` (:func:`configure_like`;
+        ``diagrams[0]`` is ``plan.diagram``).
+    zero_crossings : bool
+    logged : list of (str, PortRef), optional
+        The signals logged (default ``plan.logged``).
+
+    Attributes
+    ----------
+    n_runs : int
+    X, S : ndarray, shapes (M, n_states), (M, n_signals)
+        Views of the buffer: the states and signals of every run.
+    looped : list of str
+        The blocks called run by run.
+    """
+
+    def __init__(self, plan, t0, diagrams, zero_crossings=True, logged=None):
+        self.plan = plan
+        self.logged = plan.logged if logged is None else logged
+        self.t0 = float(t0)
+        self.n_runs = len(diagrams)
+        self.diagrams = diagrams
+        self.blocks, self.looped = {}, []
+        works = {}
+        for name in plan.called:
+            runs = [d.blocks[name] for d in diagrams]
+            b0 = runs[0]
+            shared = all(same_params(r.params, b0.params, b0.batch_varying) for r in runs[1:])
+            if b0.batched and shared:
+                self.blocks[name] = b0
+                works[name] = b0.start_batch(self.t0, runs)
+            else:
+                self.blocks[name] = LoopedBlock(runs)
+                works[name] = self.blocks[name].start(self.t0)
+                self.looped.append(name)
+        self._linear = _LinearOps(plan, diagrams)
+        self._allocate()
+        self.works = works
+        self._build(zero_crossings)
+
+    def _allocate(self):
+        plan, m = self.plan, self.n_runs
+        ns, nsig = plan.n_states, plan.n_signals
+        self.buf = np.zeros(m * (ns + nsig))
+        self.x = self.buf[:m * ns]
+        self.X = self.x.reshape(m, ns)
+        self.S = self.s = self.buf[m * ns:].reshape(m, nsig)
+        self.dx = np.zeros(m * ns)
+        self.DX = self._dx_rows = self.dx.reshape(m, ns)
+        for k, d in enumerate(self.diagrams):
+            for name, sl in plan.state_slices.items():
+                self.X[k, sl] = np.asarray(d.blocks[name].x0, dtype=float).reshape(-1)
+        self._views = {}
+        for name in plan.called:
+            b = self.blocks[name]
+            sx = plan.state_slices[name]
+            u = tuple(self.S[:, plan.signal_slices[plan.drivers[PortRef(name, p)]]]
+                      for p in b.inputs)
+            y = tuple(self.S[:, plan.signal_slices[PortRef(name, p)]] for p in b.outputs)
+            self._views[name] = (self.X[:, sx], u, y, self.DX[:, sx])
+
+    def _bind(self, op, out):
+        return self._linear.bind(op, self.X, self.S, out)
+
+    def _witness_array(self, n):
+        W = np.zeros((self.n_runs, n))
+        self.W = W
+        return W.reshape(-1), {name: W[:, sl] for name, sl in self.witness_slices.items()}
+
+    def _own_witnesses(self, name, sl, directions):
+        nw = self.W.shape[1]
+        for m in range(self.n_runs):
+            s = slice(m * nw + sl.start, m * nw + sl.stop)
+            label = RunLabel(name, m)
+            for k in range(s.start, s.stop):
+                self.witness_owner[k] = label
+            if directions is not None:
+                self.witness_directions[s] = directions
+
+    def _note_reset(self, name):
+        b = self.blocks[name]
+        runs = b.reset_runs if isinstance(b, LoopedBlock) else range(self.n_runs)
+        self.resets.update(RunLabel(name, m) for m in runs)
+
+    def _mode(self, block, name, t):
+        r = super()._mode(block, name, t)
+        if isinstance(r, np.ndarray):
+            return bool(r.any())
+        return r
+
+    # -- the driver's questions, answered for the batch ---------------------------------
+    def breakpoint_sources(self, t0, t_final):
+        out = set()
+        for d in self.diagrams:
+            for name in sorted(d.blocks):
+                b = d.blocks[name]
+                if b.has_hook("breakpoints"):
+                    out.update((float(t), name) for t in b.breakpoints(t0, t_final)
+                               if t0 < float(t) <= t_final)
+        return sorted(out)
+
+    @property
+    def delay_reach(self):
+        reach = {}
+        for b, entries in self.plan.delay_reach.items():
+            taus = set()
+            for delay, _ in entries:
+                for d in self.diagrams:
+                    taus.add((delay, float(d.blocks[delay].transport_delay)))
+            reach[b] = sorted(taus)
+        return reach
+
+    @property
+    def max_step(self):
+        steps = [d.blocks[n].max_step for d in self.diagrams for n in d.blocks
+                 if d.blocks[n].max_step]
+        return min(steps) if steps else None
+
+    def log_index(self, log_states):
+        plan, m = self.plan, self.n_runs
+        ns, nsig = plan.n_states, plan.n_signals
+        sig = [i for _, ref in self.logged
+               for i in range(plan.signal_slices[ref].start, plan.signal_slices[ref].stop)]
+        index = []
+        for k in range(m):
+            index += [m * ns + k * nsig + i for i in sig]
+            if log_states:
+                index += [k * ns + j for j in range(ns)]
+        return index
+
+    def check_finite(self, t):
+        """Raise :class:`NonFiniteError` naming the run, block and port of a NaN/Inf."""
+        if math.isfinite(self._sum(self.buf)) or np.isfinite(self.buf).all():
+            return
+        plan = self.plan
+        bad_runs = np.flatnonzero(~(np.isfinite(self.X).all(axis=1)
+                                    & np.isfinite(self.S).all(axis=1)))
+        m = int(bad_runs[0])
+        for st in plan.stages:
+            for ref in st.ports:
+                vals = self.S[m, plan.signal_slices[ref]]
+                if not np.isfinite(vals).all():
+                    err = NonFiniteError(f"run {m}: non-finite value {vals[~np.isfinite(vals)][0]} "
+                                         f"at t = {t:.10g}", block=ref.block, port=ref.port,
+                                         time=t)
+                    err.run = m
+                    raise err
+        for name, sl in plan.state_slices.items():
+            vals = self.X[m, sl]
+            if not np.isfinite(vals).all():
+                err = NonFiniteError(f"run {m}: non-finite state at t = {t:.10g}",
+                                     block=name, port="state", time=t)
+                err.run = m
+                raise err
+
+
+class _LinearOps:
+    """The fused operations of a batch: shared matrices, or one per run."""
+
+    def __init__(self, plan, diagrams):
+        self.plan = plan
+        self.ns = plan.n_states
+        self.per_run = {}          # id(op) -> list of the runs' ops (only where they differ)
+        if len(diagrams) == 1 or not plan.fused:
+            return
+        base = [plan.deriv_op] + [plan.batch_ops[i][0] for i in sorted(plan.batch_ops)]
+        runs = [base]
+        for d in diagrams[1:]:
+            deriv, batch = plan.linear_ops_for(d)
+            runs.append([deriv] + [batch[i][0] for i in sorted(batch)])
+        for j, op0 in enumerate(base):
+            full0 = _full(op0)
+            ops = [r[j] for r in runs]
+            if any(not np.array_equal(_full(op), full0) for op in ops[1:]):
+                self.per_run[id(op0)] = ops
+
+    def bind(self, op, X, S, out):
+        """``out[m] = op_m @ [X[m] | S[m]]`` for every run ``m``, no allocation per call."""
+        ns = self.ns
+        ops = self.per_run.get(id(op))
+        if ops is None:
+            full = _full(op)
+            if not full.any():
+                return lambda *a: out.fill(0.0)
+            ax = np.ascontiguousarray(full[:, :ns].T)
+            as_ = np.ascontiguousarray(full[:, ns:].T)
+            xcols = np.flatnonzero(ax.any(axis=1))
+            scols = np.flatnonzero(as_.any(axis=1))
+            x0, x1 = (int(xcols[0]), int(xcols[-1]) + 1) if xcols.size else (0, 0)
+            s0, s1 = (int(scols[0]), int(scols[-1]) + 1) if scols.size else (0, 0)
+            ax, as_ = ax[x0:x1], as_[s0:s1]
+            xv, sv = X[:, x0:x1], S[:, s0:s1]
+            tmp = np.empty(out.shape)
+            matmul, add = np.matmul, np.add
+            if x1 > x0 and s1 > s0:
+                def apply(*a):
+                    matmul(xv, ax, out=out)
+                    matmul(sv, as_, out=tmp)
+                    add(out, tmp, out=out)
+            elif x1 > x0:
+                def apply(*a):
+                    matmul(xv, ax, out=out)
+            else:
+                def apply(*a):
+                    matmul(sv, as_, out=out)
+            return apply
+        full = np.stack([_full(o) for o in ops])           # (M, rows, n_buf)
+        ax = np.ascontiguousarray(full[:, :, :ns])
+        as_ = np.ascontiguousarray(full[:, :, ns:])
+        out3 = out[:, :, None]
+        tmp = np.empty(out3.shape)
+        xv, sv = X[:, :, None], S[:, :, None]
+        matmul, add = np.matmul, np.add
+
+        def apply(*a):
+            matmul(ax, xv, out=out3)
+            matmul(as_, sv, out=tmp)
+            add(out3, tmp, out=out3)
+        return apply
+
+
+def _full(op):
+    """The dense ``(rows, n_buf)`` matrix of a :class:`LinearOp`."""
+    full = np.zeros(op.shape)
+    if op.dense is not None:
+        full[:, op.c0:op.c1] = op.dense
+    elif op.csr is not None:
+        full[:] = op.csr.toarray()
+    return full

@@ -1,0 +1,254 @@
+"""Running a list of runs of one diagram file as batches of one plan each.
+
+:func:`run_runs` is the unit of work of an ensemble (a local call, or one
+Dask task): it loads the diagram once per run, groups the runs by the plan
+they fit (:func:`~blocksim.compile.batch.configure_like`), runs each group
+as one :class:`~blocksim.compile.batch.BatchContext` and returns every
+run's log in run order. A run that fails (NaN, Zeno, a solver failure)
+is marked, dropped from its batch, and the batch goes on without it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..compile import compile_diagram
+from ..compile.batch import BatchContext, configure_like
+from ..errors import BlocksimError, OptionError, SimulationError
+from ..simulate import simulation_options
+from ..solvers.driver import Run
+from ..solvers.fixed import FIXED_METHODS
+
+__all__ = ["RunSpec", "BatchOutput", "run_runs", "COMPILE_OPTIONS"]
+
+#: The options that belong to compilation rather than to the run.
+COMPILE_OPTIONS = ("fuse", "algebraic_loops", "loop_rtol", "loop_atol", "loop_max_iter")
+
+
+@dataclass
+class RunSpec:
+    """What every run of an ensemble shares.
+
+    Attributes
+    ----------
+    source : str
+        The diagram file.
+    variants : tuple of str
+        Variants applied to every run, in order.
+    base : dict
+        Parameter overrides of every run (``--set``), before the run's own.
+    options : dict
+        Simulation options (as for :func:`blocksim.simulate`).
+    signals : list of str or None
+        The logged signals kept (``None``: all of them).
+    """
+
+    source: str
+    variants: tuple = ()
+    base: dict = field(default_factory=dict)
+    options: dict = field(default_factory=dict)
+    signals: list | None = None
+
+
+@dataclass
+class BatchOutput:
+    """The outcome of :func:`run_runs` for ``M`` runs.
+
+    Attributes
+    ----------
+    t : ndarray, shape (T,)
+        Output times, s (one grid for every run).
+    signals : dict of str to ndarray
+        Signal name -> values, shape ``(M, T)`` (``(M, T, width)`` when wider).
+    errors : list of str or None
+        Per run: ``None`` when it completed, else the error message.
+    events : list of int
+        Per run: number of events (located crossings, resets).
+    batches : int
+        Number of batched plans the runs were split into.
+    steps : int
+        Accepted steps, summed over the batches.
+    """
+
+    t: np.ndarray
+    signals: dict
+    errors: list
+    events: list
+    batches: int = 0
+    steps: int = 0
+
+
+def load_run(spec, params):
+    """The diagram of one run: the shared overrides, then the run's own."""
+    from ..format.loader import load_file
+
+    overrides = dict(spec.base)
+    overrides.update(params)
+    return load_file(spec.source, variants=spec.variants, overrides=overrides)
+
+
+def run_options(diagram, options):
+    """Checked run options; an ensemble logs on a fixed grid."""
+    opts = {k: v for k, v in options.items() if k not in COMPILE_OPTIONS}
+    opts.setdefault("log_states", False)
+    checked = simulation_options(diagram, **opts)
+    if checked.output_times is None and checked.output_interval is None:
+        raise OptionError("an ensemble logs every run on one grid: give output_interval "
+                          "(--output-interval) or output_times", param="output_interval")
+    return checked
+
+
+def run_runs(spec, runs):
+    """Simulate ``runs`` (a list of parameter dicts) of ``spec``; see the module docstring.
+
+    Returns
+    -------
+    BatchOutput
+        In the order of ``runs``.
+
+    Raises
+    ------
+    BlocksimError
+        The diagram or an option is invalid for every run (a diagram error
+        of one run alone marks that run failed).
+    """
+    comp = {k: spec.options[k] for k in COMPILE_OPTIONS if spec.options.get(k) is not None}
+    diagrams, errors = [], [None] * len(runs)
+    for i, params in enumerate(runs):
+        try:
+            diagrams.append(load_run(spec, params))
+        except BlocksimError as err:
+            if len(runs) == 1:
+                raise
+            diagrams.append(None)
+            errors[i] = str(err)
+    pending = [i for i, d in enumerate(diagrams) if d is not None]
+    if not pending:
+        raise SimulationError(f"no run could be loaded: {errors[0]}")
+    opts = run_options(diagrams[pending[0]], spec.options)
+    out = _Collector(len(runs), opts)
+    out.errors = errors
+    while pending:
+        first = pending[0]
+        try:
+            plan = compile_diagram(diagrams[first], **comp)
+        except BlocksimError as err:
+            if len(runs) == 1:
+                raise
+            errors[first] = str(err)
+            pending = pending[1:]
+            continue
+        group, rest = [first], []
+        for i in pending[1:]:
+            (rest if configure_like(plan, diagrams[i]) else group).append(i)
+        _run_group(plan, [diagrams[i] for i in group], group, opts, spec.signals, out)
+        pending = rest
+    return out.finish()
+
+
+class _Collector:
+    """The per-run logs of :func:`run_runs`, filled group by group."""
+
+    def __init__(self, n, opts):
+        self.n, self.opts = n, opts
+        self.t = None
+        self.signals = {}
+        self.events = [0] * n
+        self.errors = [None] * n
+        self.batches = self.steps = 0
+
+    def put(self, index, t, signals, events):
+        if self.t is None:
+            self.t = np.array(t)
+        for name, vals in signals.items():
+            arr = self.signals.get(name)
+            if arr is None:
+                arr = self.signals[name] = np.full((self.n,) + vals.shape[1:], np.nan)
+            arr[index] = vals
+        for i, e in zip(index, events):
+            self.events[i] = e
+
+    def finish(self):
+        t = self.t if self.t is not None else np.zeros(0)
+        return BatchOutput(t, self.signals, self.errors, self.events, self.batches,
+                           self.steps)
+
+
+def _run_group(plan, diagrams, index, opts, signals, out):
+    """Run one group as a batch; drop the runs that fail and go on with the others."""
+    logged = plan.logged
+    if signals is not None:
+        known = dict(logged)
+        missing = [s for s in signals if s not in known]
+        if missing:
+            raise OptionError(f"unknown signal {missing[0]!r} (logged: "
+                              f"{', '.join(known)})", param="signals")
+        logged = [(s, known[s]) for s in signals]
+    alive = list(range(len(diagrams)))
+    while alive:
+        ds = [diagrams[k] for k in alive]
+        bopts = opts
+        if opts.solver not in FIXED_METHODS and len(ds) > 1:
+            # one error norm over the batch: sqrt(M) tighter, each run meets its own
+            root = math.sqrt(len(ds))
+            bopts = dataclasses.replace(opts, rtol=opts.rtol / root, atol=opts.atol / root)
+        try:
+            ctx = BatchContext(plan, opts.t0, ds, zero_crossings=opts.zero_crossings,
+                               logged=logged)
+            run = Run(plan, bopts, ctx)
+            run.execute()
+        except SimulationError as err:
+            bad = _failed_run(err)
+            out.batches += 1
+            if bad is None:
+                if len(alive) == 1:
+                    out.errors[index[alive[0]]] = str(err)
+                    return
+                # unknown culprit: each run alone
+                for k in alive:
+                    _run_group(plan, [diagrams[k]], [index[k]], opts, signals, out)
+                return
+            out.errors[index[alive[bad]]] = str(err)
+            alive = alive[:bad] + alive[bad + 1:]
+            continue
+        out.batches += 1
+        out.steps += run.stats["steps"]
+        t, data = run.rec.columns()
+        m = len(alive)
+        per = data.reshape(data.shape[0], m, -1)        # (T, M, k): run-major log
+        sig, k = {}, 0
+        for name, ref in logged:
+            sl = plan.signal_slices[ref]
+            w = sl.stop - sl.start
+            vals = np.ascontiguousarray(np.moveaxis(per[:, :, k:k + w], 1, 0))  # (M, T, w)
+            sig[name] = vals[:, :, 0] if w == 1 else vals
+            k += w
+        events = [0] * m
+        for _, owner, _ in run.events:
+            events[owner.run] += 1
+        out.put([index[k] for k in alive], t, sig, events)
+        return
+
+
+def _failed_run(err):
+    """The batch index of the run an error names, or None."""
+    run = getattr(err, "run", None)
+    if run is None:
+        run = getattr(err.block, "run", None)
+    return None if run is None else int(run)
+
+
+def estimate_bytes(n_runs, n_times, widths):
+    """Bytes of the log of an ensemble: runs x times x logged entries x 8."""
+    return int(n_runs) * int(n_times) * int(sum(widths)) * 8
+
+
+def grid_size(opts):
+    """Number of output times of a run with checked options ``opts``."""
+    if opts.output_times is not None:
+        return len(opts.output_times)
+    return int(math.floor((opts.t_final - opts.t0) / opts.output_interval + 1e-9)) + 2

@@ -1,0 +1,275 @@
+"""The ensemble entry point :func:`simulate_ensemble`: many runs, batched, optionally on Dask."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+from ..errors import OptionError, SimulationError
+from .batches import COMPILE_OPTIONS, RunSpec, grid_size, load_run, run_options, run_runs
+from .result import EnsembleResult
+from .runs import MAX_RUNS
+
+__all__ = ["simulate_ensemble", "CLUSTER_HINT", "BATCH_EVENTS", "BATCH_SMOOTH"]
+
+CLUSTER_HINT = 'Dask is not installed: pip install "blocksim[cluster]"'
+"""What to install for ``workers``/``scheduler``."""
+
+#: Runs per batch when the diagram has zero crossings to locate: every
+#: crossing of any run of a batch is a step of all its runs, so batches of
+#: switching runs are kept small (measured in bench/ensembles.py).
+BATCH_EVENTS = 32
+#: Runs per batch otherwise.
+BATCH_SMOOTH = 1024
+
+
+def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=None,
+                      batch_size=None, workers=None, scheduler=None, memory_limit=None,
+                      progress=None, **options):
+    """Simulate many parameter sets of one diagram file, batched through shared plans.
+
+    Parameters
+    ----------
+    diagram : str, os.PathLike or Diagram
+        The diagram file (a :class:`Diagram` stands for its ``source`` file
+        and ``applied_variants``; every run loads the file with its own
+        parameters).
+    runs : list of dict
+        One ``{parameter: value}`` per run (diagram-level parameters, as
+        ``--set`` takes them); see :func:`blocksim.grid` and
+        :func:`blocksim.sample`.
+    variants : sequence of str
+        Variants applied to every run, in order.
+    overrides : dict, optional
+        Parameters set in every run, before the run's own.
+    signals : sequence of str, optional
+        The logged signals kept (default: all); bounds the memory.
+    batch_size : int, optional
+        Runs per batch (one plan, one step sequence). Default: 32 when the
+        diagram locates zero crossings, else 1024.
+    workers : int, optional
+        Run the batches on a local Dask cluster of this many worker
+        processes (needs ``blocksim[cluster]``).
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``) to use.
+    memory_limit : int, optional
+        Largest log in bytes (default: half the machine's available memory).
+    progress : callable, optional
+        ``progress(done, total)`` after every batch, in runs.
+    **options
+        Simulation options as for :func:`blocksim.simulate` (``t_final``,
+        ``solver``, ``dt``, ``output_interval``, ``zero_crossings``,
+        ``fuse``, ...). The runs are logged on one grid: ``output_interval``
+        (or ``output_times``) comes from the options or the file; without
+        either, 1000 intervals over the horizon.
+
+    Returns
+    -------
+    EnsembleResult
+        Runs in the order of ``runs``; a run that failed is marked and its
+        rows are NaN.
+
+    Raises
+    ------
+    BlocksimError
+        The diagram or an option is invalid (before anything runs), or the
+        log would not fit in ``memory_limit``.
+
+    Notes
+    -----
+    Runs of one batch share their steps: every breakpoint, sample hit and
+    located zero crossing of any of them is a step boundary of all. A
+    fixed-step run thus equals the same run alone to round-off when the
+    runs share their breakpoints and events (e.g. they differ in a noise
+    seed with location off, or nothing switches), and to within the
+    method's own accuracy otherwise. An adaptive batch controls one step
+    for all its runs with the tolerances divided by ``sqrt(M)``, so that
+    every run meets the error norm of ``rtol``/``atol`` on its own.
+    """
+    from ..model import Diagram
+
+    t_start = time.perf_counter()
+    if isinstance(diagram, Diagram):
+        if diagram.source is None:
+            raise OptionError("simulate_ensemble needs a diagram file (this Diagram was built "
+                              "in Python): save it with blocksim.format.writer first")
+        variants = tuple(diagram.applied_variants) + tuple(variants)
+        source = str(diagram.source)
+    else:
+        source = os.fspath(diagram)
+    runs = _checked_runs(runs)
+    spec = RunSpec(source, tuple(variants), dict(overrides or {}), dict(options),
+                   None if signals is None else list(signals))
+    # The first run, loaded and compiled here: options, widths, memory, batch size.
+    first = load_run(spec, runs[0])
+    if "output_interval" not in options and "output_times" not in options \
+            and first.simulation.get("output_interval") is None \
+            and first.simulation.get("output_times") is None:
+        spec.options["output_interval"] = _default_interval(first, options)
+    opts = run_options(first, spec.options)
+    spec.options["solver"] = opts.solver
+    from ..compile import compile_diagram
+
+    plan = compile_diagram(first, **{k: options[k] for k in COMPILE_OPTIONS
+                                     if options.get(k) is not None})
+    if plan.loops:
+        raise OptionError("an ensemble cannot solve algebraic loops yet: simulate the runs "
+                          "one by one with blocksim.simulate", param="algebraic_loops")
+    _check_memory(plan, opts, len(runs), spec.signals, memory_limit)
+    if batch_size is None:
+        moded = any(plan.diagram.blocks[n].n_witnesses for n in plan.called)
+        batch_size = BATCH_EVENTS if moded and opts.zero_crossings else BATCH_SMOOTH
+    if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) \
+            or batch_size < 1:
+        raise OptionError(f"batch_size must be an integer >= 1, got {batch_size!r}",
+                          param="batch_size")
+    n_workers = 1
+    if workers is not None or scheduler is not None:
+        n_workers = workers or 0
+    chunks = _chunks(len(runs), int(batch_size), n_workers)
+    if workers is not None or scheduler is not None:
+        outputs, n_workers = _run_dask(spec, runs, chunks, workers, scheduler, progress)
+    else:
+        outputs = []
+        done = 0
+        for a, b in chunks:
+            outputs.append(run_runs(spec, runs[a:b]))
+            done += b - a
+            if progress is not None:
+                progress(done, len(runs))
+    return _assemble(outputs, chunks, runs, t_start, n_workers)
+
+
+def _checked_runs(runs):
+    if isinstance(runs, dict):
+        raise OptionError("runs must be a list of {parameter: value} dicts (see "
+                          "blocksim.grid and blocksim.sample), not one dict")
+    runs = list(runs)
+    if not runs:
+        raise OptionError("runs is empty: give at least one {parameter: value} dict")
+    if len(runs) > MAX_RUNS:
+        raise OptionError(f"{len(runs)} runs, more than {MAX_RUNS}")
+    for i, r in enumerate(runs):
+        if not isinstance(r, dict) or not all(isinstance(k, str) for k in r):
+            raise OptionError(f"run {i} is not a {{parameter: value}} dict: {r!r:.80}")
+    return runs
+
+
+def _default_interval(diagram, options):
+    """1000 output intervals over the horizon (a multiple of ``dt`` for fixed steps)."""
+    sim = diagram.simulation
+    t_final = options.get("t_final", sim.get("t_final", 10.0))
+    t0 = options.get("t0", sim.get("t0", 0.0))
+    span = float(t_final) - float(t0)
+    dt = options.get("dt", sim.get("dt"))
+    solver = options.get("solver", sim.get("solver", "RK45"))
+    interval = span / 1000.0
+    if dt and solver in ("euler", "heun", "rk4"):
+        interval = max(1, round(interval / float(dt))) * float(dt)
+    return interval
+
+
+def _available_memory():
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 8 << 30
+
+
+def _check_memory(plan, opts, n_runs, signals, limit):
+    """Refuse, before running, a log that would not fit in memory."""
+    logged = dict(plan.logged)
+    names = list(logged) if signals is None else list(signals)
+    widths = []
+    for n in names:
+        if n not in logged:
+            raise OptionError(f"unknown signal {n!r} (logged: {', '.join(logged)})",
+                              param="signals")
+        sl = plan.signal_slices[logged[n]]
+        widths.append(sl.stop - sl.start)
+    n_times = grid_size(opts)
+    need = n_runs * n_times * sum(widths) * 8
+    limit = _available_memory() // 2 if limit is None else int(limit)
+    if need > limit:
+        raise OptionError(
+            f"the ensemble's log would take {need / 2**20:.0f} MiB ({n_runs} runs x {n_times} "
+            f"times x {sum(widths)} values x 8 bytes), more than the {limit / 2**20:.0f} MiB "
+            "allowed: log fewer times (output_interval / --output-interval), fewer signals "
+            "(signals / --signals) or fewer runs, or raise memory_limit", param="memory_limit")
+
+
+def _chunks(n, batch_size, workers):
+    """``[(start, stop)]`` of the batches: at most ``batch_size`` runs, and on a
+    cluster at least two batches per worker."""
+    size = batch_size
+    if workers > 1:
+        size = min(size, max(1, math.ceil(n / (2 * workers))))
+    k = max(1, math.ceil(n / size))
+    bounds = np.linspace(0, n, k + 1).round().astype(int)
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+def _run_dask(spec, runs, chunks, workers, scheduler, progress):
+    """Run the batches as Dask tasks; results in run order."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise OptionError(CLUSTER_HINT, param="workers") from None
+    cluster = None
+    if scheduler is not None:
+        client = Client(scheduler)
+    else:
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) \
+                or workers < 1:
+            raise OptionError(f"workers must be an integer >= 1, got {workers!r}",
+                              param="workers")
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=50)
+        client = Client(cluster)
+    try:
+        n_workers = len(client.scheduler_info().get("workers", {})) or (workers or 1)
+        futures = {client.submit(run_runs, spec, runs[a:b], pure=False): k
+                   for k, (a, b) in enumerate(chunks)}
+        outputs = [None] * len(chunks)
+        done = 0
+        for fut in as_completed(futures):
+            k = futures[fut]
+            outputs[k] = fut.result()
+            done += chunks[k][1] - chunks[k][0]
+            if progress is not None:
+                progress(done, len(runs))
+        return outputs, n_workers
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _assemble(outputs, chunks, runs, t_start, n_workers):
+    n = len(runs)
+    t = next((o.t for o in outputs if o.t.size), np.zeros(0))
+    signals, errors, events = {}, [None] * n, [0] * n
+    batches = steps = 0
+    for (a, b), o in zip(chunks, outputs):
+        batches += o.batches
+        steps += o.steps
+        errors[a:b] = o.errors
+        events[a:b] = o.events
+        if o.t.size and (o.t.size != t.size or not np.allclose(o.t, t, rtol=0, atol=1e-9)):
+            raise SimulationError("the batches of the ensemble logged different times")
+        for name, v in o.signals.items():
+            arr = signals.get(name)
+            if arr is None:
+                arr = signals[name] = np.full((n,) + v.shape[1:], np.nan)
+            arr[a:b] = v
+    stats = {"runs": n, "failed": sum(e is not None for e in errors), "batches": batches,
+             "steps": steps, "wall_time": time.perf_counter() - t_start, "workers": n_workers}
+    return EnsembleResult(t, signals, runs, errors, events, stats)
