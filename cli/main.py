@@ -29,6 +29,7 @@ __all__ = ["main", "build_parser"]
 EPILOG = """\
 examples:
   blocksim run diagrams/lag.yaml -o out.csv --plot out.png
+  blocksim sweep diagrams/rohrs.yaml --vary theta=-3:0:31 -o rohrs.csv
   blocksim check diagrams/lag.yaml
   blocksim graph diagrams/lag.yaml -o lag.svg
   blocksim blocks TransferFunction
@@ -53,7 +54,7 @@ def build_parser():
     """The argument parser of every command."""
     import blocksim
 
-    from . import blocks, check, graph, linearize, run
+    from . import blocks, check, graph, linearize, run, sweep
 
     common = argparse.ArgumentParser(add_help=False)
     g = common.add_argument_group("general")
@@ -70,6 +71,7 @@ def build_parser():
     parser.set_defaults(command=None)
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
     run.add_parser(sub, [common])
+    sweep.add_parser(sub, [common])
     check.add_parser(sub, [common])
     graph.add_parser(sub, [common])
     blocks.add_parser(sub, [common])

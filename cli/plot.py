@@ -140,3 +140,47 @@ def render(result, panels, path, fmt, *, title="", steps=(), notes=None):
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, format=fmt)
+
+
+def render_envelopes(result, names, path, fmt, *, title=""):
+    """Draw the envelope of each scalar signal of an ensemble into ``path``.
+
+    The median over the completed runs as a line and the 5-95 % band
+    shaded, one panel per signal (at most :data:`MAX_PANELS`).
+
+    Parameters
+    ----------
+    result : blocksim.EnsembleResult
+    names : list of str
+        The signals; wider ones are left out.
+    path : str
+        File to write (the caller makes the write atomic).
+    fmt : str
+        One of :data:`FORMATS`.
+    title : str
+        Figure title.
+    """
+    from matplotlib.figure import Figure
+
+    names = [n for n in names if result.signals[n].ndim == 2][:MAX_PANELS]
+    n = max(len(names), 1)
+    fig = Figure(figsize=(8.0, 1.2 + 2.1 * n), dpi=110)
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    t = result.t
+    for ax, name in zip(axes, names):
+        lo, mid, hi = result.envelope(name)
+        ax.fill_between(t, lo, hi, alpha=0.3, linewidth=0, label="5-95 %")
+        ax.plot(t, mid, linewidth=1.4, label="median")
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small", framealpha=0.8)
+    if not names:
+        axes[0].text(0.5, 0.5, "no scalar signals", ha="center", va="center",
+                     transform=axes[0].transAxes)
+    axes[-1].set_xlabel("t [s]")
+    if len(t) > 1:
+        axes[-1].set_xlim(t[0], t[-1])
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, format=fmt)

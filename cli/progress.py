@@ -34,10 +34,15 @@ class ProgressBar:
         Start time of the simulation, s.
     clock : callable
         Wall clock (for tests).
+    unit : str
+        ``"time"``: the bar counts simulation time ``t`` in s; anything else
+        names what it counts (``"runs"``).
     """
 
-    def __init__(self, stream=None, *, delay=1.0, interval=0.1, t0=0.0, clock=time.monotonic):
+    def __init__(self, stream=None, *, delay=1.0, interval=0.1, t0=0.0, clock=time.monotonic,
+                 unit="time"):
         self.stream = sys.stderr if stream is None else stream
+        self.unit = unit
         self.delay = delay
         self.interval = interval
         self.t0 = t0
@@ -61,7 +66,9 @@ class ProgressBar:
         """The text of the bar for simulation time ``t``."""
         span = t_final - self.t0
         frac = 0.0 if span <= 0 else min(max((t - self.t0) / span, 0.0), 1.0)
-        tail = f" {frac * 100:3.0f}%  t = {t:.4g} / {t_final:.4g} s  {elapsed:.1f} s"
+        where = (f"t = {t:.4g} / {t_final:.4g} s" if self.unit == "time"
+                 else f"{t:.0f} / {t_final:.0f} {self.unit}")
+        tail = f" {frac * 100:3.0f}%  {where}  {elapsed:.1f} s"
         if 0 < frac < 1:
             left = elapsed * (1 - frac) / frac
             tail += f", ~{left:.0f} s left" if left >= 1 else ", <1 s left"
@@ -95,7 +102,7 @@ DELAY_ENV = "BLOCKSIM_PROGRESS_DELAY"
 """Environment variable: seconds before the bar appears (default 1; for tests)."""
 
 
-def make_progress(quiet, stream=None):
+def make_progress(quiet, stream=None, unit="time"):
     """A :class:`ProgressBar` on stderr, or ``None`` when not on a terminal or quiet."""
     stream = sys.stderr if stream is None else stream
     if quiet:
@@ -110,4 +117,4 @@ def make_progress(quiet, stream=None):
         delay = float(os.environ.get(DELAY_ENV, "1"))
     except ValueError:
         delay = 1.0
-    return ProgressBar(stream, delay=delay)
+    return ProgressBar(stream, delay=delay, unit=unit)

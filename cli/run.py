@@ -40,6 +40,33 @@ def add_parser(sub, parents):
         epilog=EPILOG, formatter_class=RawDescriptionHelpFormatter)
     p.add_argument("file", metavar="FILE", help="diagram file (YAML)")
     add_load_options(p)
+    g = add_simulation_options(p)
+    add_loop_options(g)
+    o = p.add_argument_group("outputs")
+    o.add_argument("-o", "--output", metavar="OUT",
+                   help="write the signals to OUT.csv or OUT.npz ('-': CSV on stdout)")
+    o.add_argument("--plot", metavar="OUT.png",
+                   help=f"plot the signals ({', '.join('.' + f for f in _plot_formats())})")
+    o.add_argument("--signals", action="append", metavar="A,B",
+                   help="signals to write and plot, comma-separated; 'a+b' draws a and b "
+                        "in one panel (default: every logged signal)")
+    p.set_defaults(command=command)
+    return p
+
+
+#: The simulation options of run and sweep, as ``blocksim.simulate`` keywords.
+SIMULATION_OPTIONS = ("t_final", "solver", "dt", "rtol", "atol", "max_step", "output_interval",
+                      "zero_crossings", "output_times")
+
+
+def simulation_options(args):
+    """The simulation options given on the command line."""
+    return {key: getattr(args, key) for key in SIMULATION_OPTIONS
+            if getattr(args, key) is not None}
+
+
+def add_simulation_options(p):
+    """The solver and logging options shared by run and sweep; returns their group."""
     g = p.add_argument_group("simulation options (default: the file's simulation section)")
     g.add_argument("--t-final", type=float, metavar="T", help="end time, s")
     g.add_argument("--solver", metavar="NAME", help=f"one of {_solver_list()}")
@@ -57,17 +84,7 @@ def add_parser(sub, parents):
                    default=None, help="do not locate the switching instants of saturations, "
                    "relays, switches, limits and resets (faster; the summary says where "
                    "accuracy is lost)")
-    add_loop_options(g)
-    o = p.add_argument_group("outputs")
-    o.add_argument("-o", "--output", metavar="OUT",
-                   help="write the signals to OUT.csv or OUT.npz ('-': CSV on stdout)")
-    o.add_argument("--plot", metavar="OUT.png",
-                   help=f"plot the signals ({', '.join('.' + f for f in _plot_formats())})")
-    o.add_argument("--signals", action="append", metavar="A,B",
-                   help="signals to write and plot, comma-separated; 'a+b' draws a and b "
-                        "in one panel (default: every logged signal)")
-    p.set_defaults(command=command)
-    return p
+    return g
 
 
 def add_loop_options(g):
@@ -162,6 +179,25 @@ def parse_signals(items):
     return names, panels
 
 
+def check_plot(args, out):
+    """Validate --plot (type, writable, not the data file, matplotlib present)."""
+    if args.plot is None:
+        return
+    from .plot import FORMATS, require_matplotlib
+    if _extension(args.plot) not in FORMATS:
+        raise UsageError(f"--plot {args.plot}: unknown image type; use "
+                         + ", ".join("." + f for f in FORMATS))
+    if out is not None and out != "-" and os.path.abspath(out) == os.path.abspath(args.plot):
+        raise UsageError("-o and --plot name the same file")
+    check_writable(args.plot, "--plot")
+    require_matplotlib()
+
+
+def extension(path):
+    """The lower-case extension of ``path`` without the dot."""
+    return _extension(path)
+
+
 def _check_outputs(args):
     """Validate -o and --plot before anything is loaded or run."""
     out = args.output
@@ -170,15 +206,7 @@ def _check_outputs(args):
             raise UsageError(f"-o {out}: unknown output type; use a .csv or .npz file, "
                              f"or '-' for CSV on stdout")
         check_writable(out, "-o")
-    if args.plot is not None:
-        from .plot import FORMATS, require_matplotlib
-        if _extension(args.plot) not in FORMATS:
-            raise UsageError(f"--plot {args.plot}: unknown image type; use "
-                             + ", ".join("." + f for f in FORMATS))
-        if out is not None and out != "-" and os.path.abspath(out) == os.path.abspath(args.plot):
-            raise UsageError("-o and --plot name the same file")
-        check_writable(args.plot, "--plot")
-        require_matplotlib()
+    check_plot(args, out)
 
 
 def _resolve_signals(diagram, plan, names, loops=None):
@@ -272,10 +300,7 @@ def command(args):
     plan = blocksim.compile_diagram(diagram, **loops)
     if names is not None:
         plan = _resolve_signals(diagram, plan, names, loops)
-    options = {key: getattr(args, key) for key in
-               ("t_final", "solver", "dt", "rtol", "atol", "max_step", "output_interval",
-                "zero_crossings", "output_times")
-               if getattr(args, key) is not None}
+    options = simulation_options(args)
     # Only an .npz output holds the states; do not log them otherwise.
     options["log_states"] = (args.output is not None and args.output != "-"
                              and _extension(args.output) == "npz")
