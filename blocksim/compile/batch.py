@@ -51,8 +51,10 @@ def configure_like(plan, diagram):
 
     ``diagram`` is another run of the same file (other parameter values).
     Returns ``None`` when it fits the plan, else a short reason why it
-    needs its own plan (its wiring or a width differs). Blocks are
-    configured only when everything fits.
+    needs its own plan (its wiring, a width, a number of states, a sample
+    time or the fused form differs). A diagram refused after its blocks
+    were configured (``structure_key`` differs) must be loaded again before
+    it is compiled on its own.
     """
     if set(diagram.blocks) != set(plan.diagram.blocks):
         return "the blocks differ"
@@ -80,6 +82,9 @@ def configure_like(plan, diagram):
         todo.append((b, ins, outs))
     for b, ins, outs in todo:
         b.configure(ins, outs)
+    for name in sorted(diagram.blocks):
+        if structure_key(diagram.blocks[name]) != structure_key(plan.diagram.blocks[name]):
+            return f"block {name!r} differs in its states, sample time or form"
     return None
 
 
@@ -346,7 +351,11 @@ class BatchContext(Context):
         return index
 
     def check_finite(self, t):
-        """Raise :class:`NonFiniteError` naming the run, block and port of a NaN/Inf."""
+        """Raise :class:`NonFiniteError` naming the block and port of a NaN/Inf.
+
+        The error's ``run`` attribute is the index in the batch of the first
+        run with a non-finite value.
+        """
         if math.isfinite(self._sum(self.buf)) or np.isfinite(self.buf).all():
             return
         plan = self.plan
@@ -357,7 +366,7 @@ class BatchContext(Context):
             for ref in st.ports:
                 vals = self.S[m, plan.signal_slices[ref]]
                 if not np.isfinite(vals).all():
-                    err = NonFiniteError(f"run {m}: non-finite value {vals[~np.isfinite(vals)][0]} "
+                    err = NonFiniteError(f"non-finite value {vals[~np.isfinite(vals)][0]} "
                                          f"at t = {t:.10g}", block=ref.block, port=ref.port,
                                          time=t)
                     err.run = m
@@ -365,7 +374,7 @@ class BatchContext(Context):
         for name, sl in plan.state_slices.items():
             vals = self.X[m, sl]
             if not np.isfinite(vals).all():
-                err = NonFiniteError(f"run {m}: non-finite state at t = {t:.10g}",
+                err = NonFiniteError(f"non-finite state at t = {t:.10g}",
                                      block=name, port="state", time=t)
                 err.run = m
                 raise err

@@ -144,7 +144,11 @@ def run_runs(spec, runs):
             continue
         group, rest = [first], []
         for i in pending[1:]:
-            (rest if configure_like(plan, diagrams[i]) else group).append(i)
+            if configure_like(plan, diagrams[i]) is None:
+                group.append(i)
+            else:       # its own plan later, from a fresh load (configure_like may have
+                rest.append(i)     # configured its blocks)
+                diagrams[i] = load_run(spec, runs[i])
         _run_group(plan, [diagrams[i] for i in group], group, opts, spec.signals, out)
         pending = rest
     return out.finish()

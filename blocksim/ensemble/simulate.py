@@ -127,9 +127,9 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         raise OptionError(f"batch_size must be an integer >= 1, got {batch_size!r}",
                           param="batch_size")
     n_workers = 1
-    if workers is not None or scheduler is not None:
-        n_workers = workers or 0
-    chunks = _chunks(len(runs), int(batch_size), n_workers)
+    # The same batches locally and on a cluster: the results do not depend on where
+    # they ran (the runs of a batch share their steps).
+    chunks = _chunks(len(runs), int(batch_size))
     if workers is not None or scheduler is not None:
         outputs, n_workers = _run_dask(spec, runs, chunks, workers, scheduler, progress)
     else:
@@ -205,13 +205,9 @@ def _check_memory(plan, opts, n_runs, signals, limit):
             "(signals / --signals) or fewer runs, or raise memory_limit", param="memory_limit")
 
 
-def _chunks(n, batch_size, workers):
-    """``[(start, stop)]`` of the batches: at most ``batch_size`` runs, and on a
-    cluster at least two batches per worker."""
-    size = batch_size
-    if workers > 1:
-        size = min(size, max(1, math.ceil(n / (2 * workers))))
-    k = max(1, math.ceil(n / size))
+def _chunks(n, batch_size):
+    """``[(start, stop)]`` of the batches: at most ``batch_size`` runs each, balanced."""
+    k = max(1, math.ceil(n / batch_size))
     bounds = np.linspace(0, n, k + 1).round().astype(int)
     return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 

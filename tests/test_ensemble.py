@@ -1,0 +1,303 @@
+"""Ensembles: batched runs equal single runs; failures, groups, results, memory guard."""
+
+import numpy as np
+import pytest
+
+import blocksim
+from blocksim import OptionError
+from blocksim.blocks.base import block_types
+from blocksim.compile.batch import same_params
+from blocksim.ensemble import Normal, Uniform, grid, parse_values, sample
+
+# A loop with every kind of batched part: a fused plant whose matrix depends on a
+# parameter (per-run products), a saturation with per-run limits, a delay, seeded
+# noise, sources; the Function block is called run by run.
+DIAGRAM = """\
+blocksim: 1
+name: ens
+parameters:
+  k: 1.0
+  a: 0.8
+  seed: 1
+  tau: 0.05
+  order: 1
+simulation: {solver: rk4, dt: 0.01, t_final: 3, output_interval: 0.05}
+blocks:
+  r: {type: Sine, amplitude: 1, frequency: 2, bias: 0.2}
+  st: {type: Step, time: 1.0, final: 0.5}
+  n: {type: BandLimitedWhiteNoise, power: 0.001, sample_time: 0.1, seed: seed}
+  e: {type: Sum, signs: "+++-"}
+  sat: {type: Saturation, lower: "-a", upper: a}
+  sq: {type: Function, expression: "u + 0.1*u**3"}
+  d: {type: Delay, delay: tau}
+  p: {type: TransferFunction, num: "[k]", den: "[0.5, 1] if order == 1 else [0.1, 0.5, 1]"}
+connections:
+  - r.out -> e.in1
+  - st.out -> e.in2
+  - n.out -> e.in3
+  - p.out -> e.in4
+  - e.out -> sat.in
+  - sat.out -> sq.in
+  - sq.out -> d.in
+  - d.out -> p.in
+signals: {y: p.out, u: sat.out, w: n.out}
+"""
+
+
+@pytest.fixture(scope="module")
+def path(tmp_path_factory):
+    p = tmp_path_factory.mktemp("ens") / "ens.yaml"
+    p.write_text(DIAGRAM)
+    return str(p)
+
+
+def single(path, params, **opts):
+    return blocksim.simulate(blocksim.load(path, overrides=params), **opts)
+
+
+def max_diff(ens, i, res):
+    return max(float(np.max(np.abs(ens[n][i] - res[n]))) for n in ens.signals)
+
+
+def test_fixed_step_runs_equal_single_runs_to_round_off(path):
+    # Location off: every run has the same breakpoints, so the batch takes each
+    # run's own steps; runs differ in per-run matrices, limits and seeds.
+    runs = [{"k": 1.0, "a": 0.8, "seed": 1}, {"k": 2.0, "a": 0.5, "seed": 7},
+            {"k": 0.5, "a": 1.5, "seed": 3}, {"k": 1.0, "a": 0.8, "seed": 1}]
+    ens = blocksim.simulate_ensemble(path, runs, zero_crossings=False)
+    assert ens.ok.all() and ens.stats["batches"] == 1
+    for i, p in enumerate(runs):
+        assert max_diff(ens, i, single(path, p, zero_crossings=False)) <= 1e-12
+    assert np.array_equal(ens["y"][0], ens["y"][3])
+
+
+def test_noise_of_a_run_does_not_depend_on_the_batch(path):
+    alone = blocksim.simulate_ensemble(path, [{"seed": 5}], zero_crossings=False)
+    inside = blocksim.simulate_ensemble(path, grid(seed=[3, 5, 7]), zero_crossings=False)
+    first = blocksim.simulate_ensemble(path, grid(seed=[5, 9]), zero_crossings=False)
+    w = single(path, {"seed": 5})["w"]
+    assert np.array_equal(alone["w"][0], w)
+    assert np.array_equal(inside["w"][1], w)
+    assert np.array_equal(first["w"][0], w)
+    assert not np.array_equal(inside["w"][0], w)
+
+
+def test_located_crossings_are_shared_steps_and_stay_accurate(path):
+    # With location on, a crossing of one run is a step of all: each run stays
+    # within the method's accuracy of its single run (an rk4 reference at dt/8).
+    runs = grid(a=[0.3, 0.6, 0.9])
+    ens = blocksim.simulate_ensemble(path, runs)
+    assert ens.ok.all() and ens.events.min() > 0
+    for i, p in enumerate(runs):
+        alone = single(path, p)
+        ref = single(path, p, dt=0.01 / 8)
+        err_alone = max(float(np.max(np.abs(alone[n] - ref[n]))) for n in ("y", "u"))
+        err_ens = max(float(np.max(np.abs(ens[n][i] - ref[n]))) for n in ("y", "u"))
+        assert err_ens <= 3 * err_alone + 1e-9
+    # identical runs in one batch stay identical to the single run
+    same = blocksim.simulate_ensemble(path, [{"a": 0.6}] * 3)
+    assert max_diff(same, 2, single(path, {"a": 0.6})) <= 1e-12
+
+
+def test_adaptive_batch_is_as_accurate_as_single_runs(path):
+    # One step control for the batch with the tolerances divided by sqrt(M): the
+    # runs' errors against a tight reference are of the size of the single runs'.
+    runs = grid(k=[0.5, 1.0, 2.0])
+    o = dict(solver="RK45", rtol=1e-6, atol=1e-8, t_final=1.5)
+    ens = blocksim.simulate_ensemble(path, runs, **o)
+    worst_alone = worst_ens = 0.0
+    for i, p in enumerate(runs):
+        alone = single(path, p, **o)
+        ref = single(path, p, **dict(o, rtol=1e-10, atol=1e-12))
+        worst_alone = max(worst_alone, float(np.max(np.abs(alone["y"] - ref["y"]))))
+        worst_ens = max(worst_ens, float(np.max(np.abs(ens["y"][i] - ref["y"]))))
+    assert worst_ens <= 2 * worst_alone
+    assert ens.stats["steps"] > alone.stats["steps"]      # the tighter shared control
+
+
+def test_failed_run_is_marked_and_the_others_complete(path):
+    # Huge gain and limits: the loop overflows to inf/NaN within the horizon.
+    runs = [{"k": 1.0}, {"k": 1e155, "a": 1e150}, {"k": 2.0}]
+    ens = blocksim.simulate_ensemble(path, runs, zero_crossings=False)
+    assert ens.ok.tolist() == [True, False, True]
+    assert "non-finite" in ens.errors[1] and ens.status[1].startswith("failed")
+    assert np.isnan(ens["y"][1]).all()
+    for i in (0, 2):
+        assert max_diff(ens, i, single(path, runs[i], zero_crossings=False)) <= 1e-12
+    assert np.isnan(ens.metrics()["final:y"][1])
+
+
+def test_runs_of_different_structure_get_their_own_plan(path):
+    runs = [{"order": 1}, {"order": 2}, {"order": 1, "k": 3.0}]
+    ens = blocksim.simulate_ensemble(path, runs, zero_crossings=False)
+    assert ens.ok.all() and ens.stats["batches"] == 2
+    for i, p in enumerate(runs):
+        assert max_diff(ens, i, single(path, p, zero_crossings=False)) <= 1e-12
+
+
+def test_a_run_with_a_bad_parameter_fails_alone(path):
+    ens = blocksim.simulate_ensemble(path, [{"k": 1.0}, {"tau": -1.0}], zero_crossings=False)
+    assert ens.ok.tolist() == [True, False]
+    assert "delay" in ens.errors[1]
+
+
+def test_unfused_blocks_are_called_run_by_run(path):
+    runs = grid(k=[1.0, 2.0])
+    ens = blocksim.simulate_ensemble(path, runs, fuse=False, zero_crossings=False)
+    for i, p in enumerate(runs):
+        alone = blocksim.simulate(blocksim.load(path, overrides=p), fuse=False,
+                                  zero_crossings=False)
+        assert max_diff(ens, i, alone) <= 1e-12
+
+
+def test_result_exports(path, tmp_path):
+    runs = grid(k=[1.0, 2.0], a=[0.5, 1.0])
+    ens = blocksim.simulate_ensemble(path, runs, signals=["y", "u"], zero_crossings=False)
+    assert list(ens.signals) == ["y", "u"] and ens["y"].shape == (4, ens.t.size)
+    assert ens.t[1] - ens.t[0] == pytest.approx(0.05)
+    ens.to_npz(tmp_path / "e.npz")
+    with np.load(tmp_path / "e.npz") as z:
+        assert z["y"].shape == (4, ens.t.size) and z["param:k"].tolist() == [1, 1, 2, 2]
+        assert z["ok"].all()
+    ens.to_csv(tmp_path / "e.csv")
+    lines = (tmp_path / "e.csv").read_text().splitlines()
+    assert lines[0].startswith("run,k,a,") and len(lines) == 5
+    m = ens.metrics(reference="u", output="y")
+    keep = ens.t >= ens.t[-1] - 0.25 * (ens.t[-1] - ens.t[0])
+    e = ens["u"][:, keep] - ens["y"][:, keep]
+    assert np.allclose(m["rms_error"], np.sqrt(np.mean(e ** 2, axis=1)))
+    assert np.allclose(m["max_abs:y"], np.abs(ens["y"]).max(axis=1))
+    band = ens.envelope("y")
+    assert band.shape == (3, ens.t.size) and np.all(band[0] <= band[2])
+
+
+def test_memory_guard_refuses_before_running(path):
+    with pytest.raises(OptionError, match=r"MiB .*output_interval"):
+        blocksim.simulate_ensemble(path, grid(k=[1.0, 2.0]), memory_limit=1000)
+
+
+def test_bad_arguments(path):
+    with pytest.raises(OptionError):
+        blocksim.simulate_ensemble(path, [])
+    with pytest.raises(OptionError):
+        blocksim.simulate_ensemble(path, {"k": 1})
+    with pytest.raises(OptionError, match="batch_size"):
+        blocksim.simulate_ensemble(path, [{}], batch_size=0)
+    with pytest.raises(OptionError, match="unknown signal"):
+        blocksim.simulate_ensemble(path, [{}], signals=["nope"])
+    with pytest.raises(blocksim.DiagramError):
+        blocksim.simulate_ensemble(path, [{"nope": 1}])
+
+
+def test_small_batches_give_the_same_runs(path):
+    runs = grid(seed=[1, 2, 3, 4, 5])
+    a = blocksim.simulate_ensemble(path, runs, zero_crossings=False)
+    b = blocksim.simulate_ensemble(path, runs, zero_crossings=False, batch_size=2)
+    assert b.stats["batches"] == 3
+    assert max(float(np.max(np.abs(a[n] - b[n]))) for n in a.signals) <= 1e-12
+
+
+# -- run builders --------------------------------------------------------------------
+def test_grid_and_sample():
+    assert grid(a=[1, 2], b=np.array([0.5])) == [{"a": 1, "b": 0.5}, {"a": 2, "b": 0.5}]
+    s1 = sample(5, seed=3, x=Uniform(0, 1), y=Normal(10, 0.1), z=7)
+    s2 = sample(5, seed=3, x=Uniform(0, 1), y=Normal(10, 0.1), z=7)
+    assert s1 == s2 and len(s1) == 5 and all(0 <= r["x"] < 1 and r["z"] == 7 for r in s1)
+    rng = np.random.default_rng(3)
+    assert [r["x"] for r in s1] == list(rng.uniform(0, 1, 5))
+    with pytest.raises(OptionError):
+        sample(0, x=Uniform(0, 1))
+
+
+@pytest.mark.parametrize("text, want", [
+    ("0:1:3", [0.0, 0.5, 1.0]), ("1,2,5", [1, 2, 5]), ("1..4", [1, 2, 3, 4]),
+    ("2.5", [2.5]), ("-1e-3,2", [-0.001, 2]),
+    ("uniform(0,0.3)", Uniform(0.0, 0.3)), ("normal(1, 0.1)", Normal(1.0, 0.1)),
+])
+def test_parse_values(text, want):
+    assert parse_values(text) == want
+
+
+@pytest.mark.parametrize("text", ["1:2", "a,b", "3..1", "uniform(1,0)", "normal(0,-1)", ""])
+def test_parse_values_refuses(text):
+    with pytest.raises(OptionError):
+        parse_values(text)
+
+
+# -- the batched block contract --------------------------------------------------------
+# For every block class with a batched form: M instances (differing in their
+# batch_varying parameters) called once on (M, width) arrays give the rows that
+# M single calls give.
+BATCH_CASES = {
+    "Constant": [dict(value=[1.0, 2.0])] * 3,
+    "Step": [dict(time=0.5, initial=[0.0, 1.0], final=2.0)] * 3,
+    "Sine": [dict(amplitude=2.0, frequency=3.0, phase=0.1, bias=0.5)] * 3,
+    "Saturation": [dict(lower=-1, upper=1), dict(lower=-0.2, upper=0.3), dict(lower=0, upper=5)],
+    "Delay": [dict(delay=0.3, initial=0.0), dict(delay=0.3, initial=1.0),
+              dict(delay=0.3, initial=-2.0, buffer=16)],
+    "BandLimitedWhiteNoise": [dict(power=0.1, sample_time=0.1, seed=s) for s in (1, 2, 3)],
+    "UniformNoise": [dict(lower=-1, upper=2, sample_time=0.1, seed=s) for s in (4, 5, 6)],
+}
+
+
+def test_every_batched_block_has_a_contract_case():
+    batched = sorted(n for n, cls in block_types().items() if cls.batched)
+    assert batched == sorted(BATCH_CASES)
+
+
+@pytest.mark.parametrize("type_name", sorted(BATCH_CASES))
+@pytest.mark.parametrize("width", [1, 2, 3])
+def test_batched_calls_equal_single_calls(type_name, width):
+    cls = block_types()[type_name]
+    cases = BATCH_CASES[type_name]
+    if type_name in ("Constant", "Step") and width != 2:
+        pytest.skip("width fixed by the parameters")
+    if type_name == "Sine" and width != 1:
+        cases = [dict(c, amplitude=[2.0] * width) for c in cases]
+    if type_name == "BandLimitedWhiteNoise":
+        cases = [dict(c, power=[0.1] * width) for c in cases]
+    if type_name == "UniformNoise":
+        cases = [dict(c, lower=[-1] * width, upper=[2] * width) for c in cases]
+    runs = [cls(**c) for c in cases]
+    m = len(runs)
+    for b in runs:
+        ins = {p: width for p in b.inputs}
+        outs = {p: (w if w is not None else width)
+                for p, w in b.output_widths(ins).items()}
+        b.configure(ins, outs)
+    b0 = runs[0]
+    assert all(same_params(r.params, b0.params, b0.batch_varying) for r in runs)
+    rng = np.random.default_rng(0)
+    wb = b0.start_batch(0.0, runs)
+    ws = [r.start(0.0) for r in runs]
+    nw = int(b0.n_witnesses)
+    for step, t in enumerate(np.linspace(0.0, 1.0, 41)):
+        u = tuple(rng.normal(size=(m, width)) * 2 for _ in b0.inputs)
+        yb = tuple(np.zeros((m, w)) for w in b0.outputs.values())
+        if b0.sample_time is not None:
+            tick = int(round(t / b0.sample_time[0]))
+            if abs(tick * b0.sample_time[0] - t) < 1e-9:
+                b0.on_sample(t, tick, u, wb)
+                for k, r in enumerate(runs):
+                    r.on_sample(t, tick, tuple(a[k] for a in u), ws[k])
+        if b0.has_hook("update_mode"):
+            b0.update_mode(t, np.zeros((m, 0)), u, wb)
+            for k, r in enumerate(runs):
+                r.update_mode(t, np.zeros(0), tuple(a[k] for a in u), ws[k])
+        b0.output(t, np.zeros((m, 0)), u, yb, wb)
+        for k, r in enumerate(runs):
+            ys = tuple(np.zeros(w) for w in r.outputs.values())
+            r.output(t, np.zeros(0), tuple(a[k] for a in u), ys, ws[k])
+            for a, b in zip(yb, ys):
+                assert np.array_equal(a[k], b), (type_name, step, k)
+        if nw:
+            wv = np.zeros((m, nw))
+            b0.witness(t, np.zeros((m, 0)), u, wb, wv)
+            for k, r in enumerate(runs):
+                w1 = np.zeros(nw)
+                r.witness(t, np.zeros(0), tuple(a[k] for a in u), ws[k], w1)
+                assert np.array_equal(wv[k], w1)
+        if b0.has_hook("on_step"):
+            b0.on_step(t, np.zeros((m, 0)), u, wb)
+            for k, r in enumerate(runs):
+                r.on_step(t, np.zeros(0), tuple(a[k] for a in u), ws[k])
