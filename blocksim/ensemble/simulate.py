@@ -13,15 +13,18 @@ from .batches import COMPILE_OPTIONS, RunSpec, grid_size, load_run, run_options,
 from .result import EnsembleResult
 from .runs import MAX_RUNS
 
-__all__ = ["simulate_ensemble", "CLUSTER_HINT", "BATCH_EVENTS", "BATCH_SMOOTH"]
+__all__ = ["simulate_ensemble", "CLUSTER_HINT", "BATCH_EVENTS", "BATCH_SMOOTH", "LOCATE_COST"]
 
 CLUSTER_HINT = 'Dask is not installed: pip install "blocksim[cluster]"'
 """What to install for ``workers``/``scheduler``."""
 
-#: Runs per batch when the diagram has zero crossings to locate: every
-#: crossing of any run of a batch is a step of all its runs, so batches of
-#: switching runs are kept small (measured in bench/ensembles.py).
+#: Runs of the first batch when the diagram has zero crossings to locate:
+#: every crossing of any run of a batch is a step of all its runs, so the
+#: other batches are sized from how often these runs switched.
 BATCH_EVENTS = 32
+#: Steps of a whole batch that one located crossing costs, for sizing batches
+#: (an estimate: Illinois takes about 8-10 re-steps of the batch, then the restart).
+LOCATE_COST = 10
 #: Runs per batch otherwise.
 BATCH_SMOOTH = 1024
 
@@ -48,8 +51,10 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
     signals : sequence of str, optional
         The logged signals kept (default: all); bounds the memory.
     batch_size : int, optional
-        Runs per batch (one plan, one step sequence). Default: 32 when the
-        diagram locates zero crossings, else 1024.
+        Runs per batch (one plan, one step sequence). Default: 1024; when
+        the diagram locates zero crossings, a first batch of 32 runs and the
+        others sized from how often those switched (a crossing of any run
+        is a step of its whole batch).
     workers : int, optional
         Run the batches on a local Dask cluster of this many worker
         processes (needs ``blocksim[cluster]``).
@@ -119,28 +124,50 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         raise OptionError("an ensemble cannot solve algebraic loops yet: simulate the runs "
                           "one by one with blocksim.simulate", param="algebraic_loops")
     _check_memory(plan, opts, len(runs), spec.signals, memory_limit)
-    if batch_size is None:
-        moded = any(plan.diagram.blocks[n].n_witnesses for n in plan.called)
-        batch_size = BATCH_EVENTS if moded and opts.zero_crossings else BATCH_SMOOTH
-    if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) \
-            or batch_size < 1:
+    moded = any(plan.diagram.blocks[n].n_witnesses for n in plan.called) \
+        and opts.zero_crossings
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(
+            batch_size, (int, np.integer)) or batch_size < 1):
         raise OptionError(f"batch_size must be an integer >= 1, got {batch_size!r}",
                           param="batch_size")
-    n_workers = 1
     # The same batches locally and on a cluster: the results do not depend on where
-    # they ran (the runs of a batch share their steps).
-    chunks = _chunks(len(runs), int(batch_size))
-    if workers is not None or scheduler is not None:
-        outputs, n_workers = _run_dask(spec, runs, chunks, workers, scheduler, progress)
-    else:
-        outputs = []
-        done = 0
-        for a, b in chunks:
-            outputs.append(run_runs(spec, runs[a:b]))
-            done += b - a
-            if progress is not None:
-                progress(done, len(runs))
+    # they ran (the runs of a batch share their steps). With crossings to locate and
+    # no batch_size given, a first batch of BATCH_EVENTS runs measures how often the
+    # runs switch; the others are sized from it (see _batch_for).
+    pilot = None
+    if batch_size is None and moded and len(runs) > BATCH_EVENTS:
+        pilot = (0, BATCH_EVENTS)
+    size = int(batch_size) if batch_size is not None else \
+        (BATCH_EVENTS if moded else BATCH_SMOOTH)
+    runner = _Local(spec, runs, progress) if workers is None and scheduler is None else \
+        _Dask(spec, runs, workers, scheduler, progress)
+    with runner:
+        if pilot is None:
+            chunks = _chunks(0, len(runs), size)
+            outputs = runner.map(chunks)
+        else:
+            first = runner.map([pilot])
+            chunks = [pilot] + _chunks(pilot[1], len(runs), _batch_for(first[0]))
+            outputs = first + runner.map(chunks[1:])
+        n_workers = runner.n_workers
     return _assemble(outputs, chunks, runs, t_start, n_workers)
+
+
+def _batch_for(out):
+    """Runs per batch from a first batch's switching rate.
+
+    A crossing of one run is about ``LOCATE_COST`` steps of the whole batch,
+    so a batch of ``B`` runs each switching ``e`` times per step takes
+    ``1 + LOCATE_COST * B * e`` times the steps of one run: ``B`` is chosen
+    so that this stays below 2.
+    """
+    runs = max(1, sum(1 for e in out.errors if e is None))
+    events = sum(out.events) / runs
+    grid = max(1, out.steps - sum(out.events))
+    rate = events / grid
+    if rate <= 0:
+        return BATCH_SMOOTH
+    return int(min(BATCH_SMOOTH, max(8, 1.0 / (LOCATE_COST * rate))))
 
 
 def _checked_runs(runs):
@@ -205,48 +232,84 @@ def _check_memory(plan, opts, n_runs, signals, limit):
             "(signals / --signals) or fewer runs, or raise memory_limit", param="memory_limit")
 
 
-def _chunks(n, batch_size):
-    """``[(start, stop)]`` of the batches: at most ``batch_size`` runs each, balanced."""
+def _chunks(start, stop, batch_size):
+    """``[(a, b)]`` of the batches of runs ``start..stop-1``: at most ``batch_size`` each."""
+    n = stop - start
+    if n <= 0:
+        return []
     k = max(1, math.ceil(n / batch_size))
-    bounds = np.linspace(0, n, k + 1).round().astype(int)
+    bounds = start + np.linspace(0, n, k + 1).round().astype(int)
     return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
-def _run_dask(spec, runs, chunks, workers, scheduler, progress):
-    """Run the batches as Dask tasks; results in run order."""
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise OptionError(CLUSTER_HINT, param="workers") from None
-    cluster = None
-    if scheduler is not None:
-        client = Client(scheduler)
-    else:
-        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) \
-                or workers < 1:
-            raise OptionError(f"workers must be an integer >= 1, got {workers!r}",
-                              param="workers")
-        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=50)
-        client = Client(cluster)
-    try:
-        n_workers = len(client.scheduler_info().get("workers", {})) or (workers or 1)
-        futures = {client.submit(run_runs, spec, runs[a:b], pure=False): k
+class _Local:
+    """Batches run in this process, in order."""
+
+    n_workers = 1
+
+    def __init__(self, spec, runs, progress):
+        self.spec, self.runs, self.progress = spec, runs, progress
+        self.done = 0
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def map(self, chunks):
+        out = []
+        for a, b in chunks:
+            out.append(run_runs(self.spec, self.runs[a:b]))
+            self._advance(b - a)
+        return out
+
+    def _advance(self, n):
+        self.done += n
+        if self.progress is not None:
+            self.progress(self.done, len(self.runs))
+
+
+class _Dask(_Local):
+    """Batches run as Dask tasks (a local cluster of ``workers`` processes, or ``scheduler``)."""
+
+    def __init__(self, spec, runs, workers, scheduler, progress):
+        super().__init__(spec, runs, progress)
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise OptionError(CLUSTER_HINT, param="workers") from None
+        self.cluster = None
+        if scheduler is not None:
+            self.client = Client(scheduler)
+        else:
+            if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) \
+                    or workers < 1:
+                raise OptionError(f"workers must be an integer >= 1, got {workers!r}",
+                                  param="workers")
+            self.cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
+                                        processes=True, host="127.0.0.1",
+                                        dashboard_address=None, silence_logs=50)
+            self.client = Client(self.cluster)
+        self.n_workers = len(self.client.scheduler_info().get("workers", {})) or (workers or 1)
+
+    def __exit__(self, *exc):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+    def map(self, chunks):
+        from dask.distributed import as_completed
+
+        futures = {self.client.submit(run_runs, self.spec, self.runs[a:b], pure=False): k
                    for k, (a, b) in enumerate(chunks)}
-        outputs = [None] * len(chunks)
-        done = 0
+        out = [None] * len(chunks)
         for fut in as_completed(futures):
             k = futures[fut]
-            outputs[k] = fut.result()
-            done += chunks[k][1] - chunks[k][0]
-            if progress is not None:
-                progress(done, len(runs))
-        return outputs, n_workers
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+            out[k] = fut.result()
+            self._advance(chunks[k][1] - chunks[k][0])
+        return out
 
 
 def _assemble(outputs, chunks, runs, t_start, n_workers):

@@ -1,0 +1,157 @@
+"""Ensembles (issue 12): batched runs against one run, a Python loop, PathSim and Dask.
+
+    python bench/ensembles.py                      # the issue's sizes (~30-60 min here)
+    python bench/ensembles.py --runs 200 --t-final 20   # smaller
+    python bench/ensembles.py --only rohrs --only cart  # sections: rohrs, cart, dask, peers
+
+Sections, all ratios measured side by side in this run:
+
+rohrs  101 runs of diagrams/rohrs.yaml over theta in [-3, 0] (rk4, dt = 1e-3, 60 s,
+       logging at 0.1 s) against ONE run of the same file (load + compile + simulate,
+       the work the ensemble does per run). Target: <= 5x one run.
+cart   1000 runs of diagrams/two_cart.yaml with noise seeds 1..1000 (same solver,
+       logging at 0.1 s) against one run. Target: <= 20x one run. Measured with
+       zero-crossing location on (the file's default: every crossing of any run of a
+       batch is a step of all its runs) and off.
+dask   the cart sweep on a local Dask cluster of 1 and of 2 worker processes. Target:
+       2 workers >= 1.6x faster than 1.
+peers  a plain Python loop over blocksim.simulate and PathSim looping the same design
+       (bench/pathsim_paper.py), each timed over --loop-runs runs and scaled to the
+       ensemble's size (said in the table).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
+
+import blocksim  # noqa: E402
+
+ROWS = []
+
+
+def row(status, what, target, measured):
+    ROWS.append((status, what, target, measured))
+    print(f"  {status:8s} {what:58s} {target:22s} {measured}", flush=True)
+
+
+def one_run(path, params, **opts):
+    t = time.perf_counter()
+    res = blocksim.simulate(blocksim.load(path, overrides=params), **opts)
+    return time.perf_counter() - t, res
+
+
+def ensemble(path, runs, **opts):
+    t = time.perf_counter()
+    res = blocksim.simulate_ensemble(path, runs, **opts)
+    return time.perf_counter() - t, res
+
+
+def section_rohrs(args):
+    path = os.path.join(ROOT, "diagrams", "rohrs.yaml")
+    opts = dict(t_final=args.t_final, output_interval=0.1)
+    runs = blocksim.grid(theta=np.linspace(-3.0, 0.0, args.rohrs_runs))
+    t1, r1 = one_run(path, runs[0], **opts)
+    te, re_ = ensemble(path, runs, **opts)
+    dev = float(np.max(np.abs(re_["y"][0] - r1["y"])))
+    ratio = te / t1
+    row("MET" if ratio <= 5 else "NOT MET", f"Rohrs {len(runs)} runs over theta vs one run",
+        "<= 5x", f"{ratio:.2f}x ({te:.2f} s vs {t1:.2f} s; {re_.stats['batches']} batches, "
+        f"{re_.stats['steps']} steps; run 0 vs alone {dev:.1e})")
+
+
+def cart_runs(args):
+    return blocksim.grid(seed=list(range(1, args.cart_runs + 1)))
+
+
+def section_cart(args):
+    path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
+    runs = cart_runs(args)
+    for zc in (True, False):
+        opts = dict(t_final=args.t_final, output_interval=0.1, signals=["r", "y"],
+                    zero_crossings=zc)
+        single = {k: v for k, v in opts.items() if k != "signals"}
+        t1, r1 = one_run(path, runs[0], **single)
+        te, re_ = ensemble(path, runs, **opts)
+        dev = float(np.max(np.abs(re_["y"][0] - r1["y"])))
+        ratio = te / t1
+        label = "location on" if zc else "location off"
+        row("MET" if ratio <= 20 else "NOT MET",
+            f"two-cart {len(runs)} noise seeds vs one run ({label})", "<= 20x",
+            f"{ratio:.2f}x ({te:.1f} s vs {t1:.2f} s; {re_.stats['batches']} batches, "
+            f"{re_.stats['steps']} steps; run 0 vs alone {dev:.1e})")
+
+
+def section_dask(args):
+    path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
+    runs = cart_runs(args)
+    opts = dict(t_final=args.t_final, output_interval=0.1, signals=["r", "y"],
+                zero_crossings=False)
+    times = {}
+    for w in (1, 2):
+        t, res = ensemble(path, runs, workers=w, **opts)
+        times[w] = t
+    speed = times[1] / times[2]
+    row("MET" if speed >= 1.6 else "NOT MET", f"two-cart {len(runs)} runs, 2 Dask workers vs 1",
+        ">= 1.6x faster", f"{speed:.2f}x ({times[2]:.1f} s vs {times[1]:.1f} s, cluster start "
+        "included)")
+
+
+def section_peers(args):
+    path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
+    runs = cart_runs(args)
+    k = min(args.loop_runs, len(runs))
+    opts = dict(t_final=args.t_final, output_interval=0.1, zero_crossings=False)
+    t = time.perf_counter()
+    for p in runs[:k]:
+        blocksim.simulate(blocksim.load(path, overrides=p), **opts)
+    loop = (time.perf_counter() - t) / k * len(runs)
+    te, _ = ensemble(path, runs, signals=["r", "y"], **opts)
+    row("info", f"two-cart {len(runs)} runs: Python loop over simulate / ensemble",
+        "info", f"{loop / te:.1f}x ({loop:.1f} s, from {k} runs, vs {te:.1f} s)")
+    try:
+        import pathsim  # noqa: F401
+        import pathsim_paper
+    except Exception as exc:  # noqa: BLE001 - the peer is optional
+        row("skipped", "PathSim loop", "info", f"({type(exc).__name__}: {exc})")
+        return
+    kp = max(1, min(2, k))
+    t = time.perf_counter()
+    for seed in range(1, kp + 1):
+        pathsim_paper.run_design(pathsim_paper.build_twocart, case=2, seed=seed,
+                                 t_end=args.t_final)
+    ps = (time.perf_counter() - t) / kp * len(runs)
+    row("info", f"two-cart {len(runs)} runs: PathSim loop / ensemble", "info",
+        f"{ps / te:.1f}x ({ps:.0f} s, from {kp} runs, vs {te:.1f} s)")
+
+
+SECTIONS = {"rohrs": section_rohrs, "cart": section_cart, "dask": section_dask,
+            "peers": section_peers}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", action="append", choices=sorted(SECTIONS))
+    ap.add_argument("--t-final", type=float, default=60.0)
+    ap.add_argument("--rohrs-runs", type=int, default=101)
+    ap.add_argument("--cart-runs", type=int, default=1000)
+    ap.add_argument("--loop-runs", type=int, default=5)
+    args = ap.parse_args()
+    print(f"== ensembles: {time.strftime('%Y-%m-%d %H:%M')}, nproc {os.cpu_count()}, "
+          f"load {os.getloadavg()[0]:.2f}, t_final {args.t_final} s ==", flush=True)
+    for name in args.only or list(SECTIONS):
+        SECTIONS[name](args)
+    print(f"== done, load {os.getloadavg()[0]:.2f} ==")
+
+
+if __name__ == "__main__":
+    main()
