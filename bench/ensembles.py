@@ -8,7 +8,7 @@ Sections, all ratios measured side by side in this run:
 
 rohrs  101 runs of diagrams/rohrs.yaml over theta in [-3, 0] (rk4, dt = 1e-3, 60 s,
        logging at 0.1 s) against ONE run of the same file (load + compile + simulate,
-       the work the ensemble does per run). Target: <= 5x one run.
+       the work the ensemble does per run; best of 3). Target: <= 5x one run.
 cart   1000 runs of diagrams/two_cart.yaml with noise seeds 1..1000 (same solver,
        logging at 0.1 s) against one run. Target: <= 20x one run. Measured with
        zero-crossing location on (the file's default: every crossing of any run of a
@@ -44,10 +44,15 @@ def row(status, what, target, measured):
     print(f"  {status:8s} {what:58s} {target:22s} {measured}", flush=True)
 
 
-def one_run(path, params, **opts):
-    t = time.perf_counter()
-    res = blocksim.simulate(blocksim.load(path, overrides=params), **opts)
-    return time.perf_counter() - t, res
+def one_run(path, params, repeat=3, **opts):
+    """Best of ``repeat``: load + compile + simulate of one parameter set."""
+    best = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        res = blocksim.simulate(blocksim.load(path, overrides=params), **opts)
+        dt = time.perf_counter() - t
+        best = dt if best is None else min(best, dt)
+    return best, res
 
 
 def ensemble(path, runs, **opts):

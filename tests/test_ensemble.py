@@ -71,6 +71,19 @@ def test_fixed_step_runs_equal_single_runs_to_round_off(path):
     assert np.array_equal(ens["y"][0], ens["y"][3])
 
 
+def test_stacked_products_equal_entry_updates(path, monkeypatch):
+    # Many differing entries take one batched product: the same runs.
+    import blocksim.compile.batch as batch
+
+    runs = grid(k=[0.5, 2.0], order=[2])
+    a = blocksim.simulate_ensemble(path, runs, zero_crossings=False)
+    monkeypatch.setattr(batch, "PER_RUN_ENTRIES", 0)
+    b = blocksim.simulate_ensemble(path, runs, zero_crossings=False)
+    for i, p in enumerate(runs):
+        assert max_diff(b, i, single(path, p, zero_crossings=False)) <= 1e-12
+        assert max_diff(a, i, single(path, p, zero_crossings=False)) <= 1e-12
+
+
 def test_noise_of_a_run_does_not_depend_on_the_batch(path):
     alone = blocksim.simulate_ensemble(path, [{"seed": 5}], zero_crossings=False)
     inside = blocksim.simulate_ensemble(path, grid(seed=[3, 5, 7]), zero_crossings=False)

@@ -380,6 +380,11 @@ class BatchContext(Context):
                 raise err
 
 
+#: Most matrix entries that may differ between runs before a fused operation
+#: becomes one batched product (else: a shared product and one update per entry).
+PER_RUN_ENTRIES = 16
+
+
 class _LinearOps:
     """The fused operations of a batch: shared matrices, or one per run."""
 
@@ -402,40 +407,73 @@ class _LinearOps:
 
     def bind(self, op, X, S, out):
         """``out[m] = op_m @ [X[m] | S[m]]`` for every run ``m``, no allocation per call."""
-        ns = self.ns
         ops = self.per_run.get(id(op))
         if ops is None:
-            full = _full(op)
-            if not full.any():
-                return lambda *a: out.fill(0.0)
-            ax = np.ascontiguousarray(full[:, :ns].T)
-            as_ = np.ascontiguousarray(full[:, ns:].T)
-            xcols = np.flatnonzero(ax.any(axis=1))
-            scols = np.flatnonzero(as_.any(axis=1))
-            x0, x1 = (int(xcols[0]), int(xcols[-1]) + 1) if xcols.size else (0, 0)
-            s0, s1 = (int(scols[0]), int(scols[-1]) + 1) if scols.size else (0, 0)
-            ax, as_ = ax[x0:x1], as_[s0:s1]
-            xv, sv = X[:, x0:x1], S[:, s0:s1]
-            tmp = np.empty(out.shape)
-            matmul, add = np.matmul, np.add
-            if x1 > x0 and s1 > s0:
-                def apply(*a):
-                    matmul(xv, ax, out=out)
-                    matmul(sv, as_, out=tmp)
-                    add(out, tmp, out=out)
-            elif x1 > x0:
-                def apply(*a):
-                    matmul(xv, ax, out=out)
-            else:
-                def apply(*a):
-                    matmul(sv, as_, out=out)
-            return apply
-        full = np.stack([_full(o) for o in ops])           # (M, rows, n_buf)
-        ax = np.ascontiguousarray(full[:, :, :ns])
-        as_ = np.ascontiguousarray(full[:, :, ns:])
+            return self._shared(_full(op), X, S, out)
+        stack = np.stack([_full(o) for o in ops])            # (M, rows, n_buf)
+        varies = np.any(stack != stack[0], axis=0)
+        rows, cols = np.nonzero(varies)
+        if rows.size > PER_RUN_ENTRIES:
+            return self._stacked(stack, X, S, out)
+        # Few entries differ (a parameter in a few places of A, B, C or D): one
+        # product with them zeroed, then each entry's per-run value times its column.
+        base = stack[0].copy()
+        base[rows, cols] = 0.0
+        shared = self._shared(base, X, S, out)
+        ns = self.ns
+        entries = [(np.ascontiguousarray(stack[:, i, j]),
+                    X[:, j] if j < ns else S[:, j - ns], out[:, i])
+                   for i, j in zip(rows.tolist(), cols.tolist())]
+        tmp = np.empty(X.shape[0])
+        multiply, add = np.multiply, np.add
+
+        def apply(*a):
+            shared()
+            for coef, src, dst in entries:
+                multiply(coef, src, out=tmp)
+                add(dst, tmp, out=dst)
+        return apply
+
+    def _shared(self, full, X, S, out):
+        """``out = [X | S] @ full.T``: one matrix for every run."""
+        ns = self.ns
+        if not full.any():
+            return lambda *a: out.fill(0.0)
+        ax = np.ascontiguousarray(full[:, :ns].T)
+        as_ = np.ascontiguousarray(full[:, ns:].T)
+        xcols = np.flatnonzero(ax.any(axis=1))
+        scols = np.flatnonzero(as_.any(axis=1))
+        x0, x1 = (int(xcols[0]), int(xcols[-1]) + 1) if xcols.size else (0, 0)
+        s0, s1 = (int(scols[0]), int(scols[-1]) + 1) if scols.size else (0, 0)
+        ax, as_ = ax[x0:x1], as_[s0:s1]
+        xv, sv = X[:, x0:x1], S[:, s0:s1]
+        tmp = np.empty(out.shape)
+        matmul, add = np.matmul, np.add
+        if x1 > x0 and s1 > s0:
+            def apply(*a):
+                matmul(xv, ax, out=out)
+                matmul(sv, as_, out=tmp)
+                add(out, tmp, out=out)
+        elif x1 > x0:
+            def apply(*a):
+                matmul(xv, ax, out=out)
+        else:
+            def apply(*a):
+                matmul(sv, as_, out=out)
+        return apply
+
+    def _stacked(self, stack, X, S, out):
+        """``out[m] = stack[m] @ [X[m] | S[m]]``: a batched product over the used columns."""
+        ns = self.ns
+        used = np.flatnonzero(np.any(stack != 0, axis=(0, 1)))
+        xc, sc = used[used < ns], used[used >= ns] - ns
+        x0, x1 = (int(xc[0]), int(xc[-1]) + 1) if xc.size else (0, 0)
+        s0, s1 = (int(sc[0]), int(sc[-1]) + 1) if sc.size else (0, 0)
+        ax = np.ascontiguousarray(stack[:, :, x0:x1])
+        as_ = np.ascontiguousarray(stack[:, :, ns + s0:ns + s1])
         out3 = out[:, :, None]
         tmp = np.empty(out3.shape)
-        xv, sv = X[:, :, None], S[:, :, None]
+        xv, sv = X[:, x0:x1, None], S[:, s0:s1, None]
         matmul, add = np.matmul, np.add
 
         def apply(*a):
