@@ -35,6 +35,7 @@ from ..blocks.base import get_block_type
 from ..errors import did_you_mean
 from ..errors import BlocksimError, DiagramError, ParameterError, location_fields
 from ..model import Diagram, listing
+from . import arrays as _arrays
 from . import params as _params
 from .yamlsafe import YList, YMap, describe_value, parse_yaml, read_yaml
 
@@ -126,9 +127,12 @@ STR_CHOICES = {"solver": (SOLVER_NAMES, "a solver name", "solver"),
 #: Deepest nesting of subsystems.
 MAX_SUBSYSTEM_DEPTH = 32
 
-#: A block name as written in a file: names joined by dots (``plant.H``).
-BLOCK_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*\Z")
+#: A block name as written in a file: names joined by dots (``plant.H``), each
+#: possibly an instance of an array of blocks (``lag[3]``, ``stage[2].H``).
+BLOCK_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?"
+                        r"(\.[A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?)*\Z")
 _LOCAL_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_LOCAL_BLOCK = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?\Z")
 
 
 # =============================================================================
@@ -201,6 +205,7 @@ class _Context:
         self.scope = scope
         self.group = group
         self.local = {}       # local block name -> flat name (regular blocks)
+        self.arrays = {}      # array base name -> range of its indices
         self.subs = {}        # local block name -> _Interface
 
     def w(self, where):
@@ -261,6 +266,7 @@ class _Loader:
         self.diagram = None
         self.groups = {}
         self.files = []  # stack of real paths being expanded (cycle check)
+        self.budget = _arrays.Budget()  # instances of arrays of blocks in this load
 
     # -- top level -----------------------------------------------------------
     def load(self, doc, variants, overrides):
@@ -456,10 +462,36 @@ class _Loader:
         file = ctx.file
         blocks = _mapping(doc, "blocks", "'blocks'", file)
         for bname, entry in blocks.items():
-            self._block(bname, entry, blocks, ctx)
+            array = _arrays.parse_array_key(bname)
+            if array is None:
+                self._block(bname, entry, blocks, ctx)
+                continue
+            kw = blocks.key_where[bname]
+            what = f"array {ctx.prefix + array.base!r}"
+            if array.var in ("t",) or not _params._NAME.match(array.var):
+                raise DiagramError(f"{what}: invalid index name {array.var!r}",
+                                   **location_fields(kw))
+            indices = _arrays.index_range(array.first, array.last, ctx.scope.values, kw,
+                                          what=what, budget=self.budget)
+            ctx.arrays[array.base] = indices
+            for k in indices:
+                self._block(f"{array.base}[{k}]", entry, blocks, ctx, key=bname,
+                            index={array.var: k})
         connections = _list(doc, "connections", "'connections'", file)
         for i, item in enumerate(connections):
-            self._connection(item, connections.item_where[i], connections.item_style[i], ctx)
+            where, style = connections.item_where[i], connections.item_style[i]
+            pattern = _arrays.split_pattern(item) if isinstance(item, str) else None
+            if pattern is None:
+                self._connection(item, where, style, ctx)
+                continue
+            text, rng = pattern
+            indices = _arrays.index_range(rng.first, rng.last, ctx.scope.values, where,
+                                          what=f"connection pattern {item!r}",
+                                          budget=self.budget)
+            for k in indices:
+                env = {**ctx.scope.values, rng.var: k}
+                self._connection(_arrays.expand_subscripts(text, env, where), where,
+                                 (style[0], False), ctx)
         signals = _mapping(doc, "signals", "'signals'", file)
         for sname, ref in signals.items():
             where = signals.value_where[sname]
@@ -480,14 +512,16 @@ class _Loader:
                                        f"(connect it: '... -> {name}.{port}')",
                                        block=ctx.prefix + name, **location_fields(iface.where))
 
-    def _block(self, bname, entry, blocks, ctx):
-        kw = blocks.key_where[bname]
-        ok = _LOCAL_NAME.match(bname) or (ctx.prefix == "" and BLOCK_NAME.match(bname))
+    def _block(self, bname, entry, blocks, ctx, key=None, index=None):
+        yaml_key = bname if key is None else key
+        kw = blocks.key_where[yaml_key]
+        ok = _LOCAL_BLOCK.match(bname) or (ctx.prefix == "" and BLOCK_NAME.match(bname))
         if not ok:
             raise DiagramError(f"invalid block name {bname!r}: expected letters, digits and "
-                               f"'_', not starting with a digit (like 'plant' or 'pi_1')",
-                               **location_fields(kw))
-        where = blocks.value_where[bname]
+                               f"'_', not starting with a digit (like 'plant' or 'pi_1'), "
+                               f"or an array such as 'lag[i in 1..N]'", **location_fields(kw))
+        where = blocks.value_where[yaml_key]
+        env = ctx.scope.values if not index else {**ctx.scope.values, **index}
         flat = ctx.prefix + bname
         if not isinstance(entry, YMap):
             raise DiagramError(f"expected a mapping such as {{type: Gain, K: 2}} or "
@@ -497,7 +531,7 @@ class _Loader:
             if "type" in entry:
                 raise DiagramError("give either 'type' or 'subsystem', not both", block=flat,
                                    **location_fields(entry.key_where["type"]))
-            self._subsystem(bname, entry, kw, ctx)
+            self._subsystem(bname, entry, kw, ctx, env)
             return
         if "type" not in entry:
             raise DiagramError("missing 'type' (a block type such as Gain) or 'subsystem' "
@@ -529,7 +563,7 @@ class _Loader:
                     f"unknown parameter {key!r} of {tname} (it has: {listing})"
                     + did_you_mean(key, declared) + hint,
                     block=flat, param=key, **location_fields(entry.key_where[key]))
-            values[key] = _params.block_value(value, declared[key].kind, ctx.scope.values, vw,
+            values[key] = _params.block_value(value, declared[key].kind, env, vw,
                                               block=flat, param=key, base_dir=ctx.base_dir)
         try:
             self.diagram.add(flat, tname, where=kw, **values)
@@ -543,7 +577,7 @@ class _Loader:
         if ctx.group is not None:
             self.groups[ctx.group]["blocks"].append(flat)
 
-    def _subsystem(self, bname, entry, kw, ctx):
+    def _subsystem(self, bname, entry, kw, ctx, env=None):
         flat = ctx.prefix + bname
         _check_keys(entry, SUBSYSTEM_KEYS, f"subsystem block {flat!r}", ctx.file)
         if ctx.depth >= MAX_SUBSYSTEM_DEPTH:
@@ -593,7 +627,8 @@ class _Loader:
                     + did_you_mean(pname, scope.defs),
                     block=flat, param=pname, **location_fields(bindings.key_where[pname]))
             try:
-                val = _params.parameter_value(value, ctx.scope.values, pw, name=pname, what="")
+                val = _params.parameter_value(value, ctx.scope.values if env is None else env,
+                                              pw, name=pname, what="")
             except BlocksimError as err:
                 raise err.located(block=flat, param=pname)
             scope.override(pname, val, pw, origin=f"block {flat!r}", evaluated=True)
@@ -668,6 +703,13 @@ class _Loader:
                                **location_fields(where))
         if block not in ctx.local and block not in ctx.subs:
             names = list(ctx.local) + list(ctx.subs)
+            base = block.partition("[")[0]
+            if base in ctx.arrays:
+                r = ctx.arrays[base]
+                raise DiagramError(f"unknown block {block!r} in {text!r}: the array {base!r} "
+                                   + (f"has the instances {base}[{r.start}] ... "
+                                      f"{base}[{r.stop - 1}]" if len(r) else "is empty"),
+                                   **location_fields(where))
             raise DiagramError(f"unknown block {block!r} in {text!r}"
                                + (did_you_mean(block, names) or
                                   (f" (blocks here: {', '.join(names)})" if names else "")),
@@ -681,6 +723,7 @@ class _Loader:
         subsystem's outport) or ``"input"`` (a block's input port, or every
         input port a subsystem's inport feeds; the inport is marked driven).
         """
+        text = _arrays.expand_subscripts(text, ctx.scope.values, where)
         block, port = self._split(text, where, ctx, "an " + kind)
         if block in ctx.local:
             return [ctx.local[block] + ("" if port is None else "." + port)]
