@@ -305,3 +305,24 @@ def test_docs_state_the_yaml_line_counts():
         row = re.search(rf"\[`{re.escape(name)}`\][^\n]*", text)
         assert row, f"{name} missing from docs/coming-from.md"
         assert f"| {yaml_lines(path)} |" in row.group(0), (name, yaml_lines(path))
+
+
+def test_lag_chain_against_the_exact_step_response():
+    # the 50 lags in series as one state space x_k' = (x_{k-1} - x_k)/tau_k, stepped
+    # exactly with the matrix exponential of the system augmented by the step input
+    d = load("lag_chain")
+    assert [b for b in d.blocks if b.startswith("lag")] == [f"lag[{i}]" for i in range(1, 51)]
+    res = blocksim.simulate(d, rtol=1e-9, atol=1e-12)
+    n, tau = 50, 0.02
+    taus = tau * (1 + np.arange(1, n + 1) / n)
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = np.diag(-1 / taus) + np.diag(1 / taus[1:], -1)
+    M[0, n] = 1 / taus[0]
+    ref = np.array([expm(M * t)[:n, n] for t in res.t])
+    assert np.max(np.abs(res["y"] - ref[:, -1])) < 1e-7
+    assert np.max(np.abs(res["y10"] - ref[:, 9])) < 1e-7
+    # the product of the 50 transfer functions: DC gain 1, mean delay sum(tau_k)
+    t, y = res.t, res["y"]
+    assert y[-1] == pytest.approx(1, abs=1e-5)
+    mean_delay = np.trapezoid(1 - y, t) if hasattr(np, "trapezoid") else np.trapz(1 - y, t)
+    assert mean_delay == pytest.approx(taus.sum(), rel=2e-3)
