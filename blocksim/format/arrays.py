@@ -94,13 +94,14 @@ def parse_array_key(key):
 class Budget:
     """Counts the instances made in one load against :data:`MAX_TOTAL_INSTANCES`."""
 
-    def __init__(self, total=MAX_TOTAL_INSTANCES):
-        self.left = total
+    def __init__(self, total=None):
+        self.total = MAX_TOTAL_INSTANCES if total is None else total
+        self.left = self.total
 
     def take(self, n, where, what):
         if n > self.left:
             raise DiagramError(f"{what}: {n} instances exceed what is left of the budget of "
-                               f"{MAX_TOTAL_INSTANCES} instances per diagram",
+                               f"{self.total} instances per diagram",
                                **location_fields(where))
         self.left -= n
 

@@ -37,9 +37,15 @@ SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "schema.j
 _NAME = r"^[A-Za-z][A-Za-z0-9_]*$"
 _LOCAL = r"^[A-Za-z_][A-Za-z0-9_]*$"
 _DOTTED = r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$"
-_PORT = r"^\s*[A-Za-z_][A-Za-z0-9_.]*\s*$"
-_CONNECTION = (r"^\s*[A-Za-z_][A-Za-z0-9_.]*\s*->\s*[A-Za-z_][A-Za-z0-9_.]*"
-               r"(\s*,\s*[A-Za-z_][A-Za-z0-9_.]*)*\s*$")
+# a block name, an instance of an array of blocks (lag[3], stage[2].H), or the
+# declaration of an array (lag[i in 1..N]); see blocksim.format.arrays
+_BLOCK_KEY = (r"^([A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?(\.[A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?)*"
+              r"|[A-Za-z_][A-Za-z0-9_]*\s*\[\s*[A-Za-z_][A-Za-z0-9_]*\s+in\s+.+\.\..+\]\s*)$")
+# a reference: dotted names, subscripts (expressions) allowed: lag[i+1].in
+_REF = r"[A-Za-z_](?:[A-Za-z0-9_.]|\[[^\[\]]*\])*"
+_PORT = rf"^\s*{_REF}\s*$"
+_CONNECTION = (rf"^\s*{_REF}\s*->\s*{_REF}(\s*,\s*{_REF})*"
+               r"(\s+for\s+[A-Za-z_][A-Za-z0-9_]*\s+in\s+.+\.\..+)?\s*$")
 
 
 def _ref(name):
@@ -182,7 +188,8 @@ def generate():
         "port": {"type": "string", "pattern": _PORT, "description": "'block.port'"},
         "connections": {"type": ["array", "null"], "items": {
             "type": "string", "pattern": _CONNECTION,
-            "description": "'src.port -> dst.port' or 'src.port -> a.in, b.in'"}},
+            "description": "'src.port -> dst.port' or 'src.port -> a.in, b.in', "
+                           "optionally followed by 'for i in 1..N'"}},
         "signals": _nullable_object(None, _ref("port"), "signal name -> output port",
                                     _DOTTED),
         "variants": _nullable_object(None, {
@@ -202,7 +209,8 @@ def generate():
             "inport name -> internal input port(s)", _LOCAL),
         "outports": _nullable_object(None, _ref("port"),
                                      "outport name -> internal output port", _LOCAL),
-        "blocks": _nullable_object(None, _ref("block"), "block name -> entry", _DOTTED),
+        "blocks": _nullable_object(None, _ref("block"), "block name (or array "
+                                   "'name[i in 1..N]') -> entry", _BLOCK_KEY),
         "block": {
             "type": "object",
             "if": {"required": ["subsystem"]},
