@@ -51,6 +51,11 @@ def _row_matrix(block, name, value, n):
 class _NominalModelBlock(LinearBlock):
     """Reads the nominal model ``A``/``f``, ``b``, ``c``, ``x0``, ``constants``."""
 
+    @classmethod
+    def expression_variables(cls, params):
+        """Names the drift ``f`` binds itself."""
+        return {"t", "x"}
+
     def _read_model(self, c_required):
         P = self.params
         if (P["A"] is None) == (P["f"] is None):

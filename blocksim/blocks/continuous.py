@@ -7,7 +7,7 @@ import numpy as np
 from ..errors import DiagramError, ParameterError
 from .base import REQUIRED, Block, Param, register
 from .checks import as_int, as_positive, as_proper_tf, as_state_space, as_vector, show_value
-from .expressions import SystemFunction, parse_constants
+from .expressions import Definitions, SystemFunction, parse_constants
 from .linear import LinearBlock, tf_to_ss
 from .lti import system_ss, system_tf
 
@@ -402,7 +402,8 @@ class NonlinearSystem(Block):
 
     Ports
     -----
-    in : width ``inputs`` (absent when ``inputs = 0``).
+    in : width ``inputs`` (absent when ``inputs = 0``), or one port per name
+        when ``inputs`` names them.
     out : width ``outputs``, by default the size of ``h`` at ``(0, x0, 0)``.
 
     Parameters
@@ -417,17 +418,24 @@ class NonlinearSystem(Block):
         Output map, same forms as ``f``; ``None`` means ``y = x``.
     x0 : float or array_like
         Initial state; its size is the number of states ``n`` (required).
-    inputs : int, default 1
-        Width of ``in`` (0 for an autonomous system).
+    inputs : int, list of str or dict, default 1
+        Width of ``in`` (0 for an autonomous system); or the names of the
+        input ports (each of width 1), or a mapping port name -> width such
+        as ``{v: 1, d: 2}``. Named ports are variables of the expressions
+        under their own names (``u`` is then not defined).
     outputs : int or None, default None
         Width of ``out``; ``None`` infers it by evaluating ``h`` at
         ``t = 0``, ``x = x0``, ``u = 0``.
     constants : dict, default {}
         Named numbers or arrays visible to the expressions (e.g. ``{k: 2}``).
+    let : dict, default {}
+        Local definitions, evaluated in order before ``f`` and ``h``: name ->
+        expression of ``t``, ``x``, the inputs, the constants and the
+        definitions above it (e.g. ``{r: "sqrt(x[0]**2 + x[1]**2)"}``).
     feedthrough : bool or None, default None
         Whether ``h`` depends on ``u`` (direct feedthrough). ``None`` infers
         it from the expressions: none without ``h`` (``y = x``), else
-        whether ``u`` appears in ``h``; a callable ``h`` counts as
+        whether an input appears in ``h`` (directly or through ``let``); a callable ``h`` counts as
         feedthrough. An explicit value overrides: ``False`` when ``h`` only
         seems to use ``u`` (``u`` is then still passed to ``h`` but must
         not matter), ``True`` to keep the block in the evaluation order
@@ -453,23 +461,35 @@ class NonlinearSystem(Block):
         Param("f", REQUIRED, "x' = f(t, x, u): expression(s) or callable", "expr"),
         Param("h", None, "y = h(t, x, u): expression(s) or callable; None: y = x", "expr"),
         Param("x0", REQUIRED, "initial state (n,)", "vector"),
-        Param("inputs", 1, "width of the input u", "int"),
+        Param("inputs", 1, "width of the input u, or names (list) or {name: width} of the "
+              "input ports", "ports"),
         Param("outputs", None, "width of the output y (None: from h at t=0)", "int"),
         Param("constants", None, "named constants of the expressions", "constants"),
         Param("feedthrough", None, "h depends on u (None: whether u appears in h)", "bool"),
+        Param("let", None, "local definitions {name: expression}, evaluated in order",
+              "definitions"),
     )
+
+    @classmethod
+    def expression_variables(cls, params):
+        """Names the expressions bind themselves (``t``, ``x``, the inputs, ``let``)."""
+        ports = _system_ports(params.get("inputs", 1), None)
+        return {"t", "x", *ports, *(params.get("let") or {})}
 
     def setup(self):
         x0 = as_vector("x0", self.params["x0"])
-        m = as_int("inputs", self.params["inputs"], minimum=0)
-        consts = parse_constants("constants", self.params["constants"], _RESERVED)
-        self.f = SystemFunction("f", self.params["f"], _RESERVED, consts)
+        ports = _system_ports(self.params["inputs"], self.param_error)
+        variables = ("t", "x", *ports)
+        consts = parse_constants("constants", self.params["constants"], variables)
+        defs = Definitions("let", self.params["let"], variables, consts)
+        self.f = SystemFunction("f", self.params["f"], variables, consts, defs)
         h = self.params["h"]
-        self.h = None if h is None else SystemFunction("h", h, _RESERVED, consts)
+        self.h = None if h is None else SystemFunction("h", h, variables, consts, defs)
         n = x0.size
-        u0 = np.zeros(m)
+        u0 = [np.zeros(w) for w in ports.values()]
+        self._u0 = u0
         if self.f.exprs is not None:
-            fx = self.f.probe(0.0, x0.copy(), u0)
+            fx = self.f.probe(0.0, x0.copy(), *u0)
             if fx.size not in (1, n):
                 raise self.param_error("f", f"gives {fx.size} values for {n} states")
         if self.params["outputs"] is not None:
@@ -477,26 +497,56 @@ class NonlinearSystem(Block):
         elif self.h is None:
             p = n
         else:
-            p = self.h.probe(0.0, x0.copy(), u0).size
+            p = self.h.probe(0.0, x0.copy(), *u0).size
         if p == 0:
             raise self.param_error("h", "gives no values")
         self.n_states = n
         self.x0 = x0
         ft = self.params["feedthrough"]
-        if ft is None:
-            ft = self.h is not None and self.h.uses("u")
-        elif not isinstance(ft, (bool, np.bool_)):
+        if ft is not None and not isinstance(ft, (bool, np.bool_)):
             raise self.param_error("feedthrough", f"expected true, false or null, got {ft!r}")
-        self.declare_ports(inputs={"in": m} if m else {}, outputs={"out": p})
-        self.set_feedthrough([("in", "out")] if (ft and m) else [])
-        self._u0 = u0
+        port_of = {v: ("in" if v == "u" else v) for v in ports}
+        self.declare_ports(inputs={port_of[v]: w for v, w in ports.items() if w},
+                           outputs={"out": p})
+        if ft is None:
+            through = [port_of[v] for v, w in ports.items()
+                       if w and self.h is not None and self.h.uses(v)]
+        else:
+            through = [port_of[v] for v, w in ports.items() if w] if ft else []
+        self.set_feedthrough([(q, "out") for q in through])
 
     def output(self, t, x, u, y, work):
-        uu = u[0] if u else self._u0
         if self.h is None:
             y[0][:] = x
         else:
-            self.h.evaluate_into(y[0], t, x, uu)
+            self.h.evaluate_into(y[0], t, x, *(u or self._u0))
 
     def derivative(self, t, x, u, dx, work):
-        self.f.evaluate_into(dx, t, x, u[0] if u else self._u0)
+        self.f.evaluate_into(dx, t, x, *(u or self._u0))
+
+
+def _system_ports(value, error):
+    """Variable name -> width of a NonlinearSystem's ``inputs`` (``{"u": m}`` for a width).
+
+    A width 0 gives no input port (``u`` is then an empty array); ``error`` is ``None`` to only read names (no checks).
+    """
+    if isinstance(value, dict) or isinstance(value, (list, tuple)):
+        items = value.items() if isinstance(value, dict) else [(n, 1) for n in value]
+        out = {}
+        for name, w in items:
+            if error is None:
+                out[name] = w
+                continue
+            if (not isinstance(name, str) or not name.isidentifier() or name.startswith("_")
+                    or name in ("t", "x", "out")):
+                raise error("inputs", f"input names must be identifiers other than t, x "
+                            f"and out, not starting with '_'; got {name!r}")
+            if name in out:
+                raise error("inputs", f"input name {name!r} given twice")
+            out[name] = as_int("inputs", w, minimum=1)
+        if error is not None and not out:
+            raise error("inputs", "needs at least one input name (or a width)")
+        return out
+    if error is None:
+        return {"u": value}
+    return {"u": as_int("inputs", value, minimum=0)}   # u is a variable even of width 0

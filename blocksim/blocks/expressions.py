@@ -17,7 +17,106 @@ from ..expr import compile_expr
 from ..expr.validate import validated_tree
 from .checks import show_value
 
-__all__ = ["compile_param", "as_output", "run_expr", "parse_constants", "SystemFunction"]
+__all__ = ["compile_param", "as_output", "run_expr", "parse_constants", "Definitions",
+           "SystemFunction", "free_names"]
+
+
+def free_names(source):
+    """Names a block expression reads as variables (not the functions it calls).
+
+    ``source`` is a string or a list of strings; a source that does not
+    parse gives no names (the block reports the syntax error).
+    """
+    sources = [source] if isinstance(source, str) else (
+        [s for s in source if isinstance(s, str)] if isinstance(source, (list, tuple)) else [])
+    out = set()
+    for src in sources:
+        try:
+            tree = validated_tree(src)
+        except BlocksimError:
+            continue
+        called = {id(n.func) for n in ast.walk(tree) if isinstance(n, ast.Call)}
+        out.update(n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and id(n) not in called)
+    return out
+
+
+class Definitions:
+    """Local definitions of a block's expressions (its ``let`` parameter).
+
+    Parameters
+    ----------
+    param : str
+        Parameter name, for errors (``"let"``).
+    value : dict or None
+        Ordered name -> expression (or number). Each definition is compiled
+        once (the validated syntax of :mod:`blocksim.expr`) and may use the
+        block's variables, its constants and the definitions above it.
+    variables : iterable of str
+        The block's variables (inputs, states, ``t``); a definition may not
+        reuse one of these names.
+    constants : dict
+        Named values of the block, folded at compile time.
+
+    Notes
+    -----
+    :meth:`apply` evaluates the definitions in order into an environment
+    holding the variables, before the block's expressions are evaluated.
+    """
+
+    def __init__(self, param, value, variables, constants):
+        import keyword
+
+        self.param = param
+        self.items = []
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise ParameterError("expected a mapping of names to expressions, such as "
+                                 "{a: \"x - y\", b: \"a**2\"}", param=param)
+        variables = list(variables)
+        known = list(variables)
+        for key, src in value.items():
+            if (not isinstance(key, str) or not key.isidentifier() or keyword.iskeyword(key)
+                    or key.startswith("_")):
+                raise ParameterError(f"invalid definition name {key!r}", param=param)
+            if key in variables:
+                raise ParameterError(f"definition {key!r} clashes with the variable {key!r}",
+                                     param=param)
+            if key in constants:
+                raise ParameterError(f"definition {key!r} clashes with the constant {key!r}",
+                                     param=param)
+            if isinstance(src, (int, float)) and not isinstance(src, bool):
+                src = repr(float(src))
+            if not isinstance(src, str):
+                raise ParameterError(f"definition {key!r}: expected an expression string, "
+                                     f"got {src!r}", param=param)
+            try:
+                expr = compile_expr(src, names=known, bound=constants)
+            except BlocksimError as err:
+                raise ParameterError(f"definition {key!r}: {err.message}", param=param) from None
+            self.items.append((key, expr))
+            known.append(key)
+        self.names = tuple(k for k, _ in self.items)
+
+    def __bool__(self):
+        return bool(self.items)
+
+    def apply(self, env):
+        """Evaluate the definitions in order, writing each into ``env``."""
+        for key, expr in self.items:
+            try:
+                env[key] = expr.evaluate(env)
+            except BlocksimError as err:
+                raise ExpressionError(f"{self.param} {key} = {expr.source!r}: "
+                                      f"{err.message}") from err
+
+    def depends_on(self, name):
+        """Names of the definitions whose value may depend on variable ``name``."""
+        out = set()
+        for key, expr in self.items:
+            if name in expr.names or out & expr.names:
+                out.add(key)
+        return out
 
 
 def parse_constants(name, value, reserved):
@@ -113,13 +212,14 @@ class SystemFunction:
     names the block).
     """
 
-    def __init__(self, param, value, variables, constants):
+    def __init__(self, param, value, variables, constants, definitions=None):
         self.param = param
         self.variables = tuple(variables)
         self.constants = dict(constants)
         self.exprs = None
         self.func = None
-        names = list(self.variables)
+        self.definitions = definitions or None
+        names = list(self.variables) + list(definitions.names if definitions else ())
         if callable(value):
             self.func = value
             self.source = getattr(value, "__name__", repr(value))
@@ -141,8 +241,10 @@ class SystemFunction:
         self.source = value
         self._env = dict(self.constants)   # reused by evaluate_into
         # Arguments only ever indexed (x[0], u[2]) are passed as lists of floats.
+        # (not with local definitions, which may index what they compute)
         self.as_list = tuple(all(e.indexed_only(v) or v not in e.names for e in compiled)
                              and any(v in e.names for e in compiled)
+                             and not self.definitions
                              for v in self.variables)
 
     def uses(self, name):
@@ -164,6 +266,9 @@ class SystemFunction:
         """
         if self.func is not None:
             return True
+        via = self.definitions.depends_on(name) if self.definitions else set()
+        if any(via & e.names for e in self.exprs):
+            return True
         for e in self.exprs:
             tree = validated_tree(e.source)
             called = {id(n.func) for n in ast.walk(tree) if isinstance(n, ast.Call)}
@@ -179,6 +284,8 @@ class SystemFunction:
         for name, value, listed in zip(self.variables, args, self.as_list):
             env[name] = value.tolist() if listed and type(value) is np.ndarray else value
         try:
+            if self.definitions:
+                self.definitions.apply(env)
             if self.vector:
                 return np.asarray(self.exprs[0].evaluate(env), dtype=float).reshape(-1)
             out = np.empty(len(self.exprs))
@@ -202,6 +309,8 @@ class SystemFunction:
         for name, value, listed in zip(self.variables, args, self.as_list):
             env[name] = value.tolist() if listed and type(value) is np.ndarray else value
         try:
+            if self.definitions:
+                self.definitions.apply(env)
             if self.vector:
                 v = self.exprs[0].evaluate(env)
                 if type(v) is float or type(v) is int:

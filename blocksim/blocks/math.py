@@ -11,7 +11,7 @@ import numpy as np
 from ..errors import DiagramError
 from .base import REQUIRED, Block, Param, register
 from .checks import MAX_PORTS, as_int, as_matrix, as_port_count
-from .expressions import as_output, compile_param, parse_constants, run_expr
+from .expressions import Definitions, as_output, compile_param, parse_constants, run_expr
 from .linear import LinearBlock
 
 __all__ = ["Gain", "Sum", "Product", "Function", "Mux", "Demux", "Selector"]
@@ -223,7 +223,8 @@ class Function(Block):
 
     Ports
     -----
-    in, or in1 ... inN, or one port per name in ``inputs`` : any widths.
+    in, or in1 ... inN, or one port per name in ``inputs`` : any widths (or
+        the widths given in ``inputs``).
     out : width of the expression's value (or ``width``).
 
     Parameters
@@ -231,17 +232,23 @@ class Function(Block):
     expression : str
         Expression in the safe syntax of :mod:`blocksim.expr`, e.g.
         ``"0.5*((2 + th)*x + r)"``. Required.
-    inputs : int or list of str
-        Number of inputs ``N`` (default 1), or the names of the inputs. With
-        a count the variables are ``u1 ... uN`` on ports ``in1 ... inN``;
-        a single input is port ``in`` and variable ``u`` (also ``u1``). With
-        names, each name is both the port and the variable.
+    inputs : int, list of str or dict
+        Number of inputs ``N`` (default 1), or the names of the inputs, or a
+        mapping input name -> width (``{x: 1, v: 3}``; the widths are then
+        fixed, not inferred). With a count the variables are ``u1 ... uN``
+        on ports ``in1 ... inN``; a single input is port ``in`` and variable
+        ``u`` (also ``u1``). With names, each name is both the port and the
+        variable.
     width : int or None
         Output width. Default ``None``: the width of the value when every
         input is ones of its width (give it to break a width loop).
     constants : dict
         Named numbers or arrays visible to the expression, e.g.
         ``{"th": 0.0}``. Default none.
+    let : dict
+        Local definitions, evaluated in order before ``expression``: name ->
+        expression of the inputs, ``t``, the constants and the definitions
+        above it, e.g. ``{d: "x - y", d2: "d*d"}``. Default none.
 
     Feedthrough
     -----------
@@ -258,21 +265,41 @@ class Function(Block):
 
     parameters = (
         Param("expression", REQUIRED, "expression of the inputs and t", "expr"),
-        Param("inputs", 1, "number of inputs, or list of input names", "any"),
+        Param("inputs", 1, "number of inputs, list of input names, or {name: width}",
+              "ports"),
         Param("width", None, "output width (default: from evaluation)", "int"),
         Param("constants", None, "named constants of the expression", "constants"),
+        Param("let", None, "local definitions {name: expression}, evaluated in order",
+              "definitions"),
     )
 
+    @classmethod
+    def expression_variables(cls, params):
+        """Names the expression binds itself (the inputs, ``t``, ``let``)."""
+        value = params.get("inputs", 1)
+        try:
+            _, variables = _input_names(list(value) if isinstance(value, dict) else value,
+                                        lambda p, m: ValueError(m))
+        except (ValueError, TypeError, DiagramError):
+            variables = []
+        return {"t", *(v for vs in variables for v in vs), *(params.get("let") or {})}
+
     def setup(self):
-        ports, variables = _input_names(self.params["inputs"], self.param_error)
+        value = self.params["inputs"]
+        widths = None
+        if isinstance(value, dict):
+            widths = {k: as_int("inputs", w, minimum=1) for k, w in value.items()}
+            value = list(value)
+        ports, variables = _input_names(value, self.param_error)
         self.variables = dict(zip(ports, variables))
         names = [v for vs in variables for v in vs] + ["t"]
         self.constants = parse_constants("constants", self.params["constants"], names)
-        self.expr = compile_param("expression", self.params["expression"], names,
-                                  self.constants)
+        self.defs = Definitions("let", self.params["let"], names, self.constants)
+        self.expr = compile_param("expression", self.params["expression"],
+                                  names + list(self.defs.names), self.constants)
         w = self.params["width"]
         self.width = None if w is None else as_int("width", w, minimum=1)
-        self.declare_ports(inputs=ports, outputs={"out": self.width})
+        self.declare_ports(inputs=widths or ports, outputs={"out": self.width})
 
     def _env(self, t, u):
         env = dict(self.constants)
@@ -280,6 +307,7 @@ class Function(Block):
         for value, names in zip(u, self.variables.values()):
             for n in names:
                 env[n] = value
+        self.defs.apply(env)
         return env
 
     def output_widths(self, in_widths):
@@ -303,7 +331,9 @@ class Function(Block):
         self._bind = []
         for port, names in self.variables.items():
             used = [n for n in names if n in self.expr.names]
-            if in_widths[port] == 1 and used and all(self.expr.scalar_safe(n) for n in used):
+            if self.defs:   # the definitions see the inputs as arrays
+                mode = "array"
+            elif in_widths[port] == 1 and used and all(self.expr.scalar_safe(n) for n in used):
                 mode = "float"
             elif used and all(self.expr.indexed_only(n) for n in used):
                 mode = "list"
@@ -319,6 +349,8 @@ class Function(Block):
             v = value.item() if mode == "float" else value.tolist() if mode == "list" else value
             for n in names:
                 env[n] = v
+        if self.defs:
+            self.defs.apply(env)
         value = run_expr(self.expr, env)
         if type(value) is float:
             y[0].fill(value)

@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import BlocksimError
 from .base import REQUIRED, Block, Param, register
 from .checks import as_float, as_int, as_positive, as_vector, broadcast_params
-from .expressions import as_output, compile_param, parse_constants, run_expr
+from .expressions import Definitions, as_output, compile_param, parse_constants, run_expr
 
 __all__ = ["Constant", "Step", "Sine", "Ramp", "Pulse", "Clock", "FromExpression", "FromTable",
            "BandLimitedWhiteNoise", "SampledNoise", "NoiseMemory"]
@@ -310,6 +310,10 @@ class FromExpression(Block):
     constants : dict
         Named numbers or arrays visible to the expression, e.g.
         ``{"w": 0.2}``. Default none.
+    let : dict
+        Local definitions, evaluated in order before ``expression``: name ->
+        expression of ``t``, the constants and the definitions above it.
+        Default none.
 
     Notes
     -----
@@ -328,12 +332,21 @@ class FromExpression(Block):
         Param("expression", REQUIRED, "expression of the time t (s)", "expr"),
         Param("breakpoints", None, "times of jumps or kinks of the expression, s", "vector"),
         Param("constants", None, "named constants of the expression", "constants"),
+        Param("let", None, "local definitions {name: expression}, evaluated in order",
+              "definitions"),
     )
+
+    @classmethod
+    def expression_variables(cls, params):
+        """Names the expression binds itself (``t``, ``let``)."""
+        return {"t", *(params.get("let") or {})}
 
     def setup(self):
         source = self.params["expression"]
         self.constants = parse_constants("constants", self.params["constants"], ["t"])
-        self.expr = compile_param("expression", source, ["t"], self.constants)
+        self.defs = Definitions("let", self.params["let"], ["t"], self.constants)
+        self.expr = compile_param("expression", source, ["t", *self.defs.names],
+                                  self.constants)
         with np.errstate(all="ignore"):
             value = self._evaluate(0.0)
         self.width = as_output(value, error=lambda m: self.param_error("expression", m)).size
@@ -342,7 +355,9 @@ class FromExpression(Block):
 
     def _evaluate(self, t):
         try:
-            return self.expr.evaluate(dict(self.constants, t=t))
+            env = dict(self.constants, t=t)
+            self.defs.apply(env)
+            return self.expr.evaluate(env)
         except BlocksimError as err:
             raise err.located(param="expression")
 
@@ -354,6 +369,8 @@ class FromExpression(Block):
 
     def output(self, t, x, u, y, work):
         work["t"] = t
+        if self.defs:
+            self.defs.apply(work)
         value = run_expr(self.expr, work)
         if type(value) is not np.ndarray or value.size != self.width:
             value = as_output(value, self.width)

@@ -30,6 +30,9 @@ How a string is read
     to the file that names it): a string is taken literally;
   - ``constants``: a mapping name -> value whose strings are expressions
     (named constants of a block's runtime expressions);
+  - ``ports`` (the input ports of an expression block): a string is an
+    expression (a count or a width), a list holds literal port names, a
+    mapping port name -> width has expression strings as widths;
   - anything else (``any`` ...): a string is literal unless it starts with
     ``=``, then the rest is a load-time expression (also inside lists and
     mappings).
@@ -75,6 +78,9 @@ LITERAL_KINDS = frozenset({"str", "expr", "path"})
 PATH_KINDS = frozenset({"path"})
 #: Param kinds holding a mapping name -> number (constants of block expressions).
 MAPPING_KINDS = frozenset({"constants"})
+#: Param kinds giving input ports: a count or width (a string is an expression),
+#: a list of port names (literal) or a mapping port name -> width (expressions).
+PORT_KINDS = frozenset({"ports"})
 
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 #: Most elements of an array written as a YAML list in a parameter.
@@ -299,12 +305,14 @@ def block_value(value, kind, env, where, *, block, param, base_dir=None):
                     if kind in NUMERIC_KINDS else "a string"
                 raise ParameterError(f"expected {expected}, got a mapping",
                                      **location_fields(where))
-            mode = "numeric" if kind in MAPPING_KINDS else "eq"
+            mode = "numeric" if kind in MAPPING_KINDS or kind in PORT_KINDS else "eq"
         elif kind in MAPPING_KINDS and value is not None:
             raise ParameterError("expected a mapping of names to numbers or expressions, "
                                  "such as {k: 2, m: \"2*m0\"}", **location_fields(where))
         elif kind in NUMERIC_KINDS:
             mode = "numeric"
+        elif kind in PORT_KINDS:
+            mode = "eq" if isinstance(value, list) else "numeric"
         elif kind in LITERAL_KINDS:
             if isinstance(value, str) and kind in PATH_KINDS:
                 return resolve_path(value, base_dir)
@@ -315,7 +323,8 @@ def block_value(value, kind, env, where, *, block, param, base_dir=None):
     except BlocksimError as err:
         raise err.located(block=block, param=param)
     result = to_plain(result)
-    if kind == "int" and isinstance(result, float) and result.is_integer():
+    if (kind == "int" or kind in PORT_KINDS) and isinstance(result, float) \
+            and result.is_integer():
         result = int(result)
     if kind == "bool" and isinstance(result, (int, float)) and not isinstance(result, bool) \
             and result in (0, 1):
