@@ -141,6 +141,8 @@ class Diagram:
         self.variants: dict[str, str] = {}
         self.applied_variants: tuple[str, ...] = ()
         self.groups: dict[str, dict] = {}
+        #: Remarks of the loader that ``blocksim check`` prints (hidden parameters).
+        self.notes: list[str] = []
 
     # -- building -----------------------------------------------------------
     def add(self, name, block, *, where=None, **params):

@@ -194,6 +194,7 @@ def describe(file, plan):
         lines.extend(wrapped("parameters: ", [f"{k} = {_short_value(v)}"
                                               for k, v in d.parameters.items()], indent="    "))
     lines.extend(_shadow_notes(d))
+    lines.extend(getattr(d, "notes", None) or [])
     if d.variants:
         applied = d.applied_variants
         lines.append("variants:" + (f" (applied: {', '.join(applied)})" if applied else ""))

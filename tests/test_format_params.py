@@ -230,6 +230,12 @@ def test_injection_refused_and_not_executed(tmp_path, no_eval, source, why, plac
     }
     p = write(tmp_path, files[place])
     kw = {"variants": ["v"]} if place == "variant" else {}
+    if place == "parameter" and source == "'abc'":
+        # a quoted literal in 'parameters:' declares a string parameter (a file or a
+        # name): kept as text, never evaluated
+        assert load_file(p).parameters == {"a": "abc"}
+        assert not [c for c in no_eval if c in ("eval", "exec")]
+        return
     if place == "override":
         kw["overrides"] = {"a": src}
     t = time.perf_counter()

@@ -37,6 +37,7 @@ from ..errors import BlocksimError, DiagramError, ParameterError, location_field
 from ..model import Diagram, listing
 from . import arrays as _arrays
 from . import params as _params
+from . import scoping as _scoping
 from .yamlsafe import YList, YMap, describe_value, parse_yaml, read_yaml
 
 __all__ = [
@@ -267,6 +268,7 @@ class _Loader:
         self.groups = {}
         self.files = []  # stack of real paths being expanded (cycle check)
         self.budget = _arrays.Budget()  # instances of arrays of blocks in this load
+        self.notes = []                 # remarks for 'blocksim check' (diagram.notes)
 
     # -- top level -----------------------------------------------------------
     def load(self, doc, variants, overrides):
@@ -320,6 +322,7 @@ class _Loader:
         d.variants = {k: v["description"] for k, v in defined.items()}
         d.applied_variants = variants
         d.groups = self.groups
+        d.notes = self.notes
         return d
 
     def _check_version(self, doc, file):
@@ -565,6 +568,12 @@ class _Loader:
                     block=flat, param=key, **location_fields(entry.key_where[key]))
             values[key] = _params.block_value(value, declared[key].kind, env, vw,
                                               block=flat, param=key, base_dir=ctx.base_dir)
+        consts, notes = _scoping.scope_constants(cls, values, env)
+        if consts is not None:
+            values[next(p.name for p in cls.parameters
+                        if p.kind in _params.MAPPING_KINDS)] = consts
+        for note in notes:
+            self.notes.append(f"note: block '{flat}': {note}")
         try:
             self.diagram.add(flat, tname, where=kw, **values)
         except BlocksimError as err:
@@ -627,8 +636,11 @@ class _Loader:
                     + did_you_mean(pname, scope.defs),
                     block=flat, param=pname, **location_fields(bindings.key_where[pname]))
             try:
-                val = _params.parameter_value(value, ctx.scope.values if env is None else env,
-                                              pw, name=pname, what="")
+                penv = ctx.scope.values if env is None else env
+                if pname in scope.strings and isinstance(value, str):
+                    val = _params.string_value(value, penv, pw, name=pname)
+                else:
+                    val = _params.parameter_value(value, penv, pw, name=pname, what="")
             except BlocksimError as err:
                 raise err.located(block=flat, param=pname)
             scope.override(pname, val, pw, origin=f"block {flat!r}", evaluated=True)

@@ -39,6 +39,16 @@ How a string is read
 
   A leading ``=`` is accepted wherever expressions are read, so ``"=2*k"``
   is an expression in every numeric place.
+
+String parameters
+-----------------
+A ``parameters:`` entry whose value is a quoted string literal, such as
+``data: "'noise.npz'"``, is a *string parameter* (a file or a name, never
+evaluated). A ``str`` or ``path`` block parameter refers to it as
+``"=data"``; a parameter below it may copy it (``other: data``). Values that
+replace a string parameter (variants, ``--set``, a subsystem block's
+``parameters:``) are read literally (``--set data=other.npz``); a quoted
+literal or an ``=expression`` (naming another string parameter) works too.
 """
 
 from __future__ import annotations
@@ -184,6 +194,49 @@ def _short(value, limit=60):
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
+def string_literal(value):
+    """The text of a quoted string literal ``'...'`` or ``"..."``, else ``None``.
+
+    Examples
+    --------
+    >>> string_literal("'noise.npz'")
+    'noise.npz'
+    >>> string_literal("2*k") is None
+    True
+    """
+    if not isinstance(value, str):
+        return None
+    text = value.strip()
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"" \
+            and text[0] not in text[1:-1] and "\\" not in text:
+        return text[1:-1]
+    return None
+
+
+def string_value(value, env, where, *, name):
+    """A new value of the string parameter ``name``: literal text unless quoted or ``=expr``."""
+    text = string_literal(value)
+    if text is not None:
+        return text
+    if value.lstrip().startswith("="):
+        result = evaluate_expression(value, env, where, what=f"parameter {name!r}")
+        if not isinstance(result, str):
+            raise ParameterError(f"parameter {name!r} is a string parameter (a file or a "
+                                 f"name); {value.strip()!r} is not a string",
+                                 **location_fields(where))
+        return result
+    return value
+
+
+def _string_reference(value, env):
+    """The string parameter that ``=name`` refers to (``str``/``path`` kinds), else ``None``."""
+    if isinstance(value, str) and value.lstrip().startswith("="):
+        name = value.lstrip()[1:].strip()
+        if isinstance(env.get(name), str):
+            return env[name]
+    return None
+
+
 def string_is_expression(kind, text):
     """Whether the string ``text`` given for a parameter of ``kind`` is evaluated."""
     if kind in NUMERIC_KINDS:
@@ -240,6 +293,10 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
                 + (did_you_mean(name, env) or
                    (f" (known parameters: {', '.join(sorted(env))})" if env
                     else " (no parameters are defined here)")))
+        strings = sorted(n for n in compiled.names if isinstance(env.get(n), str))
+        if strings and text != strings[0]:
+            raise ExpressionError(f"{head}: {strings[0]!r} is a string parameter (a file or "
+                                  f"a name); it can only be used alone, as {strings[0]!r}")
         try:
             value = compiled.evaluate(env)
         except ExpressionError as err:
@@ -285,7 +342,9 @@ def parameter_value(value, env, where, *, name, later=(), what=None):
     """
     what = f"parameter {name!r}" if what is None else (what or None)
     raw = _evaluate_tree(value, env, where, what, later, True)
-    
+    if isinstance(raw, str):
+        return raw           # a copy of a string parameter
+
     return normalize(raw, where, what)
 
 
@@ -314,6 +373,8 @@ def block_value(value, kind, env, where, *, block, param, base_dir=None):
         elif kind in PORT_KINDS:
             mode = "eq" if isinstance(value, list) else "numeric"
         elif kind in LITERAL_KINDS:
+            if kind != "expr" and _string_reference(value, env) is not None:
+                value = _string_reference(value, env)
             if isinstance(value, str) and kind in PATH_KINDS:
                 return resolve_path(value, base_dir)
             return to_plain(value)
@@ -340,7 +401,12 @@ def _block_tree(value, mode, env, where):
     """
     if isinstance(value, str):
         if mode == "numeric" or value.lstrip().startswith("="):
-            return evaluate_expression(value, env, where)
+            result = evaluate_expression(value, env, where)
+            if isinstance(result, str):
+                raise ParameterError(f"expected a number, got the string parameter "
+                                     f"{value.strip().lstrip('=').strip()!r} "
+                                     f"(= {result!r})", **location_fields(where))
+            return result
         return value
     if isinstance(value, list):
         marks = getattr(value, "item_where", None)
@@ -392,11 +458,15 @@ class Scope:
         self.label = label
         self.defs: dict[str, Definition] = {}
         self.values: dict[str, object] = {}
+        #: Names of the string parameters (declared as quoted literals).
+        self.strings: set[str] = set()
 
     def define(self, name, value, where, key_where=None):
         """Add a definition from the ``parameters:`` section."""
         check_name(name, key_where or where)
         self.defs[name] = Definition(value, where)
+        if string_literal(value) is not None:
+            self.strings.add(name)
 
     def override(self, name, value, where=None, *, origin, evaluated=False, hint=""):
         """Replace the definition of an existing parameter (a layer).
@@ -426,7 +496,10 @@ class Scope:
                     f"parameter {name!r} of the {self.label} has no value (null): it must be "
                     f"given by a variant, an override or, for a subsystem, the block's "
                     f"'parameters:'", **location_fields(d.where))
-            if d.evaluated:
+            if isinstance(d.value, str) and name in self.strings:
+                value = d.value if d.evaluated else string_value(d.value, env, d.where,
+                                                                 name=name)
+            elif d.evaluated:
                 value = normalize(d.value, d.where, f"parameter {name!r}")
             else:
                 later = {n: self.defs[n].where for n in names[k + 1:]}

@@ -2,7 +2,7 @@
 # Origin: PathSim, examples/examples_odes/example_lorenz.py (sigma = 10, rho = 28,
 # beta = 8/3, start at (1, 1, 1); three Integrators and twelve Amplifier, Adder,
 # Multiplier and Constant blocks). Here one Function block per derivative, with
-# named input ports.
+# named input ports; the expressions see the diagram parameters directly.
 blocksim: 1
 name: lorenz
 description: The Lorenz system as three integrators and three expression blocks.
@@ -18,9 +18,9 @@ blocks:
   x:  {type: Integrator, x0: 1}
   y:  {type: Integrator, x0: 1}
   z:  {type: Integrator, x0: 1}
-  dx: {type: Function, inputs: [x, y], expression: "sigma*(y - x)", constants: {sigma: sigma}}
-  dy: {type: Function, inputs: [x, y, z], expression: "x*(rho - z) - y", constants: {rho: rho}}
-  dz: {type: Function, inputs: [x, y, z], expression: "x*y - beta*z", constants: {beta: beta}}
+  dx: {type: Function, inputs: [x, y], expression: "sigma*(y - x)"}
+  dy: {type: Function, inputs: [x, y, z], expression: "x*(rho - z) - y"}
+  dz: {type: Function, inputs: [x, y, z], expression: "x*y - beta*z"}
 
 connections:
   - x.out -> dx.x, dy.x, dz.x
