@@ -59,10 +59,16 @@ def test_a_variant_or_override_changes_the_size():
     assert len(d.connections) == 1
 
 
-def test_natural_order_in_check_listing():
-    d = load(CHAIN, overrides={"N": 12})
-    names = [b for b in d.blocks if b.startswith("lag")]
-    assert names == [f"lag[{i}]" for i in range(1, 13)]   # lag[2] before lag[10]
+def test_natural_order_in_check_listing(tmp_path):
+    from test_cli import cli
+
+    p = tmp_path / "c.yaml"
+    p.write_text(textwrap.dedent(CHAIN).replace("N: 4", "N: 12"))
+    out = cli("check", p)
+    assert out.returncode == 0, out.stderr
+    listed = re.findall(r"^  (lag\[\d+\]) ", out.stdout, flags=re.M)
+    assert listed == [f"lag[{i}]" for i in range(1, 13)]   # lag[2] before lag[10]
+    assert "states: 12 (lag[1], lag[2], lag[3]" in out.stdout
 
 
 def test_array_of_subsystems_with_index_in_bindings():
