@@ -280,3 +280,24 @@ def test_plain_file_names_in_str_and_path_parameters_stay_literal():
           m: {type: MinMax, function: min}
     """)
     assert d.blocks["m"].params["function"] == "min"
+
+
+def test_observer_drift_with_let_equals_the_inlined_drift():
+    def observer(extra):
+        return load(f"""\
+            blocksim: 1
+            parameters: {{k: 2}}
+            blocks:
+              u: {{type: Constant, value: 1}}
+              y: {{type: Constant, value: 0.5}}
+              o: {{type: Observer, b: [0, 1], c: [1, 0], x0: [0.1, 0], {extra}}}
+            connections:
+              - u.out -> o.u
+              - y.out -> o.y
+        """)
+    plain = observer('f: "[x[1], -k*sin(x[0]) - x[1]]"')
+    local = observer('let: {s: "sin(x[0])", v: "x[1]"}, f: "[v, -k*s - v]"')
+    a = blocksim.simulate(plain, t_final=0.5, output_interval=0.25)
+    b = blocksim.simulate(local, t_final=0.5, output_interval=0.25)
+    assert local.blocks["o"].params["constants"] == {"k": 2}
+    assert np.array_equal(a["o.xhat"], b["o.xhat"]) and np.ptp(a["o.xhat"]) > 0

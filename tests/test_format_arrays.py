@@ -167,3 +167,10 @@ def test_parse_helpers():
     assert arrays.parse_array_key("lag[3]") is None
     assert arrays.split_pattern("a.out -> b.in") is None
     assert arrays.expand_subscripts("m[2*i].out", {"i": 3}, None) == "m[6].out"
+
+
+def test_signal_arrays_name_every_instance():
+    d = load(CHAIN.replace("      y: lag[N].out\n", "      y[k in 1..N]: lag[k].out\n"))
+    assert list(d.signals) == ["y[1]", "y[2]", "y[3]", "y[4]"]
+    assert str(d.signals["y[3]"]) == "lag[3].out"
+    assert load_string(dump(d)) == d

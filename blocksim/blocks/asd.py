@@ -15,7 +15,7 @@ import numpy as np
 
 from .base import REQUIRED, Param, register
 from .checks import as_matrix, as_vector
-from .expressions import SystemFunction, parse_constants
+from .expressions import Definitions, SystemFunction, parse_constants
 from .linear import LinearBlock
 
 __all__ = ["Observer", "ASDSplit"]
@@ -53,8 +53,8 @@ class _NominalModelBlock(LinearBlock):
 
     @classmethod
     def expression_variables(cls, params):
-        """Names the drift ``f`` binds itself."""
-        return {"t", "x"}
+        """Names the drift ``f`` binds itself (``t``, ``x``, ``let``)."""
+        return {"t", "x", *(params.get("let") or {})}
 
     def _read_model(self, c_required):
         P = self.params
@@ -85,7 +85,8 @@ class _NominalModelBlock(LinearBlock):
             C = _row_matrix(self, "c", P["c"], n)
         fn = None
         if A is None:
-            fn = SystemFunction("f", P["f"], ("t", "x"), consts)
+            defs = Definitions("let", P["let"], ("t", "x"), consts)
+            fn = SystemFunction("f", P["f"], ("t", "x"), consts, defs)
             if fn.exprs is not None:
                 fx = fn.probe(0.0, x0.copy())
                 if fx.size not in (1, n):
@@ -139,6 +140,9 @@ class Observer(_NominalModelBlock):
         Initial estimate ``xhat(t0)``; the paper's is 0.
     constants : dict, default {}
         Named values for ``f`` (e.g. the nominal parameters ``theta_hat``).
+    let : dict, default {}
+        Local definitions of ``f`` (name -> expression of ``t``, ``x``, the
+        constants and the definitions above), evaluated in order.
 
     States
     ------
@@ -171,6 +175,8 @@ class Observer(_NominalModelBlock):
         Param("c", REQUIRED, "output vector (n,) or matrix (p, n)", "matrix"),
         Param("x0", 0.0, "initial estimate xhat(t0) (n,)", "vector"),
         Param("constants", None, "named constants of f", "constants"),
+        Param("let", None, "local definitions of f {name: expression}, evaluated in order",
+              "definitions"),
     )
 
     def setup(self):
@@ -231,6 +237,8 @@ class ASDSplit(_NominalModelBlock):
         Primary initial state ``x_p(t0)`` (the paper's is 0).
     constants : dict, default {}
         Named values for ``f``.
+    let : dict, default {}
+        Local definitions of ``f``, evaluated in order (as for ``Observer``).
 
     States
     ------
@@ -257,6 +265,8 @@ class ASDSplit(_NominalModelBlock):
         Param("c", None, "output vector (n,) or matrix (p, n); adds y_p, y_s", "matrix"),
         Param("x0", 0.0, "primary initial state x_p(t0) (n,)", "vector"),
         Param("constants", None, "named constants of f", "constants"),
+        Param("let", None, "local definitions of f {name: expression}, evaluated in order",
+              "definitions"),
     )
 
     def setup(self):

@@ -496,16 +496,26 @@ class _Loader:
                 self._connection(_arrays.expand_subscripts(text, env, where), where,
                                  (style[0], False), ctx)
         signals = _mapping(doc, "signals", "'signals'", file)
-        for sname, ref in signals.items():
-            where = signals.value_where[sname]
-            kw = signals.key_where[sname]
-            if not isinstance(sname, str) or not _LOCAL_NAME.match(sname) and not (
-                    ctx.prefix == "" and BLOCK_NAME.match(sname)):
-                raise DiagramError(f"invalid signal name {sname!r}: expected a name like "
-                                   f"'y' or 'error_1'", **location_fields(kw))
-            _expect(ref, str, where, f"signal {sname!r}", "'block.port' (an output port)")
-            src = self._source(ref, where, ctx)
-            self.diagram.name_signal(ctx.prefix + sname, src, where=where)
+        for key, ref in signals.items():
+            where = signals.value_where[key]
+            kw = signals.key_where[key]
+            array = _arrays.parse_array_key(key)
+            named = [(key, ref)]
+            if array is not None:       # y[i in 1..N]: lag[i].out
+                _expect(ref, str, where, f"signal {key!r}", "'block.port' (an output port)")
+                rng = _arrays.index_range(array.first, array.last, ctx.scope.values, kw,
+                                          what=f"signal array {array.base!r}",
+                                          budget=self.budget)
+                named = [(f"{array.base}[{k}]", _arrays.expand_subscripts(
+                    ref, {**ctx.scope.values, array.var: k}, where)) for k in rng]
+            for sname, ref in named:
+                if not isinstance(sname, str) or not _LOCAL_BLOCK.match(sname) and not (
+                        ctx.prefix == "" and BLOCK_NAME.match(sname)):
+                    raise DiagramError(f"invalid signal name {sname!r}: expected a name like "
+                                       f"'y' or 'error_1'", **location_fields(kw))
+                _expect(ref, str, where, f"signal {sname!r}", "'block.port' (an output port)")
+                src = self._source(ref, where, ctx)
+                self.diagram.name_signal(ctx.prefix + sname, src, where=where)
 
     def _check_driven(self, ctx):
         for name, iface in ctx.subs.items():

@@ -190,8 +190,8 @@ def generate():
             "type": "string", "pattern": _CONNECTION,
             "description": "'src.port -> dst.port' or 'src.port -> a.in, b.in', "
                            "optionally followed by 'for i in 1..N'"}},
-        "signals": _nullable_object(None, _ref("port"), "signal name -> output port",
-                                    _DOTTED),
+        "signals": _nullable_object(None, _ref("port"), "signal name (or array "
+                                    "'y[i in 1..N]') -> output port", _BLOCK_KEY),
         "variants": _nullable_object(None, {
             "type": "object",
             "properties": {

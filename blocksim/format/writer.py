@@ -8,6 +8,10 @@ the named signals and the diagram's own ``inports``/``outports``. Loading the wr
 (``==``) to the one written.
 
 Only parameters that differ from the block type's default are written.
+Arrays of blocks (``lag[i in 1..N]``) and connection patterns come out
+expanded: one entry per instance (``lag[1]``, ...) and one connection per
+wire; the diagram parameters a block expression uses are in its
+``constants`` (see :mod:`blocksim.format.scoping`).
 
 >>> import blocksim
 >>> from blocksim.format.writer import dump

@@ -1,7 +1,7 @@
 # Van der Pol oscillator: x'' - lambda (1 - x^2) x' + x = 0, a limit cycle.
 # Origin: bdsim, examples/vanderpol.py (lambda = 0.3, both integrators start at 1,
 # T = 20 s; one two-input FUNCTION block closes the loop). Here the Function block
-# has two named input ports, x and y.
+# has two named input ports, x and y, and reads the parameter lam directly.
 blocksim: 1
 name: van_der_pol
 description: Van der Pol oscillator, two integrators and one two-input function.
@@ -18,7 +18,6 @@ blocks:
     type: Function
     inputs: [x, y]
     expression: "-x + lam*(1 - x**2)*y"
-    constants: {lam: lam}
 
 connections:
   - x.out -> f.x
