@@ -174,3 +174,13 @@ def test_signal_arrays_name_every_instance():
     assert list(d.signals) == ["y[1]", "y[2]", "y[3]", "y[4]"]
     assert str(d.signals["y[3]"]) == "lag[3].out"
     assert load_string(dump(d)) == d
+
+
+def test_pattern_parsing_is_linear_in_the_text():
+    import time
+
+    hostile = "a.out -> b.in" + " for i in 1" * 50_000
+    t = time.perf_counter()
+    assert arrays.split_pattern(hostile) is None
+    assert arrays.parse_array_key("lag[i in " + "1." * 50_000 + "]") is not None
+    assert time.perf_counter() - t < 0.5

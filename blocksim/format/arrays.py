@@ -58,7 +58,7 @@ MAX_TOTAL_INSTANCES = 100_000
 
 _IDENT = r"[A-Za-z_][A-Za-z0-9_]*"
 _ARRAY_KEY = re.compile(rf"\s*({_IDENT})\s*\[\s*({_IDENT})\s+in\s+(.+?)\.\.(.+)\]\s*\Z")
-_PATTERN = re.compile(rf"(.*?)\s+for\s+({_IDENT})\s+in\s+(.+?)\.\.(.+?)\s*\Z")
+_PATTERN_HEAD = re.compile(rf"\s*({_IDENT})\s+in\s+")
 #: A subscript in a reference: ``name[...]`` (no nested brackets).
 _SUBSCRIPT = re.compile(rf"({_IDENT})\[([^\[\]]*)\]")
 
@@ -160,13 +160,17 @@ def split_pattern(item):
     >>> text, key.var, key.first, key.last
     ('lag[i].out -> lag[i+1].in', 'i', '1', '49')
     """
-    if " for " not in item:
+    # string operations only (linear time, whatever the text)
+    text, sep, tail = item.rpartition(" for ")
+    if not sep:
         return None
-    m = _PATTERN.match(item)
+    m = _PATTERN_HEAD.match(tail)
     if not m:
         return None
-    text, var, first, last = m.groups()
-    return text, ArrayKey("", var, first, last)
+    first, dots, last = tail[m.end():].partition("..")
+    if not dots or not first.strip() or not last.strip() or not text.strip():
+        return None
+    return text.rstrip(), ArrayKey("", m.group(1), first, last)
 
 
 def expand_subscripts(text, env, where):
