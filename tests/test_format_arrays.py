@@ -182,5 +182,5 @@ def test_pattern_parsing_is_linear_in_the_text():
     hostile = "a.out -> b.in" + " for i in 1" * 50_000
     t = time.perf_counter()
     assert arrays.split_pattern(hostile) is None
-    assert arrays.parse_array_key("lag[i in " + "1." * 50_000 + "]") is not None
+    assert arrays.parse_array_key("lag[i in " + "1." * 50_000 + "]") is None   # no ".."
     assert time.perf_counter() - t < 0.5
