@@ -98,8 +98,8 @@ class Definitions:
             known.append(key)
         self.names = tuple(k for k, _ in self.items)
 
-    def __bool__(self):
-        return bool(self.items)
+    def __len__(self):
+        return len(self.items)
 
     def apply(self, env):
         """Evaluate the definitions in order, writing each into ``env``."""

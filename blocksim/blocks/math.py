@@ -349,7 +349,7 @@ class Function(Block):
             v = value.item() if mode == "float" else value.tolist() if mode == "list" else value
             for n in names:
                 env[n] = v
-        if self.defs:
+        if self.defs.items:
             self.defs.apply(env)
         value = run_expr(self.expr, env)
         if type(value) is float:

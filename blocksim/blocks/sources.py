@@ -369,7 +369,7 @@ class FromExpression(Block):
 
     def output(self, t, x, u, y, work):
         work["t"] = t
-        if self.defs:
+        if self.defs.items:
             self.defs.apply(work)
         value = run_expr(self.expr, work)
         if type(value) is not np.ndarray or value.size != self.width:
