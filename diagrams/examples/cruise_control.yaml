@@ -48,17 +48,13 @@ blocks:
     type: FromExpression
     expression: "hill*clip(t - 5, 0, 1)"
     breakpoints: [5, 6]
-    constants: {hill: hill}
-  inputs: {type: Mux, inputs: 2}           # [throttle command, road slope]
   car:
     type: NonlinearSystem                  # m v' = F(v, u) - Fg - Fr - Fa; y = v
     x0: vref
-    inputs: 2
+    inputs: [throttle, slope]              # two named input ports
     f: >-
-      (alpha*maximum(Tm*(1 - beta*(alpha*x[0]/omega_m - 1)**2), 0)*clip(u[0], 0, 1)
-      - m*g*sin(u[1]) - m*g*Cr*sign(x[0]) - 0.5*rho*Cd*A*abs(x[0])*x[0])/m
-    constants: {m: m, g: g, Cr: Cr, Cd: Cd, rho: rho, A: A, alpha: alpha, Tm: Tm,
-                omega_m: omega_m, beta: beta}
+      (alpha*maximum(Tm*(1 - beta*(alpha*x[0]/omega_m - 1)**2), 0)*clip(throttle[0], 0, 1)
+      - m*g*sin(slope[0]) - m*g*Cr*sign(x[0]) - 0.5*rho*Cd*A*abs(x[0])*x[0])/m
 
 connections:
   - ref.out -> err.in1
@@ -67,13 +63,12 @@ connections:
   - z.out -> i.in
   - p.out -> u.in1
   - i.out -> u.in2
-  - u.out -> sat.in, excess.in2, inputs.in1
+  - u.out -> sat.in, excess.in2, car.throttle
   - sat.out -> excess.in1
   - excess.out -> aw.in
   - aw.out -> zdot.in2
   - zdot.out -> z.in
-  - slope.out -> inputs.in2
-  - inputs.out -> car.in
+  - slope.out -> car.slope
 
 signals:
   v: car.out
