@@ -174,11 +174,18 @@ class Diagram:
             if isinstance(block, Block):
                 if params:
                     raise DiagramError("parameters given with a block instance")
+                owner = block.owner
+                if owner is not None and owner is not self:
+                    raise DiagramError(
+                        f"this block instance is already in diagram {owner.name!r}: its "
+                        "widths and states are configured for that diagram; add "
+                        "block.copy() instead")
                 inst = block
             else:
                 inst = get_block_type(block)(**params)
         except BlocksimError as err:
             raise err.located(block=name, **location_fields(where))
+        inst.owner = self
         self.blocks[name] = inst
         self.where[("block", name)] = where
         return inst

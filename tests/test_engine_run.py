@@ -151,3 +151,30 @@ def test_runtime_errors_name_the_block(exc):
         blocksim.simulate(d, t_final=2.0, solver="rk4", dt=0.1)
     assert info.value.block == "r"
     assert ("boom" if isinstance(exc, ValueError) else "bad math") in str(info.value)
+
+
+def test_a_block_instance_belongs_to_one_diagram():
+    import blocksim
+    from blocksim.blocks.base import get_block_type
+
+    g = get_block_type("Gain")(K=2.0)
+    d1 = blocksim.Diagram("one")
+    d1.add("g", g)
+    d2 = blocksim.Diagram("two")
+    with pytest.raises(blocksim.DiagramError, match=r"already in diagram 'one'.*copy\(\)"):
+        d2.add("g", g)
+    c = d2.add("g", g.copy())
+    assert c is not g and c.params == g.params and c.owner is d2
+
+
+def test_a_plan_refuses_blocks_configured_again_since_compiling():
+    import blocksim
+
+    d = blocksim.Diagram("w")
+    d.add("c", "Constant", value=[1.0, 2.0])
+    d.add("k", "Gain", K=3.0)
+    d.connect("c.out", "k.in")
+    plan = blocksim.compile_diagram(d)
+    d.blocks["k"].configure({"in": 3}, {"out": 3})        # as another compile would
+    with pytest.raises(blocksim.DiagramError, match="configured again"):
+        blocksim.simulate(plan, t_final=1.0)

@@ -3,7 +3,14 @@
 A block *describes* a dynamic system; it holds no simulation state. The
 compiled plan owns the state vector, the signal buffer and each block's
 per-run ``work`` memory (see :meth:`Block.start`), like Drake's split of
-System and Context.
+System and Context. What :meth:`Block.configure` fixes (widths, number of
+states, a model sized from them) describes the block *in its diagram*: an
+instance belongs to one diagram (:meth:`Diagram.add` refuses an instance of
+another one; :meth:`Block.copy` makes a fresh one), and a plan checks when
+its context is made that no block was configured again since it was compiled.
+An ensemble's runs each have their own instances; the per-run values that a
+batched call needs live in the batched ``work`` (:meth:`Block.start_batch`),
+held by the context.
 
 Life of a block
 ---------------
@@ -324,6 +331,8 @@ class Block:
             else:
                 values[p.name] = p.default
         self.params = values
+        #: The :class:`~blocksim.model.Diagram` this instance was added to (or None).
+        self.owner = None
         self.declare_ports()
         self.n_states = 0
         self.x0 = np.zeros(0)
@@ -331,6 +340,15 @@ class Block:
         self.max_step = None
         self._feedthrough: set | None = None
         self.setup()
+
+    def copy(self):
+        """A fresh, unconfigured instance with the same parameters (for another diagram).
+
+        Returns
+        -------
+        Block
+        """
+        return type(self)(**self.params)
 
     # -- description -------------------------------------------------------
     def setup(self):

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import NonFiniteError
 from ..model import PortRef
+from .plan import structure_key
 from .runtime import Context
 
 __all__ = ["BatchContext", "LoopedBlock", "RunLabel", "configure_like", "same_params",
@@ -86,15 +87,6 @@ def configure_like(plan, diagram):
         if structure_key(diagram.blocks[name]) != structure_key(plan.diagram.blocks[name]):
             return f"block {name!r} differs in its states, sample time or form"
     return None
-
-
-def structure_key(block):
-    """What must agree between two runs of a block for them to share a plan."""
-    sample = None if block.sample_time is None else tuple(map(float, block.sample_time))
-    return (type(block).__name__, tuple(block.inputs.items()), tuple(block.outputs.items()),
-            int(block.n_states), sample, block.linear_model() is None,
-            int(block.n_witnesses), bool(block.constant_output),
-            block.transport_delay is None, frozenset(block.feedthrough()))
 
 
 def same_params(a, b, skip=()):

@@ -19,7 +19,7 @@ from .graph import check_loops, loop_components, output_dependencies
 from .schedule import schedule
 from .widths import resolve_widths
 
-__all__ = ["Plan", "compile_diagram", "LOOP_MODES", "LOOP_DEFAULTS"]
+__all__ = ["Plan", "compile_diagram", "structure_key", "LOOP_MODES", "LOOP_DEFAULTS"]
 
 LOOP_MODES = ("error", "solve")
 """Values of the ``algebraic_loops`` option."""
@@ -64,6 +64,19 @@ def compile_diagram(diagram, *, fuse=True, algebraic_loops=None, loop_rtol=None,
     """
     return Plan(diagram, fuse=fuse, algebraic_loops=algebraic_loops, loop_rtol=loop_rtol,
                 loop_atol=loop_atol, loop_max_iter=loop_max_iter)
+
+
+def structure_key(block):
+    """What a configured block is in its plan: what two runs of it must share.
+
+    Type, port widths, number of states, sample time, fused or not, number
+    of witnesses, constant output, transport delay or not, feedthrough.
+    """
+    sample = None if block.sample_time is None else tuple(map(float, block.sample_time))
+    return (type(block).__name__, tuple(block.inputs.items()), tuple(block.outputs.items()),
+            int(block.n_states), sample, block.linear_model() is None,
+            int(block.n_witnesses), bool(block.constant_output),
+            block.transport_delay is None, frozenset(block.feedthrough()))
 
 
 def _loop_options(diagram, given):
@@ -189,6 +202,7 @@ class Plan:
         self._with_breakpoints = [n for n in sorted(blocks) if blocks[n].has_hook("breakpoints")]
         self.delay_reach = self._delay_reach()
         self.step_bounded = [n for n in self.called if blocks[n].has_hook("max_step_after")]
+        self._structure = {n: structure_key(b) for n, b in blocks.items()}
 
     # -- fused linear algebra ---------------------------------------------------
     def _cols_of_input(self, name, port):
@@ -435,7 +449,20 @@ class Plan:
         """
         from .runtime import Context
 
+        self.check_configuration()
         return Context(self, t0, zero_crossings=zero_crossings)
+
+    def check_configuration(self):
+        """Raise :class:`DiagramError` if a block was configured again since compiling.
+
+        A block instance configured by another compilation (other widths)
+        would no longer match this plan's layout.
+        """
+        for name, block in self.diagram.blocks.items():
+            if structure_key(block) != self._structure.get(name):
+                raise DiagramError("this block was configured again (its diagram was changed "
+                                   "or compiled with other widths) since the plan was "
+                                   "compiled: compile the diagram again", block=name)
 
 
 def _triplets(rows, cols, vals):
