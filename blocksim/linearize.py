@@ -503,7 +503,8 @@ class _Setup:
         """
         aug = Diagram(diagram.name, diagram.description, diagram.simulation, diagram.source)
         for name, b in diagram.blocks.items():
-            aug.add(name, replace.get(name, b), where=diagram.where.get(("block", name)))
+            # fresh instances: compiling the copy must not configure the diagram's own
+            aug.add(name, replace.get(name) or b.copy(), where=diagram.where.get(("block", name)))
         drivers = diagram.driver_of()
         points, taken = {}, set(diagram.blocks)
 

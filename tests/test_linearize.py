@@ -210,7 +210,7 @@ def test_input_at_an_input_port_and_at_an_inport():
     d2 = blocksim.Diagram("two")
     d2.add("c", "Constant", value=1.0)
     for b in ("a", "g1", "g2"):
-        d2.add(b, d.blocks[b])
+        d2.add(b, d.blocks[b].copy())   # an instance belongs to one diagram
     d2.connect("c.out", "a.in")
     d2.connect("a.out", "g1.in")
     d2.connect("a.out", "g2.in")
