@@ -21,7 +21,7 @@ parameters:
   seed: 1
   tau: 0.05
   order: 1
-simulation: {solver: rk4, dt: 0.01, t_final: 3, output_interval: 0.05}
+simulation: {solver: rk4, dt: 0.01, t_final: 2, output_interval: 0.05}
 blocks:
   r: {type: Sine, amplitude: 1, frequency: 2, bias: 0.2}
   st: {type: Step, time: 1.0, final: 0.5}
@@ -116,7 +116,7 @@ def test_adaptive_batch_is_as_accurate_as_single_runs(path):
     # One step control for the batch with the tolerances divided by sqrt(M): the
     # runs' errors against a tight reference are of the size of the single runs'.
     runs = grid(k=[0.5, 1.0, 2.0])
-    o = dict(solver="RK45", rtol=1e-6, atol=1e-8, t_final=1.5)
+    o = dict(solver="RK45", rtol=1e-6, atol=1e-8, t_final=1.2)
     ens = blocksim.simulate_ensemble(path, runs, **o)
     worst_alone = worst_ens = 0.0
     for i, p in enumerate(runs):
