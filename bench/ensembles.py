@@ -80,9 +80,11 @@ def cart_runs(args):
 
 def section_cart(args):
     path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
-    runs = cart_runs(args)
     for zc in (True, False):
-        opts = dict(t_final=args.t_final, output_interval=0.1, signals=["r", "y"],
+        n = args.cart_runs_located if zc and args.cart_runs_located else args.cart_runs
+        tf = args.t_final_located if zc and args.t_final_located else args.t_final
+        runs = blocksim.grid(seed=list(range(1, n + 1)))
+        opts = dict(t_final=tf, output_interval=0.1, signals=["r", "y"],
                     zero_crossings=zc)
         single = {k: v for k, v in opts.items() if k != "signals"}
         t1, r1 = one_run(path, runs[0], **single)
@@ -91,7 +93,7 @@ def section_cart(args):
         ratio = te / t1
         label = "location on" if zc else "location off"
         row("MET" if ratio <= 20 else "NOT MET",
-            f"two-cart {len(runs)} noise seeds vs one run ({label})", "<= 20x",
+            f"two-cart {len(runs)} seeds, {tf:g} s, vs one run ({label})", "<= 20x",
             f"{ratio:.2f}x ({te:.1f} s vs {t1:.2f} s; {re_.stats['batches']} batches, "
             f"{re_.stats['steps']} steps; run 0 vs alone {dev:.1e})")
 
@@ -150,6 +152,10 @@ def main():
     ap.add_argument("--rohrs-runs", type=int, default=101)
     ap.add_argument("--cart-runs", type=int, default=1000)
     ap.add_argument("--loop-runs", type=int, default=5)
+    ap.add_argument("--cart-runs-located", type=int,
+                    help="runs of the location-on cart sweep (default --cart-runs)")
+    ap.add_argument("--t-final-located", type=float,
+                    help="horizon of the location-on cart sweep (default --t-final)")
     args = ap.parse_args()
     print(f"== ensembles: {time.strftime('%Y-%m-%d %H:%M')}, nproc {os.cpu_count()}, "
           f"load {os.getloadavg()[0]:.2f}, t_final {args.t_final} s ==", flush=True)

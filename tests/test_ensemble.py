@@ -314,3 +314,29 @@ def test_batched_calls_equal_single_calls(type_name, width):
             b0.on_step(t, np.zeros((m, 0)), u, wb)
             for k, r in enumerate(runs):
                 r.on_step(t, np.zeros(0), tuple(a[k] for a in u), ws[k])
+
+
+def test_function_batched_when_elementwise():
+    cls = block_types()["Function"]
+    runs = [cls(expression="th*sin(u) + u**3 - t", constants={"th": 0.5}) for _ in range(3)]
+    for b in runs:
+        b.configure({"in": 1}, {"out": 1})
+    assert runs[0].batched
+    work = runs[0].start_batch(0.0, runs)
+    u = np.array([[0.3], [-1.2], [2.0]])
+    y = np.zeros((3, 1))
+    runs[0].output(0.7, np.zeros((3, 0)), (u,), (y,), work)
+    for k, r in enumerate(runs):
+        ys = np.zeros(1)
+        r.output(0.7, np.zeros(0), (u[k],), (ys,), r.start(0.0))
+        assert y[k, 0] == pytest.approx(ys[0], rel=1e-15, abs=0)
+    # other constants: another compiled expression, so the runs are called one by one
+    other = cls(expression="th*sin(u) + u**3 - t", constants={"th": 2.0})
+    assert not same_params(other.params, runs[0].params, runs[0].batch_varying)
+    # branches, vectors and local definitions stay run by run
+    for kw in (dict(expression="u if u > 0 else -u"), dict(expression="u", inputs={"u": 2}),
+               dict(expression="d", let={"d": "2*u"})):
+        b = cls(**kw)
+        w = 2 if "inputs" in kw else 1
+        b.configure({"in": w} if "inputs" not in kw else {"u": w}, {"out": w})
+        assert not b.batched

@@ -341,8 +341,20 @@ class Function(Block):
                 mode = "array"
             self._bind.append((tuple(names), mode))
         self._fast_env = dict(self.constants)
+        # A batch of runs at once when every input goes in as a float and the
+        # expression is elementwise without branches: columns instead of floats.
+        self.batched = (out_widths["out"] == 1 and bool(self._bind)
+                        and all(mode == "float" for _, mode in self._bind)
+                        and _branch_free(self.expr.source))
+
+    def start_batch(self, t0, runs):
+        # The runs share the expression and its constants (they are compiled in).
+        return _BatchEnv(dict(self._fast_env))
 
     def output(self, t, x, u, y, work):
+        if isinstance(work, _BatchEnv):
+            self._output_batch(t, u, y, work.env)
+            return
         env = self._fast_env
         env["t"] = t
         for value, (names, mode) in zip(u, self._bind):
@@ -358,6 +370,32 @@ class Function(Block):
         if type(value) is not np.ndarray or value.size != y[0].size:
             value = as_output(value, y[0].size)
         y[0][:] = value
+
+    def _output_batch(self, t, u, y, env):
+        """:meth:`output` for M runs: each float input as its column, shape (M,)."""
+        env["t"] = t
+        for value, (names, _) in zip(u, self._bind):
+            col = value[:, 0]
+            for n in names:
+                env[n] = col
+        y[0][:, 0] = run_expr(self.expr, env)
+
+
+class _BatchEnv:
+    """The expression environment of a batch of Function runs."""
+
+    __slots__ = ("env",)
+
+    def __init__(self, env):
+        self.env = env
+
+
+def _branch_free(source):
+    """No conditional expression and no ``and``/``or``: elementwise over arrays too."""
+    import ast
+
+    tree = ast.parse(source.strip(), mode="eval")
+    return not any(isinstance(n, (ast.IfExp, ast.BoolOp)) for n in ast.walk(tree))
 
 
 def _widths_param(name, value, error, what):
