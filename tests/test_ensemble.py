@@ -340,3 +340,12 @@ def test_function_batched_when_elementwise():
         w = 2 if "inputs" in kw else 1
         b.configure({"in": w} if "inputs" not in kw else {"u": w}, {"out": w})
         assert not b.batched
+
+
+def test_to_dataframe_one_row_per_run(path):
+    pd = pytest.importorskip("pandas")
+    ens = blocksim.simulate_ensemble(path, grid(k=[1.0, 2.0]), zero_crossings=False,
+                                     t_final=0.5)
+    df = ens.to_dataframe()
+    assert isinstance(df, pd.DataFrame) and len(df) == 2
+    assert df["k"].tolist() == [1.0, 2.0] and (df["status"] == "ok").all()
