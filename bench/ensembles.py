@@ -105,8 +105,7 @@ def section_dask(args):
                 zero_crossings=False)
     times = {}
     for w in (1, 2):
-        t, res = ensemble(path, runs, workers=w, **opts)
-        times[w] = t
+        times[w], _ = ensemble(path, runs, workers=w, **opts)
     speed = times[1] / times[2]
     row("MET" if speed >= 1.6 else "NOT MET", f"two-cart {len(runs)} runs, 2 Dask workers vs 1",
         ">= 1.6x faster", f"{speed:.2f}x ({times[2]:.1f} s vs {times[1]:.1f} s, cluster start "

@@ -219,10 +219,11 @@ def main():
         t = time.perf_counter()
         studies[name](args, out)
         print(f"{name}: {time.perf_counter() - t:.0f} s", flush=True)
-    text = open(PAGE).read()
+    with open(PAGE, encoding="utf-8") as f:
+        text = f.read()
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
-    with open(PAGE, "w") as f:
+    with open(PAGE, "w", encoding="utf-8") as f:
         f.write(head + BEGIN + "\n" + "\n".join(out) + "\n" + END + tail)
     print("\n".join(out))
 

@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from ..errors import NonFiniteError
+from ..errors import BlocksimError, NonFiniteError
 from ..model import PortRef
 from .plan import structure_key
 from .runtime import Context
@@ -61,7 +61,7 @@ def configure_like(plan, diagram):
         return "the blocks differ"
     try:
         drivers = diagram.validate()
-    except Exception:      # the run's own compile reports it properly
+    except BlocksimError:      # the run's own compile reports it properly
         return "the wiring differs"
     if drivers != plan.drivers:
         return "the wiring differs"

@@ -246,11 +246,6 @@ def _failed_run(err):
     return None if run is None else int(run)
 
 
-def estimate_bytes(n_runs, n_times, widths):
-    """Bytes of the log of an ensemble: runs x times x logged entries x 8."""
-    return int(n_runs) * int(n_times) * int(sum(widths)) * 8
-
-
 def grid_size(opts):
     """Number of output times of a run with checked options ``opts``."""
     if opts.output_times is not None:
