@@ -4,23 +4,10 @@ from __future__ import annotations
 
 import sys
 
-from .common import (
-    EXIT_ERROR,
-    EXIT_OK,
-    Staged,
-    UsageError,
-    check_writable,
-    parse_sets,
-    plural,
-    say,
-)
-from .run import (
-    add_load_options,
-    add_simulation_options,
-    check_plot,
-    extension,
-    simulation_options,
-)
+from .common import (EXIT_ERROR, EXIT_OK, Staged, UsageError, check_writable, parse_sets,
+                     plural, say)
+from .run import (add_load_options, add_simulation_options, check_plot, extension,
+                  simulation_options)
 
 __all__ = ["add_parser", "command", "build_runs"]
 

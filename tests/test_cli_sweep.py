@@ -5,12 +5,12 @@ import io
 
 import numpy as np
 import pytest
+
+import blocksim
 from blocksim_cli.common import UsageError
 from blocksim_cli.sweep import build_runs
 from test_cli import PRECIOUS, assert_untouched, cli, no_traceback, precious  # noqa: F401
 from test_ensemble import DIAGRAM
-
-import blocksim
 
 
 @pytest.fixture(scope="module")

@@ -9,14 +9,7 @@ import time
 import numpy as np
 
 from ..errors import OptionError, SimulationError
-from .batches import (
-    COMPILE_OPTIONS,
-    RunSpec,
-    grid_size,
-    load_run,
-    run_options,
-    run_runs,
-)
+from .batches import COMPILE_OPTIONS, RunSpec, grid_size, load_run, run_options, run_runs
 from .result import EnsembleResult
 from .runs import MAX_RUNS
 
