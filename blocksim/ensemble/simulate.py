@@ -22,10 +22,11 @@ CLUSTER_HINT = 'Dask is not installed: pip install "blocksim[cluster]"'
 #: every crossing of any run of a batch is a step of all its runs, so the
 #: other batches are sized from how often these runs switched.
 BATCH_EVENTS = 32
-#: Steps of a whole batch that one located crossing costs, for sizing batches
-#: (an estimate: Illinois takes about 8-10 re-steps of the batch, then the restart).
-LOCATE_COST = 10
-#: Runs per batch otherwise.
+#: Steps of a whole batch that one located crossing adds (the step is split
+#: at the crossing and restarts there): measured on the two-cart design with
+#: noise, 1.96 for batches of 64 and of 256 runs (bench/ensembles.py).
+LOCATE_COST = 2
+#: Runs per batch otherwise (and the largest batch).
 BATCH_SMOOTH = 1024
 
 
@@ -156,15 +157,18 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
 def _batch_for(out):
     """Runs per batch from a first batch's switching rate.
 
-    A crossing of one run is about ``LOCATE_COST`` steps of the whole batch,
-    so a batch of ``B`` runs each switching ``e`` times per step takes
-    ``1 + LOCATE_COST * B * e`` times the steps of one run: ``B`` is chosen
-    so that this stays below 2.
+    Every located crossing of a run adds about ``LOCATE_COST`` steps to its
+    whole batch, so a batch of ``B`` runs each switching ``e`` times per grid
+    step takes ``1 + LOCATE_COST * B * e`` times the steps of one run. The
+    cost per run, the steps times the (sublinear) cost of a batch step over
+    ``B``, is least about where the crossings double the steps:
+    ``B = 1 / (LOCATE_COST * e)`` (measured on the two-cart design: 0.176,
+    0.092, 0.085 and 0.131 of a single run per run for B = 8, 32, 64, 256).
     """
     runs = max(1, sum(1 for e in out.errors if e is None))
-    events = sum(out.events) / runs
-    grid = max(1, out.steps - sum(out.events))
-    rate = events / grid
+    events = sum(out.events)
+    grid = max(1.0, out.steps - LOCATE_COST * events)
+    rate = events / runs / grid
     if rate <= 0:
         return BATCH_SMOOTH
     return int(min(BATCH_SMOOTH, max(8, 1.0 / (LOCATE_COST * rate))))
