@@ -144,6 +144,8 @@ class Diagram:
         self.applied_variants: tuple[str, ...] = ()
         self.groups: dict[str, dict] = {}
         self._param_elements = 0  # numbers in all block parameters (blocksim.limits)
+        #: Remarks of the loader that ``blocksim check`` prints (hidden parameters).
+        self.notes: list[str] = []
 
     # -- building -----------------------------------------------------------
     def add(self, name, block, *, where=None, **params):
@@ -180,6 +182,12 @@ class Diagram:
             if isinstance(block, Block):
                 if params:
                     raise DiagramError("parameters given with a block instance")
+                owner = block.owner
+                if owner is not None and owner is not self:
+                    raise DiagramError(
+                        f"this block instance is already in diagram {owner.name!r}: its "
+                        "widths and states are configured for that diagram; add "
+                        "block.copy() instead")
                 inst = block
             else:
                 inst = get_block_type(block)(**params)
@@ -193,6 +201,7 @@ class Diagram:
                              allowed=lim.max_total_elements, block=name,
                              **location_fields(where))
         self._param_elements = total
+        inst.owner = self
         self.blocks[name] = inst
         self.where[("block", name)] = where
         return inst

@@ -68,6 +68,22 @@ class SubsystemFiles:
         return doc
 
 
+def _copies(key):
+    """Instances a block key makes: an array ``name[i in 1..50]`` with literal bounds 50.
+
+    Bounds given by expressions count 1 (the arrays' own budget bounds them).
+    """
+    from .arrays import parse_array_key
+
+    array = parse_array_key(key)
+    if array is None:
+        return 1
+    try:
+        return max(0, int(array.last) - int(array.first) + 1)
+    except ValueError:
+        return 1
+
+
 def _check_path(spec, where):
     if "\x00" in spec:
         raise DiagramError("subsystem file name contains a NUL byte", **location_fields(where))
@@ -115,15 +131,16 @@ def count_instances(doc, file, base_dir, files=None, limit=None):
             return 0
         total = 0
         for name, entry in blocks.items():
+            copies = _copies(name)
             if not isinstance(entry, YMap) or "subsystem" not in entry:
-                total += 1
+                total += copies
                 continue
             spec = entry["subsystem"]
             if isinstance(spec, YMap):
-                total += body(spec, here)
+                total += copies * body(spec, here)
             elif isinstance(spec, str):
                 _check_path(spec, entry.value_where.get("subsystem"))
-                total += one_file(resolve_path(spec, here))
+                total += copies * one_file(resolve_path(spec, here))
             if total > limit:
                 raise LimitError(
                     f"more than {limit} block instances"
