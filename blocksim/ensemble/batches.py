@@ -19,6 +19,7 @@ import numpy as np
 from ..compile import compile_diagram
 from ..compile.batch import BatchContext, configure_like
 from ..errors import BlocksimError, OptionError, SimulationError
+from ..budget import check_run
 from ..simulate import simulation_options
 from ..solvers.driver import Run
 from ..solvers.fixed import FIXED_METHODS
@@ -201,6 +202,7 @@ def _run_group(plan, diagrams, index, opts, signals, out):
             root = math.sqrt(len(ds))
             bopts = dataclasses.replace(opts, rtol=opts.rtol / root, atol=opts.atol / root)
         try:
+            check_run(plan, bopts)  # the budgets of blocksim.limits, per run of the batch
             ctx = BatchContext(plan, opts.t0, ds, zero_crossings=opts.zero_crossings,
                                logged=logged)
             run = Run(plan, bopts, ctx)
