@@ -36,7 +36,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 def chain(n):
     lines = ["blocksim: 1", "simulation: {t_final: 1}", "blocks:",
              "  c: {type: Constant, value: 1}"]
-    lines += [f"  g{k}: {{type: Gain, K: 1.0001}}" for k in range(n)]
+    lines += [f"  g{k}: {{type: Gain}}" for k in range(n)]  # 5 YAML nodes a block
     lines.append("connections:")
     lines.append("  - c.out -> g0.in")
     lines += [f"  - g{k}.out -> g{k + 1}.in" for k in range(n - 1)]
