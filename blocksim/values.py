@@ -171,7 +171,7 @@ def _numeric(param, value, lim, what=None):
         if not finite.all():
             bad = arr[~finite]
             if np.isnan(bad).any():
-                raise ParameterError(f"{head}NaN is not a valid value", param=name)
+                raise ParameterError(f"{head}must be finite, got NaN", param=name)
             if not _allows_inf(param):
                 raise ParameterError(f"{head}must be finite, got {bad.flat[0]:g} (a number "
                                      f"beyond +-1.8e308 reads as infinite)", param=name)
