@@ -134,3 +134,11 @@ def test_missing_dask_is_one_clear_message(path, monkeypatch):
     monkeypatch.setattr(builtins, "__import__", fake)
     with pytest.raises(blocksim.OptionError, match=r'pip install "blocksim\[cluster\]"'):
         blocksim.simulate_ensemble(path, [{}], t_final=0.5, workers=2)
+
+
+def test_progress_bar_counts_runs():
+    from blocksim_cli.progress import ProgressBar
+
+    bar = ProgressBar(io.StringIO(), delay=0, unit="runs", clock=lambda: 10.0)
+    text = bar.line(48, 100, 5.0)
+    assert "48 / 100 runs" in text and " 48%" in text and "t =" not in text
