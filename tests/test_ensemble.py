@@ -349,3 +349,12 @@ def test_to_dataframe_one_row_per_run(path):
     df = ens.to_dataframe()
     assert isinstance(df, pd.DataFrame) and len(df) == 2
     assert df["k"].tolist() == [1.0, 2.0] and (df["status"] == "ok").all()
+
+
+def test_algebraic_loops_solved_at_run_time_are_refused():
+    import os
+
+    path = os.path.join(os.path.dirname(__file__), "..", "diagrams", "examples",
+                        "algebraic_loop.yaml")
+    with pytest.raises(OptionError, match="algebraic loops"):
+        blocksim.simulate_ensemble(path, [{}], algebraic_loops="solve", t_final=0.1)

@@ -24,7 +24,7 @@ import math
 
 import numpy as np
 
-from ..errors import BlocksimError, NonFiniteError
+from ..errors import BlocksimError, NonFiniteError, OptionError
 from ..model import PortRef
 from .plan import structure_key
 from .runtime import Context
@@ -229,6 +229,9 @@ class BatchContext(Context):
     """
 
     def __init__(self, plan, t0, diagrams, zero_crossings=True, logged=None):
+        if plan.loops:
+            raise OptionError("algebraic loops solved at run time are not batched: simulate "
+                              "the runs one by one", param="algebraic_loops")
         self.plan = plan
         self.logged = plan.logged if logged is None else logged
         self.t0 = float(t0)
