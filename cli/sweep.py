@@ -53,8 +53,8 @@ def add_parser(sub, parents):
     v.add_argument("--seed", type=int, default=0, metavar="S",
                    help="seed of the random draws (default 0)")
     v.add_argument("--batch-size", type=int, metavar="N",
-                   help="runs per batch (default: 1024, or sized from a first batch of 32 "
-                        "when zero crossings are located)")
+                   help="runs per batch (default: 1024, or sized from how often the first "
+                        "run switches when zero crossings are located)")
     v.add_argument("--workers", type=int, metavar="N",
                    help="run the batches on a local Dask cluster of N processes "
                         "(pip install \"blocksim[cluster]\")")

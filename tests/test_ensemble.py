@@ -112,20 +112,24 @@ def test_located_crossings_are_shared_steps_and_stay_accurate(path):
     assert max_diff(same, 2, single(path, {"a": 0.6})) <= 1e-12
 
 
-def test_adaptive_batch_is_as_accurate_as_single_runs(path):
-    # One step control for the batch with the tolerances divided by sqrt(M): the
-    # runs' errors against a tight reference are of the size of the single runs'.
-    runs = grid(k=[0.5, 1.0, 2.0])
+def test_adaptive_batch_controls_each_run_at_the_tolerance_over_sqrt_m(path):
+    # One step control for the batch with rtol and atol divided by sqrt(M): M equal
+    # runs are each the single run at the divided tolerances (to 1e-9: rounding
+    # differences of the batched products move the adaptive steps a little).
     o = dict(solver="RK45", rtol=1e-6, atol=1e-8, t_final=1.2)
-    ens = blocksim.simulate_ensemble(path, runs, **o)
-    worst_alone = worst_ens = 0.0
+    ens = blocksim.simulate_ensemble(path, [{"k": 2.0}] * 3, batch_size=3, **o)
+    root = np.sqrt(3)
+    alone = single(path, {"k": 2.0}, **dict(o, rtol=1e-6 / root, atol=1e-8 / root))
+    assert max_diff(ens, 2, alone) <= 1e-9
+    # different runs: each within the errors of its single runs (at either tolerance)
+    runs = grid(k=[0.5, 1.0, 2.0])
+    ens = blocksim.simulate_ensemble(path, runs, batch_size=3, **o)
     for i, p in enumerate(runs):
-        alone = single(path, p, **o)
         ref = single(path, p, **dict(o, rtol=1e-10, atol=1e-12))
-        worst_alone = max(worst_alone, float(np.max(np.abs(alone["y"] - ref["y"]))))
-        worst_ens = max(worst_ens, float(np.max(np.abs(ens["y"][i] - ref["y"]))))
-    assert worst_ens <= 2 * worst_alone
-    assert ens.stats["steps"] > alone.stats["steps"]      # the tighter shared control
+        bound = max(float(np.max(np.abs(single(path, p, **dict(o, rtol=r, atol=a))["y"]
+                                        - ref["y"])))
+                    for r, a in ((1e-6, 1e-8), (1e-6 / root, 1e-8 / root)))
+        assert float(np.max(np.abs(ens["y"][i] - ref["y"]))) <= 3 * bound
 
 
 def test_failed_run_is_marked_and_the_others_complete(path):

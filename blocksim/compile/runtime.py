@@ -37,6 +37,8 @@ class Context:
     def __init__(self, plan, t0, zero_crossings=True):
         self.plan = plan
         self.t0 = float(t0)
+        #: ``[(signal name, PortRef)]`` logged (the plan's choice).
+        self.logged = plan.logged
         #: Block name -> the object the context calls (the diagram's blocks).
         self.blocks = plan.diagram.blocks
         self._allocate()
@@ -186,9 +188,9 @@ class Context:
         return bound
 
     def log_index(self, log_states):
-        """Buffer positions of the logged signals (in ``plan.logged`` order), then states."""
+        """Buffer positions of the logged signals (in :attr:`logged` order), then states."""
         plan = self.plan
-        index = [plan.n_states + i for _, ref in plan.logged
+        index = [plan.n_states + i for _, ref in self.logged
                  for i in range(plan.signal_slices[ref].start, plan.signal_slices[ref].stop)]
         if log_states:
             index += list(range(plan.n_states))

@@ -13,15 +13,11 @@ from .batches import COMPILE_OPTIONS, RunSpec, grid_size, load_run, run_options,
 from .result import EnsembleResult
 from .runs import MAX_RUNS
 
-__all__ = ["simulate_ensemble", "CLUSTER_HINT", "BATCH_EVENTS", "BATCH_SMOOTH", "LOCATE_COST"]
+__all__ = ["simulate_ensemble", "CLUSTER_HINT", "BATCH_SMOOTH", "LOCATE_COST"]
 
 CLUSTER_HINT = 'Dask is not installed: pip install "blocksim[cluster]"'
 """What to install for ``workers``/``scheduler``."""
 
-#: Runs of the first batch when the diagram has zero crossings to locate:
-#: every crossing of any run of a batch is a step of all its runs, so the
-#: other batches are sized from how often these runs switched.
-BATCH_EVENTS = 32
 #: Steps of a whole batch that one located crossing adds (the step is split
 #: at the crossing and restarts there): measured on the two-cart design with
 #: noise, 1.96 for batches of 64 and of 256 runs (bench/ensembles.py).
@@ -53,9 +49,9 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         The logged signals kept (default: all); bounds the memory.
     batch_size : int, optional
         Runs per batch (one plan, one step sequence). Default: 1024; when
-        the diagram locates zero crossings, a first batch of 32 runs and the
-        others sized from how often those switched (a crossing of any run
-        is a step of its whole batch).
+        the diagram locates zero crossings, the first run alone, then
+        batches sized from how often it switched (a crossing of any run is
+        a step of its whole batch).
     workers : int, optional
         Run the batches on a local Dask cluster of this many worker
         processes (needs ``blocksim[cluster]``).
@@ -133,13 +129,12 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
                           param="batch_size")
     # The same batches locally and on a cluster: the results do not depend on where
     # they ran (the runs of a batch share their steps). With crossings to locate and
-    # no batch_size given, a first batch of BATCH_EVENTS runs measures how often the
-    # runs switch; the others are sized from it (see _batch_for).
+    # no batch_size given, the first run alone measures how often a run switches;
+    # the other batches are sized from it (see _batch_for).
     pilot = None
-    if batch_size is None and moded and len(runs) > BATCH_EVENTS:
-        pilot = (0, BATCH_EVENTS)
-    size = int(batch_size) if batch_size is not None else \
-        (BATCH_EVENTS if moded else BATCH_SMOOTH)
+    if batch_size is None and moded and len(runs) > 2:
+        pilot = (0, 1)
+    size = int(batch_size) if batch_size is not None else BATCH_SMOOTH
     runner = _Local(spec, runs, progress) if workers is None and scheduler is None else \
         _Dask(spec, runs, workers, scheduler, progress)
     with runner:
@@ -155,7 +150,7 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
 
 
 def _batch_for(out):
-    """Runs per batch from a first batch's switching rate.
+    """Runs per batch from the switching rate of a first batch (the first run alone).
 
     Every located crossing of a run adds about ``LOCATE_COST`` steps to its
     whole batch, so a batch of ``B`` runs each switching ``e`` times per grid

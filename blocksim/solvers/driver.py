@@ -626,7 +626,7 @@ class Run:
         plan, opts = self.plan, self.opts
         t, data = self.rec.columns()           # views: the log is not copied
         signals, k = {}, 0
-        for name, ref in plan.logged:
+        for name, ref in self.ctx.logged:
             sl = plan.signal_slices[ref]
             w = sl.stop - sl.start
             signals[name] = data[:, k] if w == 1 else data[:, k:k + w]
