@@ -157,8 +157,8 @@ def _batch_for(out):
     step takes ``1 + LOCATE_COST * B * e`` times the steps of one run. The
     cost per run, the steps times the (sublinear) cost of a batch step over
     ``B``, is least about where the crossings double the steps:
-    ``B = 1 / (LOCATE_COST * e)`` (measured on the two-cart design: 0.176,
-    0.092, 0.085 and 0.131 of a single run per run for B = 8, 32, 64, 256).
+    ``B = 1 / (LOCATE_COST * e)``, about 60 on the two-cart design with
+    noise, where the time per run was least when measured (docs/ensembles.md).
     """
     runs = max(1, sum(1 for e in out.errors if e is None))
     events = sum(out.events)
