@@ -375,6 +375,8 @@ class BatchContext(Context):
                 raise err
 
 
+#: Plans with at most this many buffer entries per run multiply whole rows.
+FULL_WIDTH = 64
 #: Most matrix entries that may differ between runs before a fused operation
 #: becomes one batched product (else: a shared product and one update per entry).
 PER_RUN_ENTRIES = 16
@@ -440,15 +442,20 @@ class _LinearOps:
         scols = np.flatnonzero(as_.any(axis=1))
         x0, x1 = (int(xcols[0]), int(xcols[-1]) + 1) if xcols.size else (0, 0)
         s0, s1 = (int(scols[0]), int(scols[-1]) + 1) if scols.size else (0, 0)
+        if full.shape[1] <= FULL_WIDTH:
+            # small plans: whole contiguous rows (one BLAS call each), zeros unused
+            x0, x1, s0, s1 = (0, ns, 0, S.shape[1]) if xcols.size and scols.size else \
+                (x0, x1, s0, s1)
         ax, as_ = ax[x0:x1], as_[s0:s1]
         xv, sv = X[:, x0:x1], S[:, s0:s1]
         tmp = np.empty(out.shape)
+        tmp2 = np.empty(out.shape)
         matmul, add = np.matmul, np.add
         if x1 > x0 and s1 > s0:
             def apply(*a):
-                matmul(xv, ax, out=out)
+                matmul(xv, ax, out=tmp2)
                 matmul(sv, as_, out=tmp)
-                add(out, tmp, out=out)
+                add(tmp2, tmp, out=out)
         elif x1 > x0:
             def apply(*a):
                 matmul(xv, ax, out=out)
