@@ -362,3 +362,16 @@ def test_algebraic_loops_solved_at_run_time_are_refused():
                         "algebraic_loop.yaml")
     with pytest.raises(OptionError, match="algebraic loops"):
         blocksim.simulate_ensemble(path, [{}], algebraic_loops="solve", t_final=0.1)
+
+
+def test_same_params_compares_by_value_all_the_way_down():
+    big = np.zeros((50, 50))
+    other = big.copy()
+    other[25, 25] = 1.0          # repr() of both is the same truncated text
+    assert same_params({"c": {"A": big}}, {"c": {"A": big.copy()}})
+    assert not same_params({"c": {"A": big}}, {"c": {"A": other}})
+    assert same_params({"s": "+-", "v": [1, 2.0]}, {"s": "+-", "v": [1.0, 2]})
+    assert not same_params({"s": "+-"}, {"s": "-+"})
+    assert not same_params({"f": len}, {"f": abs}) and same_params({"f": len}, {"f": len})
+    assert same_params({"k": 1, "seed": 1}, {"k": 1, "seed": 2}, skip=("seed",))
+    assert not same_params({"x": [[1, 2], [3]]}, {"x": [[1, 2], [4]]})

@@ -8,8 +8,9 @@ sample times, fused set) share that plan and run as one batch:
   ``(M, n_states)`` (flat, so the solvers integrate one vector of
   ``M * n_states``), then the signals ``S`` of shape ``(M, n_signals)``;
 - a fused linear operation is one matrix product over the batch when its
-  matrix is the same in every run, a batched product (``(M, rows, cols)``)
-  where the runs' matrices differ;
+  matrix is the same in every run; where a parameter changes a few entries,
+  that product with them zeroed plus one per-run update per entry; where it
+  changes many, a batched product (``(M, rows, cols)``);
 - a block with a batched form (``Block.batched``) is called once for all
   runs; any other block, or one whose runs differ in a parameter outside its
   ``batch_varying``, is called once per run on row views (:class:`LoopedBlock`).
@@ -90,31 +91,40 @@ def configure_like(plan, diagram):
 
 
 def same_params(a, b, skip=()):
-    """Whether parameter dicts ``a`` and ``b`` are equal (arrays by value), ignoring ``skip``."""
+    """Whether parameter dicts ``a`` and ``b`` are equal, ignoring the keys in ``skip``.
+
+    Values are compared by value all the way down (dicts, lists, arrays
+    element by element); callables only by identity.
+    """
     if a.keys() != b.keys():
         return False
-    for key, va in a.items():
-        if key in skip:
-            continue
-        vb = b[key]
-        if va is vb:
-            continue
+    return all(_same(a[k], b[k]) for k in a if k not in skip)
+
+
+def _same(va, vb):
+    if va is vb:
+        return True
+    if isinstance(va, dict) or isinstance(vb, dict):
+        return (isinstance(va, dict) and isinstance(vb, dict) and va.keys() == vb.keys()
+                and all(_same(va[k], vb[k]) for k in va))
+    if isinstance(va, (str, bytes)) or isinstance(vb, (str, bytes)):
+        return type(va) is type(vb) and va == vb
+    if callable(va) or callable(vb):
+        return False
+    if isinstance(va, (list, tuple)) or isinstance(vb, (list, tuple)):
         try:
-            if isinstance(va, (str, bytes)) or isinstance(vb, (str, bytes)):
-                if va != vb:
-                    return False
-                continue
-            if callable(va) or callable(vb):
-                return False
-            xa, xb = np.asarray(va), np.asarray(vb)
-            if xa.dtype == object or xb.dtype == object:
-                if repr(va) != repr(vb):
-                    return False
-            elif xa.shape != xb.shape or not np.array_equal(xa, xb):
-                return False
-        except Exception:
-            return False
-    return True
+            xa, xb = np.asarray(va, dtype=float), np.asarray(vb, dtype=float)
+        except (TypeError, ValueError):      # ragged or not numbers: element by element
+            return (isinstance(va, (list, tuple)) and isinstance(vb, (list, tuple))
+                    and len(va) == len(vb) and all(_same(x, y) for x, y in zip(va, vb)))
+        return xa.shape == xb.shape and np.array_equal(xa, xb, equal_nan=True)
+    try:
+        xa, xb = np.asarray(va), np.asarray(vb)
+    except Exception:       # noqa: BLE001 - an exotic value: never shared
+        return False
+    if xa.dtype == object or xb.dtype == object:
+        return False
+    return xa.shape == xb.shape and bool(np.array_equal(xa, xb))
 
 
 # -- blocks called run by run ----------------------------------------------------------
