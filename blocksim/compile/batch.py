@@ -8,8 +8,9 @@ sample times, fused set) share that plan and run as one batch:
   ``(M, n_states)`` (flat, so the solvers integrate one vector of
   ``M * n_states``), then the signals ``S`` of shape ``(M, n_signals)``;
 - a fused linear operation is one matrix product over the batch when its
-  matrix is the same in every run, a batched product (``(M, rows, cols)``)
-  where the runs' matrices differ;
+  matrix is the same in every run; where a parameter changes a few entries,
+  that product with them zeroed plus one per-run update per entry; where it
+  changes many, a batched product (``(M, rows, cols)``);
 - a block with a batched form (``Block.batched``) is called once for all
   runs; any other block, or one whose runs differ in a parameter outside its
   ``batch_varying``, is called once per run on row views (:class:`LoopedBlock`).
@@ -24,7 +25,7 @@ import math
 
 import numpy as np
 
-from ..errors import BlocksimError, NonFiniteError
+from ..errors import BlocksimError, NonFiniteError, OptionError
 from ..model import PortRef
 from .plan import structure_key
 from .runtime import Context
@@ -90,31 +91,40 @@ def configure_like(plan, diagram):
 
 
 def same_params(a, b, skip=()):
-    """Whether parameter dicts ``a`` and ``b`` are equal (arrays by value), ignoring ``skip``."""
+    """Whether parameter dicts ``a`` and ``b`` are equal, ignoring the keys in ``skip``.
+
+    Values are compared by value all the way down (dicts, lists, arrays
+    element by element); callables only by identity.
+    """
     if a.keys() != b.keys():
         return False
-    for key, va in a.items():
-        if key in skip:
-            continue
-        vb = b[key]
-        if va is vb:
-            continue
+    return all(_same(a[k], b[k]) for k in a if k not in skip)
+
+
+def _same(va, vb):
+    if va is vb:
+        return True
+    if isinstance(va, dict) or isinstance(vb, dict):
+        return (isinstance(va, dict) and isinstance(vb, dict) and va.keys() == vb.keys()
+                and all(_same(va[k], vb[k]) for k in va))
+    if isinstance(va, (str, bytes)) or isinstance(vb, (str, bytes)):
+        return type(va) is type(vb) and va == vb
+    if callable(va) or callable(vb):
+        return False
+    if isinstance(va, (list, tuple)) or isinstance(vb, (list, tuple)):
         try:
-            if isinstance(va, (str, bytes)) or isinstance(vb, (str, bytes)):
-                if va != vb:
-                    return False
-                continue
-            if callable(va) or callable(vb):
-                return False
-            xa, xb = np.asarray(va), np.asarray(vb)
-            if xa.dtype == object or xb.dtype == object:
-                if repr(va) != repr(vb):
-                    return False
-            elif xa.shape != xb.shape or not np.array_equal(xa, xb):
-                return False
-        except Exception:
-            return False
-    return True
+            xa, xb = np.asarray(va, dtype=float), np.asarray(vb, dtype=float)
+        except (TypeError, ValueError):      # ragged or not numbers: element by element
+            return (isinstance(va, (list, tuple)) and isinstance(vb, (list, tuple))
+                    and len(va) == len(vb) and all(_same(x, y) for x, y in zip(va, vb)))
+        return xa.shape == xb.shape and np.array_equal(xa, xb, equal_nan=True)
+    try:
+        xa, xb = np.asarray(va), np.asarray(vb)
+    except Exception:       # noqa: BLE001 - an exotic value: never shared
+        return False
+    if xa.dtype == object or xb.dtype == object:
+        return False
+    return xa.shape == xb.shape and bool(np.array_equal(xa, xb))
 
 
 # -- blocks called run by run ----------------------------------------------------------
@@ -229,6 +239,9 @@ class BatchContext(Context):
     """
 
     def __init__(self, plan, t0, diagrams, zero_crossings=True, logged=None):
+        if plan.loops:
+            raise OptionError("algebraic loops solved at run time are not batched: simulate "
+                              "the runs one by one", param="algebraic_loops")
         self.plan = plan
         self.logged = plan.logged if logged is None else logged
         self.t0 = float(t0)
@@ -377,6 +390,8 @@ class BatchContext(Context):
                 raise err
 
 
+#: Plans with at most this many buffer entries per run multiply whole rows.
+FULL_WIDTH = 64
 #: Most matrix entries that may differ between runs before a fused operation
 #: becomes one batched product (else: a shared product and one update per entry).
 PER_RUN_ENTRIES = 16
@@ -442,15 +457,20 @@ class _LinearOps:
         scols = np.flatnonzero(as_.any(axis=1))
         x0, x1 = (int(xcols[0]), int(xcols[-1]) + 1) if xcols.size else (0, 0)
         s0, s1 = (int(scols[0]), int(scols[-1]) + 1) if scols.size else (0, 0)
+        if full.shape[1] <= FULL_WIDTH:
+            # small plans: whole contiguous rows (one BLAS call each), zeros unused
+            x0, x1, s0, s1 = (0, ns, 0, S.shape[1]) if xcols.size and scols.size else \
+                (x0, x1, s0, s1)
         ax, as_ = ax[x0:x1], as_[s0:s1]
         xv, sv = X[:, x0:x1], S[:, s0:s1]
         tmp = np.empty(out.shape)
+        tmp2 = np.empty(out.shape)
         matmul, add = np.matmul, np.add
         if x1 > x0 and s1 > s0:
             def apply(*a):
-                matmul(xv, ax, out=out)
+                matmul(xv, ax, out=tmp2)
                 matmul(sv, as_, out=tmp)
-                add(out, tmp, out=out)
+                add(tmp2, tmp, out=out)
         elif x1 > x0:
             def apply(*a):
                 matmul(xv, ax, out=out)
