@@ -422,9 +422,13 @@ class Block:
             pairs = set()
             ri = port_offsets(self.outputs)
             ci = port_offsets(self.inputs)
+            used = np.asarray(lin.D) != 0
             for o, (r0, r1) in ri.items():
+                cols = used[r0:r1].any(axis=0) if r1 > r0 else np.zeros(used.shape[1], bool)
+                # one pass over the columns for all input ports (a Sum of 10^5 inputs)
+                hit = np.concatenate([[0], np.cumsum(cols, dtype=np.int64)])
                 for i, (c0, c1) in ci.items():
-                    if np.any(lin.D[r0:r1, c0:c1] != 0):
+                    if hit[c1] > hit[c0]:
                         pairs.add((i, o))
             return pairs
         return {(i, o) for i in self.inputs for o in self.outputs}
