@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from ..errors import BlocksimError, NonFiniteError, OptionError
+from ..errors import BlocksimError, NonFiniteError, OptionError, location_fields
 from ..model import PortRef
 from .plan import structure_key
 from .runtime import Context
@@ -326,8 +326,12 @@ class BatchContext(Context):
             for name in sorted(d.blocks):
                 b = d.blocks[name]
                 if b.has_hook("breakpoints"):
-                    times = take_breakpoints(name, iter(b.breakpoints(t0, t_final)), limit,
-                                             len(out))
+                    try:
+                        times = take_breakpoints(name, iter(b.breakpoints(t0, t_final)),
+                                                 limit, len(out))
+                    except BlocksimError as err:
+                        raise err.located(block=name, **location_fields(
+                            d.where.get(("block", name), {})))
                     out.update((float(t), name) for t in times if t0 < float(t) <= t_final)
         return sorted(out)
 
