@@ -142,3 +142,14 @@ def test_progress_bar_counts_runs():
     bar = ProgressBar(io.StringIO(), delay=0, unit="runs", clock=lambda: 10.0)
     text = bar.line(48, 100, 5.0)
     assert "48 / 100 runs" in text and " 48%" in text and "t =" not in text
+
+
+def test_dask_spreads_the_runs_over_the_workers(path, scheduler):
+    runs = blocksim.grid(seed=list(range(1, 9)))
+    remote = blocksim.simulate_ensemble(path, runs, t_final=0.5, zero_crossings=False,
+                                        scheduler=scheduler)
+    assert remote.stats["batches"] == 4           # two per worker
+    local = blocksim.simulate_ensemble(path, runs, t_final=0.5, zero_crossings=False,
+                                       batch_size=2)
+    for n in local.signals:
+        assert np.array_equal(local[n], remote[n])

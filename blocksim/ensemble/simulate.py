@@ -51,7 +51,9 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         Runs per batch (one plan, one step sequence). Default: 1024; when
         the diagram locates zero crossings, the first run alone, then
         batches sized from how often it switched (a crossing of any run is
-        a step of its whole batch).
+        a step of its whole batch); on a cluster, at most the runs over
+        twice the workers. A local run with the batch size of a cluster run
+        gives the same result.
     workers : int, optional
         Run the batches on a local Dask cluster of this many worker
         processes (needs ``blocksim[cluster]``).
@@ -138,15 +140,25 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
     runner = _Local(spec, runs, progress) if workers is None and scheduler is None else \
         _Dask(spec, runs, workers, scheduler, progress)
     with runner:
+        spread = batch_size is None and runner.n_workers > 1
         if pilot is None:
-            chunks = _chunks(0, len(runs), size)
+            chunks = _chunks(0, len(runs), _spread(size, len(runs), runner, spread))
             outputs = runner.map(chunks)
         else:
             first = runner.map([pilot])
-            chunks = [pilot] + _chunks(pilot[1], len(runs), _batch_for(first[0]))
+            rest = len(runs) - pilot[1]
+            size = _spread(_batch_for(first[0]), rest, runner, spread)
+            chunks = [pilot] + _chunks(pilot[1], len(runs), size)
             outputs = first + runner.map(chunks[1:])
         n_workers = runner.n_workers
     return _assemble(outputs, chunks, runs, t_start, n_workers)
+
+
+def _spread(size, n, runner, spread):
+    """On a cluster with no batch_size given: at least two batches per worker."""
+    if not spread:
+        return size
+    return max(1, min(size, math.ceil(n / (2 * runner.n_workers))))
 
 
 def _batch_for(out):
