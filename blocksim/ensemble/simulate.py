@@ -22,6 +22,8 @@ CLUSTER_HINT = 'Dask is not installed: pip install "blocksim[cluster]"'
 #: at the crossing and restarts there): measured on the two-cart design with
 #: noise, 1.96 for batches of 64 and of 256 runs (bench/ensembles.py).
 LOCATE_COST = 2
+#: Share of the horizon over which the first run measures the switching rate.
+PILOT_SHARE = 0.1
 #: Runs per batch otherwise (and the largest batch).
 BATCH_SMOOTH = 1024
 
@@ -49,10 +51,10 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         The logged signals kept (default: all); bounds the memory.
     batch_size : int, optional
         Runs per batch (one plan, one step sequence). Default: 1024; when
-        the diagram locates zero crossings, the first run alone, then
-        batches sized from how often it switched (a crossing of any run is
-        a step of its whole batch); on a cluster, at most the runs over
-        twice the workers. A local run with the batch size of a cluster run
+        the diagram locates zero crossings, sized from how often the first
+        run switches over the first tenth of the horizon (a crossing of any
+        run is a step of its whole batch); on a cluster, at most the runs
+        over twice the workers. A local run with the batch size of a cluster run
         gives the same result.
     workers : int, optional
         Run the batches on a local Dask cluster of this many worker
@@ -131,27 +133,31 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
                           param="batch_size")
     # The same batches locally and on a cluster: the results do not depend on where
     # they ran (the runs of a batch share their steps). With crossings to locate and
-    # no batch_size given, the first run alone measures how often a run switches;
-    # the other batches are sized from it (see _batch_for).
-    pilot = None
-    if batch_size is None and moded and len(runs) > 2:
-        pilot = (0, 1)
+    # no batch_size given, the first run over the first PILOT_SHARE of the horizon
+    # measures how often a run switches; the batches are sized from it (_batch_for).
     size = int(batch_size) if batch_size is not None else BATCH_SMOOTH
+    if batch_size is None and moded and len(runs) > 2:
+        size = _batch_for(_pilot(spec, runs[0], opts))
     runner = _Local(spec, runs, progress) if workers is None and scheduler is None else \
         _Dask(spec, runs, workers, scheduler, progress)
     with runner:
         spread = batch_size is None and runner.n_workers > 1
-        if pilot is None:
-            chunks = _chunks(0, len(runs), _spread(size, len(runs), runner, spread))
-            outputs = runner.map(chunks)
-        else:
-            first = runner.map([pilot])
-            rest = len(runs) - pilot[1]
-            size = _spread(_batch_for(first[0]), rest, runner, spread)
-            chunks = [pilot] + _chunks(pilot[1], len(runs), size)
-            outputs = first + runner.map(chunks[1:])
+        chunks = _chunks(0, len(runs), _spread(size, len(runs), runner, spread))
+        outputs = runner.map(chunks)
         n_workers = runner.n_workers
     return _assemble(outputs, chunks, runs, t_start, n_workers)
+
+
+def _pilot(spec, params, opts):
+    """One run over the first ``PILOT_SHARE`` of the horizon (its steps and events)."""
+    short = dict(spec.options, t_final=opts.t0 + PILOT_SHARE * (opts.t_final - opts.t0))
+    short.pop("output_times", None)
+    if opts.output_interval is not None:
+        short["output_interval"] = opts.output_interval
+    else:
+        short["output_interval"] = short["t_final"] - opts.t0
+    pilot = RunSpec(spec.source, spec.variants, spec.base, short, spec.signals)
+    return run_runs(pilot, [params])
 
 
 def _spread(size, n, runner, spread):
@@ -162,7 +168,7 @@ def _spread(size, n, runner, spread):
 
 
 def _batch_for(out):
-    """Runs per batch from the switching rate of a first batch (the first run alone).
+    """Runs per batch from the switching rate of a pilot (the first run, shortly).
 
     Every located crossing of a run adds about ``LOCATE_COST`` steps to its
     whole batch, so a batch of ``B`` runs each switching ``e`` times per grid
