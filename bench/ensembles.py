@@ -13,8 +13,9 @@ cart   1000 runs of diagrams/two_cart.yaml with noise seeds 1..1000 (same solver
        logging at 0.1 s) against one run. Target: <= 20x one run. Measured with
        zero-crossing location on (the file's default: every crossing of any run of a
        batch is a step of all its runs) and off.
-dask   the cart sweep on a local Dask cluster of 1 and of 2 worker processes. Target:
-       2 workers >= 1.6x faster than 1.
+dask   the cart sweep (location off) on a local Dask cluster of 1 and of 2 worker
+       processes, with the same two batches, then with the default batches (one per
+       worker). Target: 2 workers >= 1.6x faster than 1.
 peers  a plain Python loop over blocksim.simulate and PathSim looping the same design
        (bench/pathsim_paper.py), each timed over --loop-runs runs and scaled to the
        ensemble's size (said in the table).
@@ -103,13 +104,16 @@ def section_dask(args):
     runs = cart_runs(args)
     opts = dict(t_final=args.t_final, output_interval=0.1, signals=["r", "y"],
                 zero_crossings=False)
-    times = {}
-    for w in (1, 2):
-        times[w], _ = ensemble(path, runs, workers=w, **opts)
-    speed = times[1] / times[2]
-    row("MET" if speed >= 1.6 else "NOT MET", f"two-cart {len(runs)} runs, 2 Dask workers vs 1",
-        ">= 1.6x faster", f"{speed:.2f}x ({times[2]:.1f} s vs {times[1]:.1f} s, cluster start "
-        "included)")
+    # the same batches on 1 and 2 workers (scale-out), then each with its defaults
+    half = (len(runs) + 1) // 2
+    for label, kw in (("same 2 batches", {"batch_size": half}), ("defaults", {})):
+        times = {}
+        for w in (1, 2):
+            times[w], _ = ensemble(path, runs, workers=w, **kw, **opts)
+        speed = times[1] / times[2]
+        row("MET" if speed >= 1.6 else "NOT MET",
+            f"two-cart {len(runs)} runs, 2 Dask workers vs 1 ({label})", ">= 1.6x faster",
+            f"{speed:.2f}x ({times[2]:.1f} s vs {times[1]:.1f} s, cluster start included)")
 
 
 def section_peers(args):

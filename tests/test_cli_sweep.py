@@ -148,8 +148,8 @@ def test_dask_spreads_the_runs_over_the_workers(path, scheduler):
     runs = blocksim.grid(seed=list(range(1, 9)))
     remote = blocksim.simulate_ensemble(path, runs, t_final=0.5, zero_crossings=False,
                                         scheduler=scheduler)
-    assert remote.stats["batches"] == 4           # two per worker
+    assert remote.stats["batches"] == 2           # one per worker
     local = blocksim.simulate_ensemble(path, runs, t_final=0.5, zero_crossings=False,
-                                       batch_size=2)
+                                       batch_size=4)
     for n in local.signals:
         assert np.array_equal(local[n], remote[n])

@@ -54,8 +54,8 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         the diagram locates zero crossings, sized from how often the first
         run switches over the first tenth of the horizon (a crossing of any
         run is a step of its whole batch); on a cluster, at most the runs
-        over twice the workers. A local run with the batch size of a cluster run
-        gives the same result.
+        over the workers. A local run with the batch size of a cluster run gives
+        the same result.
     workers : int, optional
         Run the batches on a local Dask cluster of this many worker
         processes (needs ``blocksim[cluster]``).
@@ -161,10 +161,14 @@ def _pilot(spec, params, opts):
 
 
 def _spread(size, n, runner, spread):
-    """On a cluster with no batch_size given: at least two batches per worker."""
+    """On a cluster with no batch_size given: at least one batch per worker.
+
+    (Not more: a batch step costs little more for more runs, so smaller
+    batches cost more in all; bench/ensembles.py measures both.)
+    """
     if not spread:
         return size
-    return max(1, min(size, math.ceil(n / (2 * runner.n_workers))))
+    return max(1, min(size, math.ceil(n / runner.n_workers)))
 
 
 def _batch_for(out):
