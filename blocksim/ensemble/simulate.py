@@ -101,7 +101,7 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
     if isinstance(diagram, Diagram):
         if diagram.source is None:
             raise OptionError("simulate_ensemble needs a diagram file (this Diagram was built "
-                              "in Python): save it with blocksim.format.writer first")
+                              "in Python): write it with blocksim.format.writer.write first")
         variants = tuple(diagram.applied_variants) + tuple(variants)
         source = str(diagram.source)
     else:
@@ -131,10 +131,10 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
             batch_size, (int, np.integer)) or batch_size < 1):
         raise OptionError(f"batch_size must be an integer >= 1, got {batch_size!r}",
                           param="batch_size")
-    # The same batches locally and on a cluster: the results do not depend on where
-    # they ran (the runs of a batch share their steps). With crossings to locate and
-    # no batch_size given, the first run over the first PILOT_SHARE of the horizon
-    # measures how often a run switches; the batches are sized from it (_batch_for).
+    # With crossings to locate and no batch_size given, the first run over the first
+    # PILOT_SHARE of the horizon measures how often a run switches; the batches are
+    # sized from it (_batch_for). A result depends on the batches only (the runs of a
+    # batch share their steps), not on where they ran.
     size = int(batch_size) if batch_size is not None else BATCH_SMOOTH
     if batch_size is None and moded and len(runs) > 2:
         size = _batch_for(_pilot(spec, runs[0], opts))
