@@ -13,7 +13,6 @@ Public API: :class:`Diagram`, :func:`load`, :func:`simulate`,
 
 from .blocks.base import Block, block_types, register
 from .compile import compile_diagram
-from .ensemble import EnsembleResult, Normal, Uniform, grid, sample, simulate_ensemble
 from .errors import (AlgebraicLoopError, BlocksimError, DiagramError, ExpressionError,
                      LimitError, NonFiniteError, OptionError, ParameterError, SimulationError)
 from . import limits
@@ -58,3 +57,16 @@ def load(path, *, variants=(), overrides=None, limits=None):
 
     with _limits.using(limits):
         return load_file(path, variants=variants, overrides=overrides)
+
+
+#: Names of blocksim.ensemble re-exported here, imported when first used
+#: (``import blocksim`` stays quick for a single run).
+_ENSEMBLE = ("simulate_ensemble", "EnsembleResult", "grid", "sample", "Uniform", "Normal")
+
+
+def __getattr__(name):
+    if name in _ENSEMBLE:
+        from . import ensemble
+
+        return getattr(ensemble, name)
+    raise AttributeError(f"module 'blocksim' has no attribute {name!r}")
