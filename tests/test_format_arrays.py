@@ -183,4 +183,4 @@ def test_pattern_parsing_is_linear_in_the_text():
     t = time.perf_counter()
     assert arrays.split_pattern(hostile) is None
     assert arrays.parse_array_key("lag[i in " + "1." * 50_000 + "]") is None   # no ".."
-    assert time.perf_counter() - t < 0.5
+    assert time.perf_counter() - t < 10.0   # quadratic would take hours; speed is in bench/

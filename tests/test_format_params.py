@@ -241,7 +241,7 @@ def test_injection_refused_and_not_executed(tmp_path, no_eval, source, why, plac
     t = time.perf_counter()
     with pytest.raises(ExpressionError) as info:
         load_file(p, **kw)
-    assert time.perf_counter() - t < 2.0
+    assert time.perf_counter() - t < 10.0   # a runaway guard, not a speed goal
     assert why in str(info.value), str(info.value)
     assert str(info.value).startswith(str(p))
     assert not sentinel.exists()

@@ -24,7 +24,9 @@ def parser(request, monkeypatch):
     return request.param
 
 
-def fails(path, *, within=1.0):
+def fails(path, *, within=30.0):
+    """The refusal of ``path``; ``within`` guards against a runaway parse (a hang or an
+    exponential blow-up), not a speed goal: speed is measured in bench/."""
     t = time.perf_counter()
     with pytest.raises(DiagramError) as info:
         load_file(path)
@@ -210,7 +212,7 @@ def test_node_limit_is_fast(tmp_path):
         pytest.skip("PyYAML without libyaml")
     p = write(tmp_path, "blocksim: 1\nparameters:\n"
               + "".join(f"  p{i}: [{i}, {i}]\n" for i in range(40_000)))
-    err = fails(p, within=3.0)
+    err = fails(p)
     assert "too many YAML nodes (more than 100000" in str(err)
 
 

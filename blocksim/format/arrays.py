@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import re
 
-from ..errors import BlocksimError, DiagramError, location_fields
+from ..errors import BlocksimError, DiagramError, excerpt, location_fields
 from . import params as _params
 
 __all__ = [
@@ -110,8 +110,8 @@ def _integer(text, env, where, what):
     value = _params.to_plain(_params.evaluate_expression(text, env, where, what=what))
     if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value \
             or value in (float("inf"), float("-inf")) or value != int(value):
-        raise DiagramError(f"{what}: expression {text!r} must give an integer, got "
-                           f"{value!r}", **location_fields(where))
+        raise DiagramError(f"{what}: expression {excerpt(text)} must give an integer, got "
+                           f"{excerpt(value)}", **location_fields(where))
     return int(value)
 
 

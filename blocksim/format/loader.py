@@ -217,7 +217,7 @@ class _Context:
 def _check_keys(mapping, allowed, what, file):
     for key in mapping:
         if key not in allowed:
-            raise DiagramError(f"unknown key {key!r} in {what} (expected one of "
+            raise DiagramError(f"unknown key {excerpt(key)} in {what} (expected one of "
                                f"{', '.join(allowed)})" + did_you_mean(key, allowed),
                                **location_fields(mapping.key_where.get(key, {"file": file})))
 
@@ -289,14 +289,14 @@ class _Loader:
         for v in variants:
             if not isinstance(v, str) or v not in defined:
                 raise DiagramError(
-                    f"no variant {v!r} in this file"
+                    f"no variant {excerpt(v)} in this file"
                     + (did_you_mean(v, defined)
                        or (f" (it defines {', '.join(repr(n) for n in defined)})" if defined
                            else " (it defines no variants)")), file=file)
             entry = defined[v]
             for pname, value in entry["parameters"].items():
                 scope.override(pname, value, entry["parameters"].value_where[pname],
-                               origin=f"variant {v!r}")
+                               origin=f"variant {excerpt(v)}")
             sim_layers.append(entry["simulation"])
         for pname, value in (overrides or {}).items():
             evaluated = not isinstance(value, str)
@@ -339,7 +339,7 @@ class _Loader:
             raise DiagramError(f"format version: expected the integer {FORMAT_VERSION}, "
                                f"got {describe_value(v)}", **location_fields(where))
         if v != FORMAT_VERSION:
-            raise DiagramError(f"unsupported format version {v!r}: this blocksim reads "
+            raise DiagramError(f"unsupported format version {excerpt(v)}: this blocksim reads "
                                f"version {FORMAT_VERSION} (did you mean 'blocksim: "
                                f"{FORMAT_VERSION}'?)", **location_fields(where))
 
@@ -354,7 +354,7 @@ class _Loader:
         for pname, value in section.items():
             scope.define(pname, value, section.value_where[pname], section.key_where[pname])
             if isinstance(value, YMap):
-                raise ParameterError(f"parameter {pname!r}: expected a number, a list or an "
+                raise ParameterError(f"parameter {excerpt(pname)}: expected a number, a list or an "
                                      f"expression string, got a mapping",
                                      **location_fields(section.value_where[pname]))
         return scope
@@ -365,21 +365,21 @@ class _Loader:
         for vname, entry in section.items():
             where = section.value_where[vname]
             if not isinstance(entry, YMap):
-                raise DiagramError(f"variant {vname!r}: expected a mapping with 'parameters' "
+                raise DiagramError(f"variant {excerpt(vname)}: expected a mapping with 'parameters' "
                                    f"and/or 'simulation', got {describe_value(entry)}",
                                    **location_fields(where))
-            _check_keys(entry, VARIANT_KEYS, f"variant {vname!r}", file)
+            _check_keys(entry, VARIANT_KEYS, f"variant {excerpt(vname)}", file)
             desc = self._text(entry, "description", file, "")
-            pars = _mapping(entry, "parameters", f"variant {vname!r}: 'parameters'", file)
+            pars = _mapping(entry, "parameters", f"variant {excerpt(vname)}: 'parameters'", file)
             for pname in pars:
                 if pname not in scope.defs:
                     raise ParameterError(
-                        f"variant {vname!r} sets unknown parameter {pname!r}"
+                        f"variant {excerpt(vname)} sets unknown parameter {excerpt(pname)}"
                         + (did_you_mean(pname, scope.defs) or
                            " (variants can only change parameters declared in 'parameters:')"),
                         **location_fields(pars.key_where[pname]))
-            sim = _mapping(entry, "simulation", f"variant {vname!r}: 'simulation'", file)
-            _check_keys(sim, SIMULATION_KEYS, f"variant {vname!r}: 'simulation'", file)
+            sim = _mapping(entry, "simulation", f"variant {excerpt(vname)}: 'simulation'", file)
+            _check_keys(sim, SIMULATION_KEYS, f"variant {excerpt(vname)}: 'simulation'", file)
             out[vname] = {"description": desc, "parameters": pars, "simulation": sim}
         return out
 
@@ -421,25 +421,25 @@ class _Loader:
             choices, expected, noun = STR_CHOICES[key]
             _expect(value, str, where, f"simulation '{key}'", expected)
             if value not in choices:
-                raise DiagramError(f"simulation '{key}': unknown {noun} {value!r} (choose from "
+                raise DiagramError(f"simulation '{key}': unknown {noun} {excerpt(value)} (choose from "
                                    f"{', '.join(choices)})" + did_you_mean(value, choices),
                                    **location_fields(where))
             return value
         if isinstance(value, str):
-            value = _params.evaluate_expression(value, env, where, what=f"simulation {key!r}")
+            value = _params.evaluate_expression(value, env, where, what=f"simulation {excerpt(key)}")
             value = _params.to_plain(value)
         if not _is_number(value) or not abs(value) <= 1.7976931348623157e308:  # NaN, inf, huge
             raise DiagramError(f"simulation '{key}': expected a finite number, got "
                                f"{describe_value(value)}", **location_fields(where))
         if key in _POSITIVE and not value > 0:
-            raise DiagramError(f"simulation '{key}': must be > 0, got {value!r}",
+            raise DiagramError(f"simulation '{key}': must be > 0, got {excerpt(value)}",
                                **location_fields(where))
         if key in _NON_NEGATIVE and not value >= 0:
-            raise DiagramError(f"simulation '{key}': must be >= 0, got {value!r}",
+            raise DiagramError(f"simulation '{key}': must be >= 0, got {excerpt(value)}",
                                **location_fields(where))
         if key in _INTEGER:
             if value != int(value):
-                raise DiagramError(f"simulation '{key}': expected an integer, got {value!r}",
+                raise DiagramError(f"simulation '{key}': expected an integer, got {excerpt(value)}",
                                    **location_fields(where))
             return int(value)
         return float(value)
@@ -448,11 +448,11 @@ class _Loader:
         """A list of times: a YAML list (elements may be expressions) or one expression."""
         if isinstance(value, str):
             value = _params.to_plain(
-                _params.evaluate_expression(value, env, where, what=f"simulation {key!r}"))
+                _params.evaluate_expression(value, env, where, what=f"simulation {excerpt(key)}"))
         elif isinstance(value, list):
             marks = getattr(value, "item_where", None)
             value = [_params.to_plain(_params.evaluate_expression(
-                v, env, marks[i] if marks else where, what=f"simulation {key!r}"))
+                v, env, marks[i] if marks else where, what=f"simulation {excerpt(key)}"))
                 if isinstance(v, str) else v for i, v in enumerate(value)]
         if _is_number(value):
             value = [value]
@@ -473,9 +473,9 @@ class _Loader:
                 self._block(bname, entry, blocks, ctx)
                 continue
             kw = blocks.key_where[bname]
-            what = f"array {ctx.prefix + array.base!r}"
+            what = f"array {excerpt(ctx.prefix + array.base)}"
             if array.var in ("t",) or not _params._NAME.match(array.var):
-                raise DiagramError(f"{what}: invalid index name {array.var!r}",
+                raise DiagramError(f"{what}: invalid index name {excerpt(array.var)}",
                                    **location_fields(kw))
             indices = _arrays.index_range(array.first, array.last, ctx.scope.values, kw,
                                           what=what, budget=self.budget)
@@ -492,7 +492,7 @@ class _Loader:
                 continue
             text, rng = pattern
             indices = _arrays.index_range(rng.first, rng.last, ctx.scope.values, where,
-                                          what=f"connection pattern {item!r}",
+                                          what=f"connection pattern {excerpt(item)}",
                                           budget=self.budget)
             for k in indices:
                 env = {**ctx.scope.values, rng.var: k}
@@ -505,18 +505,18 @@ class _Loader:
             array = _arrays.parse_array_key(key)
             named = [(key, ref)]
             if array is not None:       # y[i in 1..N]: lag[i].out
-                _expect(ref, str, where, f"signal {key!r}", "'block.port' (an output port)")
+                _expect(ref, str, where, f"signal {excerpt(key)}", "'block.port' (an output port)")
                 rng = _arrays.index_range(array.first, array.last, ctx.scope.values, kw,
-                                          what=f"signal array {array.base!r}",
+                                          what=f"signal array {excerpt(array.base)}",
                                           budget=self.budget)
                 named = [(f"{array.base}[{k}]", _arrays.expand_subscripts(
                     ref, {**ctx.scope.values, array.var: k}, where)) for k in rng]
             for sname, ref in named:
                 if not isinstance(sname, str) or not _LOCAL_BLOCK.match(sname) and not (
                         ctx.prefix == "" and BLOCK_NAME.match(sname)):
-                    raise DiagramError(f"invalid signal name {sname!r}: expected a name like "
+                    raise DiagramError(f"invalid signal name {excerpt(sname)}: expected a name like "
                                        f"'y' or 'error_1'", **location_fields(kw))
-                _expect(ref, str, where, f"signal {sname!r}", "'block.port' (an output port)")
+                _expect(ref, str, where, f"signal {excerpt(sname)}", "'block.port' (an output port)")
                 src = self._source(ref, where, ctx)
                 self.diagram.name_signal(ctx.prefix + sname, src, where=where)
 
@@ -524,7 +524,7 @@ class _Loader:
         for name, iface in ctx.subs.items():
             for port in iface.inports:
                 if port not in iface.driven and iface.inports[port]:
-                    raise DiagramError(f"inport {port!r} of subsystem {name!r} is not connected "
+                    raise DiagramError(f"inport {excerpt(port)} of subsystem {excerpt(name)} is not connected "
                                        f"(connect it: '... -> {name}.{port}')",
                                        block=ctx.prefix + name, **location_fields(iface.where))
 
@@ -533,7 +533,7 @@ class _Loader:
         kw = blocks.key_where[yaml_key]
         ok = _LOCAL_BLOCK.match(bname) or (ctx.prefix == "" and BLOCK_NAME.match(bname))
         if not ok:
-            raise DiagramError(f"invalid block name {bname!r}: expected letters, digits and "
+            raise DiagramError(f"invalid block name {excerpt(bname)}: expected letters, digits and "
                                f"'_', not starting with a digit (like 'plant' or 'pi_1'), "
                                f"or an array such as 'lag[i in 1..N]'", **location_fields(kw))
         where = blocks.value_where[yaml_key]
@@ -558,7 +558,7 @@ class _Loader:
             raise DiagramError(f"'type': expected a block type name, got {describe_value(tname)}",
                                block=flat, **location_fields(tw))
         if tname.endswith((".yaml", ".yml")):
-            raise DiagramError(f"unknown block type {tname!r}: to use a file as a block write "
+            raise DiagramError(f"unknown block type {excerpt(tname)}: to use a file as a block write "
                                f"'subsystem: {tname}'", block=flat, **location_fields(tw))
         try:
             cls = get_block_type(tname)
@@ -576,7 +576,7 @@ class _Loader:
                     hint = " ('parameters' and 'subsystem' belong to subsystem blocks)"
                 listing = ", ".join(declared) or "none"
                 raise ParameterError(
-                    f"unknown parameter {key!r} of {tname} (it has: {listing})"
+                    f"unknown parameter {excerpt(key)} of {tname} (it has: {listing})"
                     + did_you_mean(key, declared) + hint,
                     block=flat, param=key, **location_fields(entry.key_where[key]))
             values[key] = _params.block_value(value, declared[key].kind, env, vw,
@@ -601,7 +601,7 @@ class _Loader:
 
     def _subsystem(self, bname, entry, kw, ctx, env=None):
         flat = ctx.prefix + bname
-        _check_keys(entry, SUBSYSTEM_KEYS, f"subsystem block {flat!r}", ctx.file)
+        _check_keys(entry, SUBSYSTEM_KEYS, f"subsystem block {excerpt(flat)}", ctx.file)
         if ctx.depth >= MAX_SUBSYSTEM_DEPTH:
             raise DiagramError(f"subsystems nested more than {MAX_SUBSYSTEM_DEPTH} deep",
                                block=flat, **location_fields(kw))
@@ -624,19 +624,19 @@ class _Loader:
             self._check_version(body, path)
             child_file, child_dir, source = path, os.path.dirname(path), path
         elif isinstance(spec, YMap):
-            _check_keys(spec, INLINE_KEYS, f"inline subsystem {flat!r}", ctx.file)
+            _check_keys(spec, INLINE_KEYS, f"inline subsystem {excerpt(flat)}", ctx.file)
             body, child_file, child_dir, source, real = spec, ctx.file, ctx.base_dir, None, None
         else:
             raise DiagramError(f"'subsystem': expected a file name or an inline diagram "
                                f"(a mapping with blocks, connections, inports, outports), got "
                                f"{describe_value(spec)}", block=flat, **location_fields(sw))
-        label = f"subsystem {flat!r}"
+        label = f"subsystem {excerpt(flat)}"
         scope = self._scope(body, child_file, label)
         if source is not None:
             self._variants(body, child_file, scope)   # checked, not applied
             sim = _mapping(body, "simulation", "'simulation'", child_file)
             _check_keys(sim, SIMULATION_KEYS, "'simulation'", child_file)
-        bindings = _mapping(entry, "parameters", f"subsystem block {flat!r}: 'parameters'",
+        bindings = _mapping(entry, "parameters", f"subsystem block {excerpt(flat)}: 'parameters'",
                             ctx.file)
         for pname, value in bindings.items():
             pw = bindings.value_where[pname]
@@ -644,7 +644,7 @@ class _Loader:
                 where_defined = f"file {source!r}" if source else "inline diagram"
                 known = ", ".join(repr(n) for n in scope.defs) or "none"
                 raise ParameterError(
-                    f"subsystem block passes unknown parameter {pname!r}: the {where_defined} "
+                    f"subsystem block passes unknown parameter {excerpt(pname)}: the {where_defined} "
                     f"declares no such parameter (it has: {known})"
                     + did_you_mean(pname, scope.defs),
                     block=flat, param=pname, **location_fields(bindings.key_where[pname]))
@@ -656,7 +656,7 @@ class _Loader:
                     val = _params.parameter_value(value, penv, pw, name=pname, what="")
             except BlocksimError as err:
                 raise err.located(block=flat, param=pname)
-            scope.override(pname, val, pw, origin=f"block {flat!r}", evaluated=True)
+            scope.override(pname, val, pw, origin=f"block {excerpt(flat)}", evaluated=True)
         scope.resolve()
         name = self._text(body, "name", child_file, default=bname)
         self._text(body, "description", child_file, default="")
@@ -687,18 +687,18 @@ class _Loader:
             kw = section.key_where[pname]
             vw = section.value_where[pname]
             if not _LOCAL_NAME.match(pname):
-                raise DiagramError(f"invalid inport name {pname!r}", **location_fields(kw))
+                raise DiagramError(f"invalid inport name {excerpt(pname)}", **location_fields(kw))
             if isinstance(targets, str):
                 targets, marks = [targets], [vw]
             elif isinstance(targets, YList):
                 marks = targets.item_where
             else:
-                raise DiagramError(f"inport {pname!r}: expected an input port 'block.port' or "
+                raise DiagramError(f"inport {excerpt(pname)}: expected an input port 'block.port' or "
                                    f"a list of them, got {describe_value(targets)}",
                                    **location_fields(vw))
             refs = []
             for t, m in zip(targets, marks):
-                _expect(t, str, m, f"inport {pname!r}", "'block.port' (an input port)")
+                _expect(t, str, m, f"inport {excerpt(pname)}", "'block.port' (an input port)")
                 for ref in self._resolve(t.strip(), m, ctx, "input"):
                     refs.append(str(self.diagram.port_ref(ref, "input", m)))
             inports[pname] = refs
@@ -708,8 +708,8 @@ class _Loader:
             kw = section.key_where[pname]
             vw = section.value_where[pname]
             if not _LOCAL_NAME.match(pname):
-                raise DiagramError(f"invalid outport name {pname!r}", **location_fields(kw))
-            _expect(src, str, vw, f"outport {pname!r}", "'block.port' (an output port)")
+                raise DiagramError(f"invalid outport name {excerpt(pname)}", **location_fields(kw))
+            _expect(src, str, vw, f"outport {excerpt(pname)}", "'block.port' (an output port)")
             ref = self._source(src.strip(), vw, ctx)
             outports[pname] = str(self.diagram.port_ref(ref, "output", vw))
             port_where["outport", pname] = vw
@@ -723,7 +723,7 @@ class _Loader:
         block, dot, port = text.rpartition(".")
         if not dot or not block or not port:
             names = list(ctx.local) + list(ctx.subs)
-            raise DiagramError(f"unknown block {text!r}: expected '{kind} port' as "
+            raise DiagramError(f"unknown block {excerpt(text)}: expected '{kind} port' as "
                                f"'block.port'" + did_you_mean(text, names),
                                **location_fields(where))
         if block not in ctx.local and block not in ctx.subs:
@@ -731,11 +731,11 @@ class _Loader:
             base = block.partition("[")[0]
             if base in ctx.arrays:
                 r = ctx.arrays[base]
-                raise DiagramError(f"unknown block {block!r} in {text!r}: the array {base!r} "
+                raise DiagramError(f"unknown block {excerpt(block)} in {excerpt(text)}: the array {excerpt(base)} "
                                    + (f"has the instances {base}[{r.start}] ... "
                                       f"{base}[{r.stop - 1}]" if len(r) else "is empty"),
                                    **location_fields(where))
-            raise DiagramError(f"unknown block {block!r} in {text!r}"
+            raise DiagramError(f"unknown block {excerpt(block)} in {excerpt(text)}"
                                + (did_you_mean(block, names) or
                                   (f" (blocks here: {', '.join(names)})" if names else "")),
                                **location_fields(where))
@@ -762,7 +762,7 @@ class _Loader:
                                    **location_fields(where))
             port = next(iter(ports))
         if port not in ports:
-            raise DiagramError(f"subsystem has no {side} {port!r} (it has {listing(ports)})"
+            raise DiagramError(f"subsystem has no {side} {excerpt(port)} (it has {listing(ports)})"
                                + did_you_mean(port, ports), block=ctx.prefix + block,
                                port=port, **location_fields(where))
         if kind == "input":

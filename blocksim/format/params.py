@@ -107,13 +107,13 @@ def check_name(name, where, what="parameter"):
     """
     if not isinstance(name, str) or not _NAME.match(name):
         raise ParameterError(
-            f"invalid {what} name {name!r}: expected a letter followed by letters, digits "
+            f"invalid {what} name {excerpt(name)}: expected a letter followed by letters, digits "
             f"or '_' (like 'k' or 'theta_hat')", **location_fields(where))
     if keyword.iskeyword(name) or name in ("True", "False", "None"):
-        raise ParameterError(f"invalid {what} name {name!r}: it is a Python keyword",
+        raise ParameterError(f"invalid {what} name {excerpt(name)}: it is a Python keyword",
                              **location_fields(where))
     if name in _expr.FUNCTIONS:
-        raise ParameterError(f"invalid {what} name {name!r}: it is a function of the "
+        raise ParameterError(f"invalid {what} name {excerpt(name)}: it is a function of the "
                              f"expression language", **location_fields(where))
 
 
@@ -222,9 +222,9 @@ def string_value(value, env, where, *, name):
     if text is not None:
         return text
     if value.lstrip().startswith("="):
-        result = evaluate_expression(value, env, where, what=f"parameter {name!r}")
+        result = evaluate_expression(value, env, where, what=f"parameter {excerpt(name)}")
         if not isinstance(result, str):
-            raise ParameterError(f"parameter {name!r} is a string parameter (a file or a "
+            raise ParameterError(f"parameter {excerpt(name)} is a string parameter (a file or a "
                                  f"name); {value.strip()!r} is not a string",
                                  **location_fields(where))
         return result
@@ -291,17 +291,17 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
                 line = later[name].get("line")
                 at = f" (line {line})" if line else ""
                 raise ExpressionError(
-                    f"{head()} uses {name!r}, which is defined later{at}; a parameter can use "
+                    f"{head()} uses {excerpt(name)}, which is defined later{at}; a parameter can use "
                     f"only the parameters above it")
             raise ExpressionError(
-                f"{head()}: unknown name {name!r}"
+                f"{head()}: unknown name {excerpt(name)}"
                 + (did_you_mean(name, env) or
                    (f" (known parameters: {_names(env)})" if env
                     else " (no parameters are defined here)")))
         strings = sorted(n for n in compiled.names if isinstance(env.get(n), str))
         if strings and text != strings[0]:
-            raise ExpressionError(f"{head}: {strings[0]!r} is a string parameter (a file or "
-                                  f"a name); it can only be used alone, as {strings[0]!r}")
+            raise ExpressionError(f"{head}: {excerpt(strings[0])} is a string parameter (a file or "
+                                  f"a name); it can only be used alone, as {excerpt(strings[0])}")
         try:
             # an overflow gives inf, refused with the parameter named by the checks
             # of blocksim.values; no raw RuntimeWarning
@@ -354,7 +354,7 @@ def parameter_value(value, env, where, *, name, later=(), what=None):
     ``what`` opens error messages (default ``"parameter 'name'"``; ``""`` for
     none, when the error already names the parameter).
     """
-    what = f"parameter {name!r}" if what is None else (what or None)
+    what = f"parameter {excerpt(name)}" if what is None else (what or None)
     raw = _evaluate_tree(value, env, where, what, later, True)
     if isinstance(raw, str):
         return raw           # a copy of a string parameter
@@ -419,7 +419,7 @@ def _block_tree(value, mode, env, where):
             if isinstance(result, str):
                 raise ParameterError(f"expected a number, got the string parameter "
                                      f"{value.strip().lstrip('=').strip()!r} "
-                                     f"(= {result!r})", **location_fields(where))
+                                     f"(= {excerpt(result)})", **location_fields(where))
             return result
         return value
     if isinstance(value, list):
@@ -509,7 +509,7 @@ class Scope:
             known = (f" (it has {', '.join(repr(n) for n in self.defs)})" if self.defs
                      else " (it has no parameters)")
             raise ParameterError(
-                f"{origin} sets unknown parameter {name!r}: the {self.label} declares no such "
+                f"{origin} sets unknown parameter {excerpt(name)}: the {self.label} declares no such "
                 f"parameter" + (did_you_mean(name, self.defs) or known) + hint,
                 **location_fields(where))
         self.defs[name] = Definition(value, where or self.defs[name].where, origin, evaluated)
@@ -523,14 +523,14 @@ class Scope:
             d = self.defs[name]
             if d.value is None:
                 raise ParameterError(
-                    f"parameter {name!r} of the {self.label} has no value (null): it must be "
+                    f"parameter {excerpt(name)} of the {self.label} has no value (null): it must be "
                     f"given by a variant, an override or, for a subsystem, the block's "
                     f"'parameters:'", **location_fields(d.where))
             if isinstance(d.value, str) and name in self.strings:
                 value = d.value if d.evaluated else string_value(d.value, env, d.where,
                                                                  name=name)
             elif d.evaluated:
-                value = normalize(d.value, d.where, f"parameter {name!r}")
+                value = normalize(d.value, d.where, f"parameter {excerpt(name)}")
             else:
                 later = _Later(self.defs, index, k)  # read only on an error: O(1) here
                 value = parameter_value(d.value, env, d.where, name=name, later=later)

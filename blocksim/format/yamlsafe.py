@@ -132,7 +132,7 @@ def _tagged(text, tag, where):
           "bool": lambda v: isinstance(v, bool),
           "null": lambda v: v is None}.get(kind)
     if ok is None or not ok(value):
-        raise DiagramError(f"!!{kind} scalar {text!r} is not a valid {kind}",
+        raise DiagramError(f"!!{kind} scalar {excerpt(text)} is not a valid {kind}",
                            **location_fields(where))
     return float(value) if kind == "float" else value
 
@@ -332,7 +332,7 @@ def _compose(text, fname):
             raise DiagramError(f"tag {tag.replace(_Y, '!!')} does not fit here",
                                **location_fields(where))
         shown = tag.replace(_Y, "!!")
-        raise DiagramError(f"YAML tag {shown!r} is not allowed: diagram files are plain YAML "
+        raise DiagramError(f"YAML tag {excerpt(shown)} is not allowed: diagram files are plain YAML "
                            f"(mappings, lists, strings, numbers, booleans, null); write "
                            f"expressions as strings", **location_fields(where))
 
@@ -364,7 +364,7 @@ def _compose(text, fname):
             return
         if key in c:
             first = c.key_where[key]
-            raise DiagramError(f"duplicate key {key!r} (first at line {first['line']})",
+            raise DiagramError(f"duplicate key {excerpt(key)} (first at line {first['line']})",
                                **location_fields(frame.key_where))
         frame.explicit.add(key)
         c[key] = value
