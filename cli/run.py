@@ -157,7 +157,8 @@ def _plot_formats():
     return FORMATS
 
 
-def _extension(path):
+def extension(path):
+    """The lower-case extension of ``path`` without the dot."""
     return os.path.splitext(path)[1].lower().lstrip(".")
 
 
@@ -187,7 +188,7 @@ def check_plot(args, out):
     if args.plot is None:
         return
     from .plot import FORMATS, require_matplotlib
-    if _extension(args.plot) not in FORMATS:
+    if extension(args.plot) not in FORMATS:
         raise UsageError(f"--plot {args.plot}: unknown image type; use "
                          + ", ".join("." + f for f in FORMATS))
     if out is not None and out != "-" and os.path.abspath(out) == os.path.abspath(args.plot):
@@ -196,16 +197,11 @@ def check_plot(args, out):
     require_matplotlib()
 
 
-def extension(path):
-    """The lower-case extension of ``path`` without the dot."""
-    return _extension(path)
-
-
 def _check_outputs(args):
     """Validate -o and --plot before anything is loaded or run."""
     out = args.output
     if out is not None and out != "-":
-        if _extension(out) not in DATA_FORMATS:
+        if extension(out) not in DATA_FORMATS:
             raise UsageError(f"-o {out}: unknown output type; use a .csv or .npz file, "
                              f"or '-' for CSV on stdout")
         check_writable(out, "-o")
@@ -306,7 +302,7 @@ def command(args):
     options = simulation_options(args)
     # Only an .npz output holds the states; do not log them otherwise.
     options["log_states"] = (args.output is not None and args.output != "-"
-                             and _extension(args.output) == "npz")
+                             and extension(args.output) == "npz")
 
     from .progress import make_progress
     bar = make_progress(args.quiet)
@@ -334,7 +330,7 @@ def command(args):
     with Staged() as staged:
         if args.output is not None and not to_stdout:
             tmp = staged.temp(args.output)
-            if _extension(args.output) == "csv":
+            if extension(args.output) == "csv":
                 result.to_csv(tmp, signals=names)
             else:
                 result.to_npz(tmp, signals=names)
@@ -347,7 +343,7 @@ def command(args):
             groups = panels if panels is not None else plot.default_panels(chosen)
             discrete = {n for n, ref in plan.logged if ref.block in set(plan.sampled)}
             tmp = staged.temp(args.plot)
-            plot.render(result, groups, tmp, _extension(args.plot),
+            plot.render(result, groups, tmp, extension(args.plot),
                         title=_title(plan.diagram, args.file), steps=discrete, notes=notes)
             written.append((args.plot, plural(min(len(groups), plot.MAX_PANELS), "panel")))
         staged.commit()

@@ -66,6 +66,15 @@ def envelope(ax, res, name, label):
     ax.plot(res.t, mid, linewidth=1.2, label=f"{label}: median")
 
 
+def rms_panel(ax, values, res, xlabel):
+    """The tracking error of every completed run against the varied value."""
+    ax.semilogy(values, np.where(res.ok, res.metrics()["rms_error"], np.nan), "o-")
+    ax.axhline(TRACKS, color="0.5", linestyle="--", linewidth=1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("RMS(r - y), last 15 s")
+    ax.grid(True, alpha=0.3)
+
+
 def sweep_table(values, name, res, unit=""):
     m = res.metrics()
     lines = [f"| {name}{unit} | RMS(r - y), last quarter | max abs(r - y) | events | status |",
@@ -81,7 +90,7 @@ def sweep_table(values, name, res, unit=""):
 
 
 def boundary(values, res):
-    """The first and last value that tracks, and the first that does not past them."""
+    """The least and the largest value whose run tracks (None, None if none does)."""
     m = res.metrics()["rms_error"]
     good = [v for v, ok, e in zip(values, res.ok, m) if ok and e < TRACKS]
     return (min(good), max(good)) if good else (None, None)
@@ -96,12 +105,7 @@ def study_rohrs(args, out):
     wall = time.perf_counter() - t
     lo, hi = boundary(values, res)
     fig, (a1, a2) = figure(2)
-    rms = res.metrics()["rms_error"]
-    a1.semilogy(values, np.where(res.ok, rms, np.nan), "o-")
-    a1.axhline(TRACKS, color="0.5", linestyle="--", linewidth=1)
-    a1.set_xlabel("theta")
-    a1.set_ylabel("RMS(r - y), last 15 s")
-    a1.grid(True, alpha=0.3)
+    rms_panel(a1, values, res, "theta")
     envelope(a2, res, "y", "y")
     a2.plot(res.t, res["r"][0], "k--", linewidth=1, label="r")
     a2.set_xlabel("t [s]")
@@ -133,11 +137,7 @@ def study_delay(args, out):
     fails = [v for v, ok, e in zip(values, res.ok, m["rms_error"])
              if not ok or e >= TRACKS]
     fig, (a1, a2) = figure(2)
-    a1.semilogy(values, np.where(res.ok, m["rms_error"], np.nan), "o-")
-    a1.axhline(TRACKS, color="0.5", linestyle="--", linewidth=1)
-    a1.set_xlabel("input delay tau [s]")
-    a1.set_ylabel("RMS(r - y), last 15 s")
-    a1.grid(True, alpha=0.3)
+    rms_panel(a1, values, res, "input delay tau [s]")
     for i in range(len(values)):
         if res.ok[i]:
             a2.plot(res.t, res["y"][i], linewidth=0.8, label=f"tau = {values[i]:g}")

@@ -566,12 +566,18 @@ class SampledNoise(Block):
         """The held sample from ``width`` draws."""
         raise NotImplementedError
 
-    def _skip(self, work, tick):
+    def _discard(self, rng, samples):
+        """Advance ``rng`` by ``samples`` samples (in chunks: bounded memory)."""
         w = self.outputs["out"]
-        while work.drawn < tick:
-            n = min(tick - work.drawn, 1 << 16)
-            self._raw(work.rng, n * w)
-            work.drawn += n
+        while samples > 0:
+            n = min(samples, 1 << 16)
+            self._raw(rng, n * w)
+            samples -= n
+
+    def _skip(self, work, tick):
+        if work.drawn < tick:
+            self._discard(work.rng, tick - work.drawn)
+            work.drawn = tick
 
     batched = True
     batch_varying = ("seed",)
@@ -596,12 +602,8 @@ class SampledNoise(Block):
         if tick < work.base:
             raise ValueError("a batched noise block cannot go back in its stream")
         if tick >= work.base + work.have:
-            for rng in work.rngs:
-                skip = tick - work.drawn      # samples between the last chunk and tick
-                while skip > 0:
-                    n = min(skip, 1 << 16)
-                    self._raw(rng, n * w)
-                    skip -= n
+            for rng in work.rngs:       # the samples between the last chunk and tick
+                self._discard(rng, tick - work.drawn)
             work.base = tick
             work.have = work.chunk
             work.ahead = np.stack([self._raw(rng, work.chunk * w).reshape(work.chunk, w)

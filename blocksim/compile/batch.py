@@ -25,13 +25,12 @@ import math
 
 import numpy as np
 
-from ..errors import BlocksimError, NonFiniteError, OptionError, location_fields
+from ..errors import BlocksimError, NonFiniteError, OptionError
 from ..model import PortRef
 from .plan import structure_key
 from .runtime import Context
 
-__all__ = ["BatchContext", "LoopedBlock", "RunLabel", "configure_like", "same_params",
-           "structure_key"]
+__all__ = ["BatchContext", "LoopedBlock", "RunLabel", "configure_like", "same_params"]
 
 
 class RunLabel(str):
@@ -135,8 +134,6 @@ class LoopedBlock:
     (a block without a batched form, or runs that differ in a parameter).
     Attributes other than the runtime methods are those of ``runs[0]``.
     """
-
-    batched = True
 
     def __init__(self, runs):
         self.runs = list(runs)
@@ -317,22 +314,9 @@ class BatchContext(Context):
 
     # -- the driver's questions, answered for the batch ---------------------------------
     def breakpoint_sources(self, t0, t_final):
-        from .. import limits
-        from ..budget import take_breakpoints
-
         out = set()
-        limit = limits.current().max_breakpoints
         for d in self.diagrams:
-            for name in sorted(d.blocks):
-                b = d.blocks[name]
-                if b.has_hook("breakpoints"):
-                    try:
-                        times = take_breakpoints(name, iter(b.breakpoints(t0, t_final)),
-                                                 limit, len(out))
-                    except BlocksimError as err:
-                        raise err.located(block=name, **location_fields(
-                            d.where.get(("block", name), {})))
-                    out.update((float(t), name) for t in times if t0 < float(t) <= t_final)
+            out.update(self.plan.breakpoint_sources(t0, t_final, diagram=d, counted=len(out)))
         return sorted(out)
 
     @property

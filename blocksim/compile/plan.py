@@ -412,21 +412,27 @@ class Plan:
         """Sorted, unique discontinuity times of all blocks in ``(t0, t_final]``."""
         return sorted({t for t, _ in self.breakpoint_sources(t0, t_final)})
 
-    def breakpoint_sources(self, t0, t_final):
-        """``[(t, block)]``: every block breakpoint in ``(t0, t_final]``, sorted."""
+    def breakpoint_sources(self, t0, t_final, diagram=None, counted=0):
+        """``[(t, block)]``: every block breakpoint in ``(t0, t_final]``, sorted.
+
+        ``diagram`` is another run of this plan's diagram (an ensemble's), by
+        default the plan's own; ``counted`` breakpoints already taken count
+        towards the ``max_breakpoints`` budget.
+        """
         from .. import limits
         from ..budget import take_breakpoints
 
+        diagram = self.diagram if diagram is None else diagram
         out = []
         limit = limits.current().max_breakpoints
         for name in self._with_breakpoints:
             try:
-                times = take_breakpoints(name, iter(self.diagram.blocks[name].breakpoints(
-                    t0, t_final)), limit, len(out))
+                times = take_breakpoints(name, iter(diagram.blocks[name].breakpoints(
+                    t0, t_final)), limit, counted + len(out))
             except BlocksimError as err:
                 from ..errors import location_fields
                 raise err.located(block=name, **location_fields(
-                    self.diagram.where.get(("block", name), {})))
+                    diagram.where.get(("block", name), {})))
             for t in times:
                 t = float(t)
                 if t0 < t <= t_final:

@@ -24,7 +24,7 @@ from ..simulate import simulation_options
 from ..solvers.driver import Run
 from ..solvers.fixed import FIXED_METHODS
 
-__all__ = ["RunSpec", "BatchOutput", "run_runs", "COMPILE_OPTIONS"]
+__all__ = ["logged_signals", "RunSpec", "BatchOutput", "run_runs", "COMPILE_OPTIONS"]
 
 #: The options that belong to compilation rather than to the run.
 COMPILE_OPTIONS = ("fuse", "algebraic_loops", "loop_rtol", "loop_atol", "loop_max_iter")
@@ -185,14 +185,7 @@ class _Collector:
 
 def _run_group(plan, diagrams, index, opts, signals, out):
     """Run one group as a batch; drop the runs that fail and go on with the others."""
-    logged = plan.logged
-    if signals is not None:
-        known = dict(logged)
-        missing = [s for s in signals if s not in known]
-        if missing:
-            raise OptionError(f"unknown signal {missing[0]!r} (logged: "
-                              f"{', '.join(known)})", param="signals")
-        logged = [(s, known[s]) for s in signals]
+    logged = logged_signals(plan, signals)
     alive = list(range(len(diagrams)))
     while alive:
         ds = [diagrams[k] for k in alive]
@@ -238,6 +231,24 @@ def _run_group(plan, diagrams, index, opts, signals, out):
             events[owner.run] += 1
         out.put([index[k] for k in alive], t, sig, events)
         return
+
+
+def logged_signals(plan, signals):
+    """``[(name, PortRef)]`` of the ``signals`` kept (all of ``plan.logged`` for None).
+
+    Raises
+    ------
+    OptionError
+        A name that is not logged.
+    """
+    if signals is None:
+        return list(plan.logged)
+    known = dict(plan.logged)
+    missing = [s for s in signals if s not in known]
+    if missing:
+        raise OptionError(f"unknown signal {missing[0]!r} (logged: {', '.join(known)})",
+                          param="signals")
+    return [(s, known[s]) for s in signals]
 
 
 def _failed_run(err):

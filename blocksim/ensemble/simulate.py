@@ -9,7 +9,8 @@ import time
 import numpy as np
 
 from ..errors import OptionError, SimulationError
-from .batches import COMPILE_OPTIONS, RunSpec, grid_size, load_run, run_options, run_runs
+from .batches import (COMPILE_OPTIONS, RunSpec, grid_size, load_run, logged_signals,
+                      run_options, run_runs)
 from .result import EnsembleResult
 from .runs import MAX_RUNS
 
@@ -233,15 +234,8 @@ def _available_memory():
 
 def _check_memory(plan, opts, n_runs, signals, limit):
     """Refuse, before running, a log that would not fit in memory."""
-    logged = dict(plan.logged)
-    names = list(logged) if signals is None else list(signals)
-    widths = []
-    for n in names:
-        if n not in logged:
-            raise OptionError(f"unknown signal {n!r} (logged: {', '.join(logged)})",
-                              param="signals")
-        sl = plan.signal_slices[logged[n]]
-        widths.append(sl.stop - sl.start)
+    widths = [plan.signal_slices[ref].stop - plan.signal_slices[ref].start
+              for _, ref in logged_signals(plan, signals)]
     n_times = grid_size(opts)
     need = n_runs * n_times * sum(widths) * 8
     limit = _available_memory() // 2 if limit is None else int(limit)
