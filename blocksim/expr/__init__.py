@@ -102,6 +102,7 @@ from __future__ import annotations
 import ast
 from collections.abc import Iterable, Mapping
 from functools import lru_cache
+from types import MappingProxyType
 from typing import Any
 
 from ..errors import ExpressionError
@@ -144,14 +145,23 @@ class Expr:
     names : frozenset of str
         The free variables it uses: names that :meth:`evaluate` looks up in
         its environment (not constants, not function names).
+    bound : Mapping[str, Any]
+        The ``bound`` values it was compiled with (read-only; empty if none),
+        so that a code generator (:mod:`blocksim.expr.emit`) resolves names
+        exactly as the compiler did.
     """
 
-    __slots__ = ("source", "names", "_func")
+    __slots__ = ("source", "names", "_bound", "_func")
 
-    def __init__(self, source, names, func):
+    def __init__(self, source, names, func, bound=None):
         self.source = source
         self.names = names
+        self._bound = dict(bound or {})
         self._func = func
+
+    @property
+    def bound(self):
+        return MappingProxyType(self._bound)
 
     def indexed_only(self, name):
         """Whether every use of variable ``name`` is ``name[k]``, ``k`` an integer literal.
@@ -273,7 +283,7 @@ def compile_expr(source: str, *,
         raise TypeError("names must be an iterable of names, not a string")
     name_set = None if names is None else frozenset(names)
     func, free = compile_tree(tree, src, name_set, bound)
-    return Expr(source, free, func)
+    return Expr(source, free, func, bound)
 
 
 @lru_cache(maxsize=1024)
