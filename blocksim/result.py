@@ -30,14 +30,22 @@ class Recorder:
         self.data = np.empty((self.capacity, self.index.size), order="F")
         self.n = 0
 
+    def reserve(self, rows):
+        """Make room for ``rows`` more rows (doubling the capacity as needed)."""
+        cap = self.capacity
+        while self.n + rows > cap:
+            cap *= 2
+        if cap != self.capacity:
+            self.capacity = cap
+            self.t = np.resize(self.t, cap)
+            data = np.empty((cap, self.index.size), order="F")
+            data[:self.n] = self.data[:self.n]
+            self.data = data
+
     def add(self, t, buf):
         """Record ``buf[index]`` at time ``t``."""
         if self.n == self.capacity:
-            self.capacity *= 2
-            self.t = np.resize(self.t, self.capacity)
-            data = np.empty((self.capacity, self.index.size), order="F")
-            data[:self.n] = self.data[:self.n]
-            self.data = data
+            self.reserve(1)
         self.t[self.n] = t
         self.data[self.n] = buf[self.index]
         self.n += 1

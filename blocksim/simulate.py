@@ -10,7 +10,7 @@ __all__ = ["simulate", "simulation_options"]
 
 _OPTION_NAMES = ("t_final", "t0", "solver", "dt", "rtol", "atol", "max_step",
                  "output_interval", "output_times", "log_states", "progress",
-                 "zero_crossings")
+                 "zero_crossings", "backend")
 #: Options of compilation (see :func:`~blocksim.compile.plan.compile_diagram`).
 _LOOP_NAMES = ("algebraic_loops", "loop_rtol", "loop_atol", "loop_max_iter")
 
@@ -56,6 +56,16 @@ def simulate(diagram, *, fuse=True, limits=None, **options):
         branch and restarts there. ``False`` switches at the first accepted
         step past the crossing (faster, first order there; the result's
         ``warnings`` say so).
+    backend : {"auto", "interpreted", "python", "numba"}
+        Who evaluates the plan (default ``"auto"``): ``"interpreted"`` calls
+        every block's methods (the reference); ``"python"`` runs the plan's
+        generated module; ``"numba"`` the same module compiled by numba
+        (``pip install 'blocksim[fast]'``), cached on disk. ``"auto"`` picks
+        numba for long runs when it is installed and every block has a
+        kernel, else python for runs of more than a few hundred steps, else
+        interpreted. Every back end gives the same numbers to round-off; the
+        result's ``stats["backend"]`` says which one ran (see
+        ``docs/backends.md``).
     progress : callable, optional
         ``progress(t, t_final)`` is called every 256 accepted steps and once
         at the end (for progress bars).

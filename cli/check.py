@@ -136,6 +136,36 @@ def _stage_lines(prefix, stage):
     return wrapped(start, items, indent=" " * len(start))
 
 
+def _backend_lines(plan):
+    """How the python and numba back ends would run the plan."""
+    from blocksim.compile.backends import report
+
+    solver = plan.diagram.simulation.get("solver")
+    method = solver if solver in ("euler", "heun", "rk4") else None
+    rep = report(plan, method=method,
+                 zero_crossings=plan.diagram.simulation.get("zero_crossings", True) is not False)
+    import textwrap
+
+    lines = ["back ends:"]
+    for dialect in ("python", "numba"):
+        r = rep[dialect]
+        if not r["ok"]:
+            text = f"{dialect}: not used ({r['why']})"
+        else:
+            called = len(plan.called)
+            text = f"{dialect}: generated code; kernels for {called - len(r['fallbacks'])} " \
+                   f"of {plural(called, 'called block')}"
+            if method:
+                text += f"; {method} loop " + ("generated" if r["loop"] is None
+                                               else f"interpreted ({r['loop']})")
+        lines += textwrap.wrap(text, WIDTH, initial_indent="  ", subsequent_indent="    ",
+                               break_on_hyphens=False)
+        if r["ok"] and r["fallbacks"]:
+            lines += wrapped("    calls the methods of: ", sorted(r["fallbacks"]),
+                             indent="      ")
+    return lines
+
+
 def describe(file, plan):
     """The report lines of a valid compiled ``plan``.
 
@@ -187,6 +217,7 @@ def describe(file, plan):
     nw = len(str(len(order)))
     for k, stage in enumerate(order, 1):
         lines.extend(_stage_lines(f"  {k:>{nw}}. ", stage))
+    lines.extend(_backend_lines(plan))
     loops = [st for st in plan.stages if st.kind == "loop"]
     if loops:
         opts = plan.loop_options

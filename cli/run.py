@@ -56,7 +56,7 @@ def add_parser(sub, parents):
 
 #: The simulation options of run and sweep, as ``blocksim.simulate`` keywords.
 SIMULATION_OPTIONS = ("t_final", "solver", "dt", "rtol", "atol", "max_step", "output_interval",
-                      "zero_crossings", "output_times")
+                      "zero_crossings", "output_times", "backend")
 
 
 def simulation_options(args):
@@ -84,6 +84,10 @@ def add_simulation_options(p):
                    default=None, help="do not locate the switching instants of saturations, "
                    "relays, switches, limits and resets (faster; the summary says where "
                    "accuracy is lost)")
+    g.add_argument("--backend", choices=("auto", "interpreted", "python", "numba"),
+                   metavar="NAME", help="who evaluates the plan: auto (default), interpreted, "
+                   "python (generated code) or numba (generated code compiled; "
+                   "pip install 'blocksim[fast]')")
     return g
 
 

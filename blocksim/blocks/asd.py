@@ -101,6 +101,18 @@ class _NominalModelBlock(LinearBlock):
         self.n_states = self.n
         self.x0 = x0
 
+    def _drift_kernel(self, k, u_port):
+        """Kernel lines of ``dx = f(t, x) + B u`` (the nonlinear form)."""
+        from .kernel_expr import linear_terms, system_function
+
+        n = self.n
+        xs = [k.x(i) for i in range(n)]
+        f = system_function(k, self.fn, n, {"t": k.t, "x": xs})
+        us = [k.u(u_port, j) for j in range(self.m)]
+        bu = linear_terms(k, self.B, us)
+        for i in range(n):
+            k.line(f"{k.dx(i)} = ({f[i]}) + {bu[i]}")
+
     def _drift(self, t, x, u, dx):
         """``dx = f(t, x) + B u`` (nonlinear form)."""
         self.fn.evaluate_into(dx, t, x)
@@ -204,6 +216,23 @@ class Observer(_NominalModelBlock):
             return super().derivative(t, x, u, dx, work)
         self._drift(t, x, u[0], dx)
 
+    def kernel(self, k):
+        from .kernel_expr import linear_terms
+
+        if self._model is not None:
+            return False          # (the linear form is fused)
+        if k.what == "derivative":
+            self._drift_kernel(k, "u")
+            return True
+        if k.what != "output":
+            return False
+        xs = [k.x(i) for i in range(self.n)]
+        for i in range(self.n):
+            k.line(f"{k.y('xhat', i)} = {xs[i]}")
+        for j, cx in enumerate(linear_terms(k, self.C, xs)):
+            k.line(f"{k.y('dhat', j)} = {k.u('y', j)} - {cx}")
+        return True
+
 
 @register
 class ASDSplit(_NominalModelBlock):
@@ -304,3 +333,28 @@ class ASDSplit(_NominalModelBlock):
         if self._model is not None:
             return super().derivative(t, x, u, dx, work)
         self._drift(t, x, u[0], dx)
+
+    def kernel(self, k):
+        from .kernel_expr import linear_terms
+
+        if self._model is not None:
+            return False          # (the linear form is fused)
+        if k.what == "derivative":
+            self._drift_kernel(k, "u_p")
+            return True
+        if k.what != "output":
+            return False
+        names = list(self.outputs)
+        n = self.n
+        xs = [k.x(i) for i in range(n)]
+        xsec = []
+        for i in range(n):
+            k.line(f"{k.y(names[0], i)} = {xs[i]}")
+            k.line(f"{k.y(names[1], i)} = {k.u('x', i)} - {xs[i]}")
+            xsec.append(k.y(names[1], i))
+        if self.p:
+            for j, src in enumerate(linear_terms(k, self.C, xs)):
+                k.line(f"{k.y(names[2], j)} = {src}")
+            for j, src in enumerate(linear_terms(k, self.C, xsec)):
+                k.line(f"{k.y(names[3], j)} = {src}")
+        return True

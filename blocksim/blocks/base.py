@@ -320,6 +320,9 @@ class Block:
     #: The mode is a function of the inputs alone (a saturation, not a relay):
     #: with zero-crossing location off it is chosen at every evaluation.
     memoryless_modes: ClassVar[bool] = False
+    #: Helper functions the block's kernels call: name -> ``"module:function"``
+    #: (plain functions over arrays; the numba back end jits them).
+    kernel_functions: ClassVar[dict] = {}
     #: Number of witness functions (zero crossings); see the module docstring.
     n_witnesses: int = 0
     #: ``None`` (every crossing is an event) or an int array of ``n_witnesses``
@@ -706,6 +709,67 @@ class Block:
             restarts after either.
         """
         return False
+
+    def kernel(self, k):
+        """Write this block's pass ``k.what`` as code for the generated back ends.
+
+        ``k`` is a :class:`~blocksim.compile.codegen.KernelWriter`: the block
+        appends statements with ``k.line`` over scalar sources — inputs
+        ``k.u(port, i)``, states ``k.x(i)``, the time ``k.t``, locked modes
+        ``k.mode(i)`` and parameters ``k.param(value)`` (values go into the
+        run's parameter vector, never into the source) — assigning outputs
+        ``k.y(port, i)``, derivatives ``k.dx(i)`` or witnesses ``k.w(i)``.
+        The code may use ``math``; it must depend only on the block's
+        structure (widths, which branch of the contract), never on parameter
+        values, and compute exactly what :meth:`output`, :meth:`derivative`
+        and :meth:`witness` compute (``k.locked`` False: what
+        :meth:`output_unlocked` computes). Blocks with memory other than
+        modes (``on_step``, ``on_sample``) have no kernel.
+
+        Parameters
+        ----------
+        k : KernelWriter
+            The writer of the pass ``k.what`` (``"output"``, ``"derivative"``
+            or ``"witness"``).
+
+        Returns
+        -------
+        bool
+            False (the default): no kernel; the generated code calls the
+            block's methods (python back end) or the plan stays off numba.
+        """
+        return False
+
+    def kernel_pack(self, work, room):
+        """The block's memory as arrays for its numba kernel (``k.memory(i)`` is item ``i``).
+
+        Called before every call of the generated code; the kernels may change
+        the arrays in place.
+
+        Parameters
+        ----------
+        work : object
+            The block's per-run memory (:meth:`start`).
+        room : int
+            Accepted points the call may add (a history makes room for them).
+
+        Returns
+        -------
+        tuple of ndarray
+            Always as many arrays, of the same dtypes and dimensions.
+        """
+        return ()
+
+    def kernel_unpack(self, work, arrays):
+        """Take back into ``work`` what the kernels changed in the packed ``arrays``.
+
+        Parameters
+        ----------
+        work : object
+            The block's per-run memory.
+        arrays : tuple of ndarray
+            What :meth:`kernel_pack` returned.
+        """
 
     def first_tick(self, t0):
         """Number of the first sample hit at or after ``t0`` (discrete blocks).

@@ -488,6 +488,7 @@ class NonlinearSystem(Block):
         n = x0.size
         u0 = [np.zeros(w) for w in ports.values()]
         self._u0 = u0
+        self._ports = dict(ports)
         if self.f.exprs is not None:
             fx = self.f.probe(0.0, x0.copy(), *u0)
             if fx.size not in (1, n):
@@ -523,6 +524,30 @@ class NonlinearSystem(Block):
 
     def derivative(self, t, x, u, dx, work):
         self.f.evaluate_into(dx, t, x, *(u or self._u0))
+
+    def kernel(self, k):
+        from .kernel_expr import system_function
+
+        n = self.n_states
+        args = {"t": k.t, "x": [k.x(i) for i in range(n)]}
+        for v, w in self._ports.items():
+            port = "in" if v == "u" else v
+            args[v] = [k.u(port, i) for i in range(w)] if port in self.inputs else \
+                ["0.0"] * w
+        if k.what == "derivative":
+            for i, src in enumerate(system_function(k, self.f, n, args)):
+                k.line(f"{k.dx(i)} = {src}")
+            return True
+        if k.what != "output":
+            return False
+        p = self.outputs["out"]
+        if self.h is None:
+            for i in range(p):
+                k.line(f"{k.y('out', i)} = {k.x(i)}")
+        else:
+            for i, src in enumerate(system_function(k, self.h, p, args)):
+                k.line(f"{k.y('out', i)} = {src}")
+        return True
 
 
 def _system_ports(value, error):

@@ -18,7 +18,7 @@ class _DelayMemory:
     """Per-run history of a :class:`Delay`: accepted times and inputs."""
 
     __slots__ = ("t", "v", "n", "k", "t_switch", "initial", "j0", "bw", "extrapolations",
-                 "jumps", "jump_times")
+                 "jumps", "jump_times", "meta")
 
     def __init__(self, capacity, shape, t_switch, initial):
         self.t = np.empty(capacity)
@@ -32,6 +32,7 @@ class _DelayMemory:
         self.extrapolations = 0
         self.jumps = []         # indices i with t[i] == t[i-1]: a jump of the input
         self.jump_times = []    # t[i] of each jump, for bisection
+        self.meta = np.zeros(2, dtype=np.int64)   # [n, extrapolations] for the kernels
 
 
 @register
@@ -107,6 +108,8 @@ class Delay(Block):
 
     batched = True
     batch_varying = ("initial", "buffer")
+    kernel_functions = {"delay_value": "blocksim.blocks.delay_kernel:delay_value",
+                        "delay_push": "blocksim.blocks.delay_kernel:delay_push"}
 
     parameters = (
         Param("delay", 1.0, "delay tau, s (>= 0)", "number"),
@@ -188,6 +191,51 @@ class Delay(Block):
         work.t[n] = t
         work.v[n] = u[0]
         work.n = n + 1
+
+    # -- the compiled form (numba back end; see delay_kernel) ------------------------
+    def kernel(self, k):
+        w = self.outputs["out"]
+        if self.tau == 0:
+            if k.what != "output":
+                return False
+            for i in range(w):
+                k.line(f"{k.y('out', i)} = {k.u('in', i)}")
+            return True
+        if k.dialect != "numba":
+            return False     # the block's own methods are faster in plain Python
+        T, V, meta, J, JT = (k.memory(i) for i in range(5))
+        tau = k.param(self.tau)
+        if k.what == "output":
+            t_switch = k.param(k.t0 + self.tau)
+            initial = k.param(np.broadcast_to(self.initial, (w,)))
+            order = k.param(float(self.order))
+            for i in range(w):
+                k.line(f"{k.y('out', i)} = {initial[i]} if {k.t} < {t_switch} else "
+                       f"delay_value({T}, {V}, {meta}, {J}, {JT}, {k.t}, {tau}, "
+                       f"int({order}), {i})")
+            return True
+        if k.what == "step":
+            for i in range(w):
+                k.line(f"delay_push({T}, {V}, {meta}, {k.t}, {i}, {k.u('in', i)})")
+            return True
+        return False
+
+    def kernel_pack(self, work, room):
+        """The history as arrays for the kernels, with room for ``room`` more points."""
+        if work is None:
+            return ()
+        while work.n + room + 1 > work.t.size:
+            self._make_room(float(work.t[work.n - 1]) if work.n else 0.0, work)
+        work.meta[0] = work.n
+        work.meta[1] = work.extrapolations
+        return (work.t, work.v, work.meta, np.array(work.jumps, dtype=np.int64),
+                np.array(work.jump_times, dtype=float))
+
+    def kernel_unpack(self, work, arrays):
+        """Take back what the kernels changed (points stored, extrapolations)."""
+        if work is not None:
+            work.n = int(work.meta[0])
+            work.extrapolations = int(work.meta[1])
 
     def max_step_after(self, t, work, rtol, atol):
         """Step bound that keeps the interpolation error of the history within tolerance.

@@ -158,6 +158,32 @@ class Saturation(Block):
             np.maximum(u[0], lo, out=y[0])
             np.minimum(y[0], hi, out=y[0])
 
+    def kernel(self, k):
+        w = self.inputs["in"]
+        lo = np.broadcast_to(self.lower, (w,))
+        hi = np.broadcast_to(self.upper, (w,))
+        los, his = k.param(lo), k.param(hi)
+        for i in range(w):
+            u = k.u("in", i)
+            if k.what == "witness":
+                k.line(f"{k.w(i)} = {u} - {his[i]}")
+                k.line(f"{k.w(w + i)} = {los[i]} - {u}")
+            elif k.what != "output":
+                return False
+            elif k.locked:
+                m = k.mode(i)
+                k.line(f"{k.y('out', i)} = {his[i]} if {m} > 0 else ({los[i]} if {m} < 0 "
+                       f"else {u})")
+            elif self._scalar:
+                k.line(f"{k.y('out', i)} = {los[i]} if {u} < {los[i]} else ({his[i]} if "
+                       f"{u} > {his[i]} else {u})")
+            else:   # np.maximum then np.minimum: NaN propagates
+                v = k.local("v")
+                k.line(f"{v} = {u} if {u} != {u} else ({los[i]} if {u} < {los[i]} else {u})")
+                k.line(f"{k.y('out', i)} = {v} if {v} != {v} else ({his[i]} if {v} > {his[i]} "
+                       f"else {v})")
+        return True
+
 
 def _scalar_or_vector(v):
     return v if v.size > 1 else float(v[0])

@@ -388,6 +388,26 @@ class Function(Block):
             value = as_output(value, y[0].size)
         y[0][:] = value
 
+    def kernel(self, k):
+        from .kernel_expr import scalar
+
+        if k.what != "output":
+            return False
+        if self.defs.items:
+            k.fail("local definitions (let)")
+        args, numpy_names = {"t": k.t}, []
+        for (port, names), (_, mode) in zip(self.variables.items(), self._bind):
+            srcs = [k.u(port, i) for i in range(self.inputs[port])]
+            for n in names:
+                args[n] = srcs[0] if mode == "float" else srcs
+                if mode == "array":
+                    numpy_names.append(n)
+        value = k.local("f")
+        k.line(f"{value} = {scalar(k, self.expr, args, self.constants, numpy_names)}")
+        for i in range(self.outputs["out"]):     # a scalar fills the output
+            k.line(f"{k.y('out', i)} = {value}")
+        return True
+
     def _output_batch(self, t, u, y, env):
         """:meth:`output` for M runs: each float input as its column, shape (M,)."""
         env["t"] = t

@@ -133,6 +133,14 @@ class Sine(Block):
         else:
             y[0][:] = self.amplitude * np.sin(self.frequency * t + self.phase) + self.bias
 
+    def kernel(self, k):
+        if k.what != "output":
+            return False
+        cols = [k.param(v) for v in (self.amplitude, self.frequency, self.phase, self.bias)]
+        for i, (a, w, p, b) in enumerate(zip(*cols)):
+            k.line(f"{k.y('out', i)} = {a} * math.sin({w} * {k.t} + {p}) + {b}")
+        return True
+
 
 @register
 class Ramp(Block):
@@ -631,6 +639,17 @@ class SampledNoise(Block):
 
     def output(self, t, x, u, y, work):
         y[0][:] = work.y
+
+    def kernel(self, k):
+        if k.what != "output" or k.dialect != "numba":
+            return False      # (plain Python: the method's copy is as cheap)
+        held = k.memory(0)
+        for i in range(self.outputs["out"]):
+            k.line(f"{k.y('out', i)} = {held}[{i}]")
+        return True
+
+    def kernel_pack(self, work, room):
+        return (work.y,)
 
 
 @register

@@ -134,6 +134,8 @@ class Context:
             self._dblocks.append(name)
 
         self._on_step = [(n, blocks[n]) for n in plan.called if blocks[n].has_hook("on_step")]
+        #: Blocks with an ``on_step`` hook, in call order.
+        self.on_step_blocks = [n for n, _ in self._on_step]
 
         # Blocks with modes: witness functions and mode updates (zero crossings).
         self._moded = [n for n in plan.called if blocks[n].has_hook("update_mode")
@@ -215,6 +217,9 @@ class Context:
         """Compute every signal at time ``t`` from the current states."""
         for fn, x, u, y, w in self._steps:
             fn(t, x, u, y, w)
+
+    #: The output pass without the blame wrapper (a back end replaces both).
+    _outputs = outputs
 
     def derivatives(self, t):
         """Write ``dx/dt`` into :attr:`dx` (signals must be current)."""
@@ -320,8 +325,7 @@ class Context:
             if hits or (modes and self._moded):
                 reset = self._outputs_at_event(t, hits, modes)
             elif not fresh:
-                for fn, x, u, yv, w in self._steps:
-                    fn(t, x, u, yv, w)
+                self._outputs(t)
         except Exception as exc:
             raise self._blame(t, exc) from exc
         if self._on_step:

@@ -89,6 +89,7 @@ SIMULATION_KEYS = {
     "output_interval": ("number", "log every output_interval s (> 0)"),
     "zero_crossings": ("bool", "locate the switching instants of discontinuous blocks "
                                "(default true)"),
+    "backend": ("str", "who evaluates the plan: auto (default), interpreted, python or numba"),
     "algebraic_loops": ("str", "'error' (default): reject algebraic loops; 'solve': solve "
                                "each loop at every evaluation"),
     "loop_rtol": ("number", "relative tolerance of the Newton loops (>= 0, default 1e-10)"),
@@ -123,7 +124,13 @@ def _solver_names():
 
 SOLVER_NAMES = _solver_names()
 #: The values a ``str`` simulation key may take, and what they are called.
+def _backend_names():
+    from ..compile.backends import BACKENDS
+    return tuple(BACKENDS)
+
+
 STR_CHOICES = {"solver": (SOLVER_NAMES, "a solver name", "solver"),
+               "backend": (_backend_names(), "a back end name", "back end"),
                "algebraic_loops": (("error", "solve"), "'error' or 'solve'", "mode")}
 
 #: Deepest nesting of subsystems.

@@ -75,6 +75,8 @@ class Options:
     log_states: bool = True
     progress: object = None
     zero_crossings: bool = True
+    #: Who evaluates the plan (see :mod:`blocksim.compile.backends`).
+    backend: str = "auto"
 
     def check(self):
         """Raise :class:`OptionError` for an invalid combination."""
@@ -99,6 +101,8 @@ class Options:
         if not isinstance(self.zero_crossings, bool):
             raise OptionError(f"zero_crossings must be true or false, got "
                               f"{self.zero_crossings!r}", param="zero_crossings")
+        from ..compile.backends import check_backend
+        check_backend(self.backend)
         if self.progress is not None and not callable(self.progress):
             raise OptionError("progress must be a callable progress(t, t_final)",
                               param="progress")
@@ -244,8 +248,9 @@ class Run:
 
     def __init__(self, plan, opts, ctx=None):
         self.plan, self.opts = plan, opts
+        self.backend_notes = []
         if ctx is None:
-            ctx = plan.new_context(opts.t0, zero_crossings=opts.zero_crossings)
+            ctx = self._context(plan, opts)
         self.ctx = ctx
         self.fixed = opts.solver in FIXED_METHODS
         span = opts.t_final - opts.t0
@@ -274,7 +279,8 @@ class Run:
         self.k_out = 0
         self.rec = Recorder(index, capacity)
         self.stats = {"solver": opts.solver, "steps": 0, "blocks": len(plan.diagram.blocks),
-                      "states": plan.n_states, "events": 0}
+                      "states": plan.n_states, "events": 0,
+                      "backend": getattr(ctx, "backend", "interpreted")}
         self.events = []
         self.unlocated = {}
         self.recent = {}
@@ -285,6 +291,22 @@ class Run:
         self.max_step = min(opts.max_step or math.inf, ctx.max_step or math.inf)
         if not self.fixed and ctx.n_witnesses:
             self.max_step = min(self.max_step, span / WITNESS_STEPS)
+
+    def _context(self, plan, opts):
+        """A context of ``plan`` from the back end ``opts.backend`` asks for."""
+        from ..compile import backends
+
+        span = opts.t_final - opts.t0
+        steps = span / opts.dt if opts.dt and opts.solver in FIXED_METHODS else \
+            span / opts.max_step if opts.max_step else 0
+        dialects = backends.choose(opts.backend, steps)
+        method = opts.solver if opts.solver in FIXED_METHODS else None
+        ctx, why = backends.new_context(plan, opts.t0, opts.zero_crossings, dialects, method)
+        ran = getattr(ctx, "backend", "interpreted")
+        if opts.backend != "auto" and opts.backend != ran:
+            self.backend_notes.append(f"backend {opts.backend} does not apply to this "
+                                      f"diagram ({why.get(opts.backend, '?')}): ran {ran}")
+        return ctx
 
     # -- the run -------------------------------------------------------------------
     def execute(self):
@@ -323,6 +345,11 @@ class Run:
             self._bound_step(None, t)
         w_prev = ctx.witnesses(t).copy() if self.zc or self.moded else None
         method = FIXED_METHODS[opts.solver](ctx.x.size) if self.fixed else None
+        # plain fixed steps in generated code (a compiled back end), not past a
+        # segment's last step nor into a crossing, an output time or a NaN
+        fast = self.fixed and getattr(ctx, "can_advance", False) and (self.zc or not self.moded)
+        if fast and w_prev is None:
+            w_prev = np.zeros(0)
         h = None
         while t < opts.t_final - tol:
             t_bound = bps.next_after(t)
@@ -332,6 +359,8 @@ class Run:
                 np.copyto(solver.k1, ctx.derivatives(t))
             restarted = False
             while solver.status == "running" and not restarted:
+                if fast:
+                    self._advance(solver, w_prev)
                 t_prev = solver.t
                 message = solver.step()
                 if solver.status == "failed":
@@ -388,6 +417,26 @@ class Run:
                 x = np.array(solver.y)
             if h is not None:
                 h = min(h, self.max_step, self.step_bound)
+
+    def _advance(self, solver, w_prev):
+        """Plain steps in the context's generated loop, logged and counted."""
+        opts = self.opts
+        left = self.max_steps_budget - self.stats["steps"]
+        # progress every 256 steps (as the interpreted loop); a memory block's
+        # packed history grows by at most a chunk
+        chunk = 256 if opts.progress is not None else \
+            4096 if getattr(self.ctx, "packs_memory", False) else 1 << 30
+        n = min(int((solver.t_bound - solver.t) / opts.dt) + 2, left, chunk)
+        while n > 0:
+            steps, self.k_out = self.ctx.advance(solver, self.rec, self.out_times, self.k_out,
+                                                 w_prev, n)
+            self.stats["steps"] += steps
+            if opts.progress is not None and steps:
+                opts.progress(solver.t, opts.t_final)
+            if steps < n or n < chunk:
+                return
+            n = min(int((solver.t_bound - solver.t) / opts.dt) + 2,
+                    self.max_steps_budget - self.stats["steps"], chunk)
 
     def _solver(self, method, t, x, t_bound, h):
         plan, opts = self.plan, self.opts
@@ -639,7 +688,7 @@ class Run:
             signals[name] = data[:, k] if w == 1 else data[:, k:k + w]
             k += w
         states = data[:, k:] if opts.log_states else np.zeros((self.rec.n, 0))
-        warnings = []
+        warnings = list(self.backend_notes)
         if self.unlocated:
             n = sum(self.unlocated.values())
             names = ", ".join(sorted(self.unlocated))

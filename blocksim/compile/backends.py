@@ -1,0 +1,400 @@
+"""Back ends: who evaluates a plan's hot passes.
+
+``interpreted``
+    The reference: :class:`~blocksim.compile.runtime.Context` calls every
+    block's methods and applies the fused products with numpy.
+``python``
+    The plan's generated module (:mod:`.codegen`), plain Python: one
+    function per pass over scalar locals; blocks without a kernel are called
+    through their methods from the generated code.
+``numba``
+    The same module jitted by numba (optional extra ``pip install
+    'blocksim[fast]'``), cached on disk keyed by the source, which depends
+    only on the plan's structure: a second run of the same diagram, or of
+    the same diagram with other parameter values, does not compile again.
+``auto``
+    numba when it is installed, every block has a kernel and either the plan's
+    module is in the cache already or the run is long enough to pay for
+    compiling (:data:`NUMBA_MIN_STEPS` expected steps); else python when the
+    plan can be generated and the run is long enough (:data:`PYTHON_MIN_STEPS`);
+    else interpreted. Expected steps are
+    ``span / dt`` (fixed step) or ``span / max_step`` (adaptive, when given).
+
+Every back end computes the same numbers (to round-off, 1e-12) through the
+same driver; only the passes differ.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+
+import numpy as np
+
+from ..errors import OptionError
+from .codegen import Unsupported, generate
+from .runtime import Context
+
+__all__ = ["BACKENDS", "GeneratedContext", "choose", "numba_available", "cache_dir",
+           "NUMBA_MIN_STEPS"]
+
+BACKENDS = ("auto", "interpreted", "python", "numba")
+
+NUMBA_MIN_STEPS = 200000
+"""``auto`` compiles with numba for runs of at least this many expected solver steps
+(a compilation takes seconds); shorter runs use numba only when the plan's module is
+already in the cache."""
+
+PYTHON_MIN_STEPS = 1000
+"""``auto`` picks the python back end for runs of at least this many expected steps
+(generating the module costs about as much as a few hundred interpreted steps)."""
+
+_PIP_FAST = "pip install 'blocksim[fast]'  (or: pip install numba)"
+
+
+def numba_available():
+    """Whether numba imports (without importing it when it is absent)."""
+    import importlib.util
+    return importlib.util.find_spec("numba") is not None
+
+
+def cache_dir():
+    """Directory of the numba modules: ``$BLOCKSIM_CACHE`` or ``~/.cache/blocksim``."""
+    root = os.environ.get("BLOCKSIM_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "blocksim")
+    return os.path.join(root, "kernels")
+
+
+def check_backend(name):
+    """Raise :class:`OptionError` unless ``name`` is a back end."""
+    if name not in BACKENDS:
+        from ..errors import did_you_mean
+        raise OptionError(f"unknown backend {name!r} (choose from {', '.join(BACKENDS)})"
+                          + did_you_mean(str(name), BACKENDS), param="backend")
+    return name
+
+
+def choose(requested, expected_steps):
+    """The dialects to try for ``requested``, in order (``[]``: interpreted).
+
+    ``"numba?"`` is numba only if the plan's module is in the cache already.
+
+    Raises
+    ------
+    OptionError
+        ``numba`` requested and numba is not installed (the message names the
+        pip command).
+    """
+    check_backend(requested)
+    if requested == "interpreted":
+        return []
+    if requested == "python":
+        return ["python"]
+    if requested == "numba":
+        if not numba_available():
+            raise OptionError(f"backend 'numba' needs numba: {_PIP_FAST}", param="backend")
+        return ["numba"]
+    if expected_steps < PYTHON_MIN_STEPS:
+        return []
+    if numba_available():
+        return ["numba?" if expected_steps < NUMBA_MIN_STEPS else "numba", "python"]
+    return ["python"]
+
+
+class GeneratedContext(Context):
+    """A :class:`Context` whose hot passes are the plan's generated module.
+
+    Everything else (sample hits, mode updates, step hooks, events, blame of
+    a failing block) is the interpreted context's, on the same buffers.
+
+    Attributes
+    ----------
+    backend : {"python", "numba"}
+    fallbacks : dict of str to str
+        Blocks called through their Python methods, and why.
+    """
+
+    #: RHS evaluations of one fixed step after its first stage, by method.
+    _STAGES = {"euler": 0, "heun": 1, "rk4": 3}
+
+    def __init__(self, plan, t0, zero_crossings=True, dialect="python", method=None):
+        cached_only = dialect == "numba?"
+        dialect = dialect.rstrip("?")
+        super().__init__(plan, t0, zero_crossings=zero_crossings)
+        src = generate(plan, self, dialect, locked=zero_crossings, method=method)
+        if cached_only and not is_cached(src):
+            raise Unsupported("numba has not compiled this plan yet and the run is short "
+                              f"(compiling pays from about {NUMBA_MIN_STEPS} steps; "
+                              "--backend numba compiles and caches it)")
+        # The passes the driver calls from Python (a few per segment) are the
+        # python module's; numba compiles only the loop (or an adaptive RHS).
+        py = src
+        if dialect != "python":
+            try:
+                py = generate(plan, self, "python", locked=zero_crossings)
+            except Unsupported:
+                py = None     # (the interpreted passes serve)
+        self.source = src
+        self.backend = dialect
+        self.fallbacks = src.fallbacks
+        # One mode vector M; every block's work.m becomes a view of it.
+        self.M = np.zeros(max(src.n_modes, 1), dtype=np.int8)
+        for name, k in src.mode_start.items():
+            work = self.works[name]
+            n = work.m.size
+            self.M[k:k + n] = work.m
+            work.m = self.M[k:k + n]
+        # Python floats in a list are several times cheaper to index and
+        # multiply than numpy scalars; numba takes the array.
+        self._rhs_packs = False
+        if py is not None:
+            self.P = py.params.tolist()
+            mod = _load(py)
+            self._bind_fallbacks(mod, zero_crossings, py.fallbacks)
+            self._g_outputs, self._g_rhs = mod["outputs"], mod["rhs"]
+            self._g_derivs, self._g_witness = mod["derivs"], mod["witness"]
+        else:
+            self.P = None
+            self._g_outputs = self._g_rhs = self._g_derivs = self._g_witness = None
+        self._P_rhs = self._P_loop = self.P
+        if dialect == "numba":
+            mod = _load(src)
+            self._P_loop = src.params
+            if "rhs" in mod:
+                self._g_rhs, self._P_rhs = mod["rhs"], src.params
+                self._rhs_packs = True
+            else:
+                self._P_rhs = self.P
+        self._g_advance = mod.get("advance") if src.has_advance else None
+        if py is None:     # the interpreted passes, where numba does not serve
+            base = super()
+            for name in ("outputs", "_outputs", "derivatives", "outputs_left", "witnesses"):
+                setattr(self, name, getattr(base, name))
+            if not self._rhs_packs and self._g_rhs is None:
+                self.rhs_in_place = base.rhs_in_place
+        #: ``[(block, work)]`` whose memory the kernels read as arrays (numba).
+        self._packers = [(self.blocks[n], self.works[n]) for n in src.packers]
+        self.packs_memory = bool(self._packers)
+        self.method = method
+        #: Why the fixed-step loop is not generated (None when it is).
+        self.no_advance = src.no_advance
+        self.module = mod
+
+    def _bind_fallbacks(self, ns, zero_crossings, fallbacks):
+        plan = self.plan
+        wviews = {name: self.w[sl] for name, sl in self.witness_slices.items()}
+        ns["DXA"] = self.dx
+        for name in fallbacks:
+            i = plan.called.index(name)
+            b = self.blocks[name]
+            x, u, y, dx = self._views[name]
+            unlocked = not zero_crossings and b.memoryless_modes
+            ns.update({f"O{i}": b.output_unlocked if unlocked else b.output,
+                       f"D{i}": b.derivative, f"G{i}": b.witness, f"X{i}": x, f"U{i}": u,
+                       f"Y{i}": y, f"DX{i}": dx, f"K{i}": self.works[name],
+                       f"WV{i}": wviews.get(name), f"H{i}": b.on_step})
+
+    # -- the fixed-step loop, generated ----------------------------------------------
+    @property
+    def can_advance(self):
+        """Whether :meth:`advance` runs plain fixed steps in generated code."""
+        return self._g_advance is not None
+
+    def advance(self, solver, rec, out_times, k_out, w_prev, max_n):
+        """Take plain steps of ``solver`` (a FixedStepSolver) in generated code.
+
+        Stops before the segment's last step, before a step with an output
+        time inside it, a witness change or a non-finite value (the driver
+        takes those), or after ``max_n`` steps. Accepted points are logged
+        into ``rec``; ``w_prev`` is updated in place.
+
+        Returns
+        -------
+        (steps, k_out)
+            Steps accepted and the next output-time index.
+        """
+        every = out_times is None
+        times = _EMPTY if every else out_times
+        rows = max_n if every else min(max_n, times.size - k_out)
+        rec.reserve(rows)
+        A = self._pack(max_n)
+        try:
+            t, n, steps, row, k_out, _ = self._g_advance(
+                solver.t, solver.n, solver.t_bound, solver.dt, solver.grid0, solver.snap,
+                max_n, solver.y, solver.k1, self.buf, self.w, w_prev, self._P_loop, self.M, A,
+                times, k_out, every, rec.t, rec.data, rec.index, rec.n)
+        except Exception as exc:
+            raise self._blame(solver.t, exc) from exc
+        finally:
+            for block, work in self._packers:
+                block.kernel_unpack(work, A)
+        if steps:
+            solver.t, solver.n = t, n
+            rec.n = row
+            self.n_rhs += steps * self._STAGES[self.method]
+        return steps, k_out
+
+    def _pack(self, room):
+        """The memory arrays ``A`` of the kernels, with room for ``room`` accepted points."""
+        if not self._packers:
+            return ()
+        out = ()
+        for block, work in self._packers:
+            out += block.kernel_pack(work, room)
+        return out
+
+    # -- the hot passes, generated ------------------------------------------------
+    def outputs(self, t):
+        try:
+            self._g_outputs(t, self.buf, self.P, self.M, ())
+        except Exception as exc:
+            raise self._blame(t, exc) from exc
+
+    def _outputs(self, t):
+        self._g_outputs(t, self.buf, self.P, self.M, ())
+
+    def derivatives(self, t):
+        try:
+            self._g_derivs(t, self.buf, self.dx, self.P, self.M, ())
+        except Exception as exc:
+            raise self._blame(t, exc) from exc
+        return self.dx
+
+    def rhs_in_place(self, t):
+        if t >= self.seg_end:
+            t = self.seg_end_minus
+        self.n_rhs += 1
+        try:
+            self._g_rhs(t, self.x, self.buf, self.dx, self._P_rhs, self.M,
+                       self._pack(0) if self._rhs_packs else ())
+        except Exception as exc:
+            raise self._blame(t, exc) from exc
+        return self.dx
+
+    def outputs_left(self, t, y):
+        self.x[:] = y
+        if t >= self.seg_end:
+            t = self.seg_end_minus
+        self.outputs(t)
+
+    def witnesses(self, t):
+        try:
+            self._g_witness(t, self.buf, self.w, self.P, self.M, ())
+        except Exception as exc:
+            from .runtime import _located
+            raise _located(exc, None, t, "witness") from exc
+        return self.w
+
+
+def _key(text):
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def is_cached(src):
+    """Whether numba's compilation of the module ``src`` is in the disk cache."""
+    import glob
+
+    folder = cache_dir()
+    key = _key(src.text)
+    return os.path.exists(os.path.join(folder, f"plan_{key}.py")) and bool(
+        glob.glob(os.path.join(folder, "__pycache__", f"plan_{key}.advance-*.nbi"))
+        or glob.glob(os.path.join(folder, "__pycache__", f"plan_{key}.rhs-*.nbi")))
+
+
+_EMPTY = np.zeros(0)
+_LOADED = {}
+
+
+def _load(src):
+    """The namespace of the generated module (python: exec'd; numba: imported from the cache)."""
+    key = _key(src.text)
+    if src.dialect == "python":
+        code = _LOADED.get(key)
+        if code is None:
+            code = compile(src.text, f"<blocksim plan {key}>", "exec")
+            _LOADED[key] = code
+        ns = {"__name__": f"blocksim_plan_{key}"}
+        exec(code, ns)   # the generated module: no diagram text reaches it (see codegen)
+        return ns
+    mod = _LOADED.get(("numba", key))
+    if mod is None:
+        mod = _import_cached(src.text, key)
+        _LOADED[("numba", key)] = mod
+    return vars(mod)
+
+
+def _import_cached(text, key):
+    """Import the numba module from the cache directory (written once, atomically)."""
+    import importlib.util
+
+    from ..atomic import atomic_write
+
+    folder = cache_dir()
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, f"plan_{key}.py")
+    if not os.path.exists(path):
+        atomic_write(path, lambda f: f.write(text))
+    name = f"blocksim_plan_{key}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def report(plan, method=None, zero_crossings=True):
+    """What the generated back ends make of ``plan`` (for ``blocksim check``).
+
+    Parameters
+    ----------
+    plan : Plan
+    method : {"euler", "heun", "rk4"}, optional
+        The fixed-step method whose loop would be generated.
+    zero_crossings : bool
+
+    Returns
+    -------
+    dict
+        ``"python"`` and ``"numba"`` -> ``{"ok": bool, "why": str or None,
+        "fallbacks": {block: reason}, "loop": str or None}``; ``loop`` is
+        None when the fixed-step loop is generated, else why not.
+    """
+    out = {}
+    for dialect in ("python", "numba"):
+        ctx = plan.new_context(plan_t0(plan), zero_crossings=zero_crossings)
+        try:
+            src = generate(plan, ctx, dialect, locked=zero_crossings, method=method)
+        except Unsupported as exc:
+            out[dialect] = {"ok": False, "why": str(exc), "fallbacks": {}, "loop": None}
+            continue
+        out[dialect] = {"ok": True, "why": None, "fallbacks": src.fallbacks,
+                        "loop": None if src.has_advance else src.no_advance}
+    if out["numba"]["ok"] and not numba_available():
+        out["numba"].update(ok=False, why=f"numba is not installed: {_PIP_FAST}")
+    return out
+
+
+def plan_t0(plan):
+    """The start time of the plan's diagram (its simulation section, else 0)."""
+    t0 = plan.diagram.simulation.get("t0", 0.0)
+    return float(t0) if isinstance(t0, (int, float)) else 0.0
+
+
+def new_context(plan, t0, zero_crossings, dialects, method=None):
+    """A context of ``plan``: generated in the first dialect that works, else interpreted.
+
+    Returns
+    -------
+    (Context, dict)
+        The context and the reasons the dialects tried did not apply
+        (dialect -> message).
+    """
+    why = {}
+    for dialect in dialects:
+        try:
+            plan.check_configuration()
+            return GeneratedContext(plan, t0, zero_crossings, dialect, method), why
+        except Unsupported as exc:
+            why[dialect.rstrip("?")] = str(exc)
+    return plan.new_context(t0, zero_crossings=zero_crossings), why

@@ -1,0 +1,186 @@
+"""The generated back ends (python, numba) against the interpreted reference.
+
+Every shipped diagram runs on every back end present and must give the
+interpreted numbers to round-off; the choice of back end, its notes and
+errors are checked too.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import numpy as np
+import pytest
+
+import blocksim
+from blocksim.compile import backends
+from blocksim.compile.codegen import generate
+from blocksim.errors import NonFiniteError, OptionError
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DIAGRAMS = sorted(glob.glob(os.path.join(ROOT, "diagrams", "*.yaml"))
+                  + glob.glob(os.path.join(ROOT, "diagrams", "examples", "*.yaml")))
+HAS_NUMBA = backends.numba_available()
+
+
+def _short(path, **extra):
+    d = blocksim.load(path)
+    sim = d.simulation
+    t0 = float(sim.get("t0", 0.0))
+    t_final = min(float(sim.get("t_final", 10.0)), t0 + 2.0)
+    return d, dict(t_final=t_final, **extra)
+
+
+def assert_same(a, b, tol=1e-12):
+    """Equal logs: times (located crossings move with round-off), signals and states to
+    ``tol`` relative to their size."""
+    assert a.t.shape == b.t.shape
+    np.testing.assert_allclose(b.t, a.t, rtol=0, atol=tol * (1.0 + np.max(np.abs(a.t))))
+    assert set(a.signals) == set(b.signals)
+    # A crossing is located to 1e-9 dt (fixed step) or 1e-12 t (adaptive): from
+    # the first event on, the runs agree to that times the slopes, so the
+    # tolerance there is 1000 tol.
+    events = [e[0] for e in a.events]
+    tight = a.t < min(events) - 1e-9 if events else np.ones(a.t.size, dtype=bool)
+    for name in a.signals:
+        x, y = np.asarray(a.signals[name]), np.asarray(b.signals[name])
+        scale = 1.0 + np.nanmax(np.abs(x)) if x.size else 1.0
+        np.testing.assert_allclose(y[tight], x[tight], rtol=0, atol=tol * scale, err_msg=name)
+        np.testing.assert_allclose(y, x, rtol=0, atol=1e3 * tol * scale, err_msg=name)
+    scale = 1.0 + (np.max(np.abs(a.states)) if a.states.size else 0.0)
+    np.testing.assert_allclose(b.states[tight], a.states[tight], rtol=0, atol=tol * scale)
+    np.testing.assert_allclose(b.states, a.states, rtol=0, atol=1e3 * tol * scale)
+    assert [e[1:] for e in a.events] == [e[1:] for e in b.events]
+
+
+@pytest.mark.parametrize("path", DIAGRAMS, ids=lambda p: os.path.relpath(p, ROOT))
+def test_python_backend_equals_interpreted(path):
+    d, opts = _short(path)
+    ref = blocksim.simulate(d, backend="interpreted", **opts)
+    gen = blocksim.simulate(d, backend="python", **opts)
+    assert ref.stats["backend"] == "interpreted"
+    assert gen.stats["backend"] in ("python", "interpreted")
+    assert_same(ref, gen)
+
+
+@pytest.mark.parametrize("path", DIAGRAMS, ids=lambda p: os.path.relpath(p, ROOT))
+def test_generated_rk4_loop_equals_interpreted(path):
+    """The generated fixed-step loop (advance) on every diagram, rk4 dt = 1e-3."""
+    d, opts = _short(path, solver="rk4", dt=1e-3)
+    opts["t_final"] = min(opts["t_final"], float(d.simulation.get("t0", 0.0)) + 1.0)
+    try:
+        ref = blocksim.simulate(d, backend="interpreted", **opts)
+    except blocksim.BlocksimError as err:   # e.g. a Zeno example refused the same way
+        with pytest.raises(type(err)):
+            blocksim.simulate(d, backend="python", **opts)
+        return
+    gen = blocksim.simulate(d, backend="python", **opts)
+    assert_same(ref, gen, tol=1e-11)
+
+
+NUMBA_DIAGRAMS = [p for p in DIAGRAMS if os.path.basename(p) in
+                  ("rohrs.yaml", "harmonic_oscillator.yaml")]
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.parametrize("path", NUMBA_DIAGRAMS, ids=os.path.basename)
+def test_numba_backend_equals_interpreted(path):
+    d, opts = _short(path, solver="rk4", dt=1e-3)
+    ref = blocksim.simulate(d, backend="interpreted", **opts)
+    gen = blocksim.simulate(d, backend="numba", **opts)
+    assert gen.stats["backend"] == "numba", gen.stats["warnings"]
+    assert_same(ref, gen, tol=1e-11)
+
+
+def test_source_depends_on_structure_not_values():
+    """Parameters enter through P: another theta gives the same source."""
+    path = os.path.join(ROOT, "diagrams", "rohrs.yaml")
+    texts, params = [], []
+    for theta in (-2.0, 1.5):
+        d = blocksim.load(path, overrides={"theta": theta})
+        plan = blocksim.compile_diagram(d)
+        src = generate(plan, plan.new_context(0.0), "python", method="rk4")
+        texts.append(src.text)
+        params.append(src.params)
+        assert repr(theta) not in src.text
+    assert texts[0] == texts[1]
+    assert not np.array_equal(params[0], params[1])
+
+
+def test_unknown_backend_is_refused():
+    d = blocksim.load(DIAGRAMS[0])
+    with pytest.raises(OptionError, match="unknown backend 'pyhton'.*python"):
+        blocksim.simulate(d, backend="pyhton", t_final=0.1)
+
+
+def test_numba_missing_names_the_pip_command(monkeypatch):
+    monkeypatch.setattr(backends, "numba_available", lambda: False)
+    d = blocksim.load(DIAGRAMS[0])
+    with pytest.raises(OptionError, match=r"pip install 'blocksim\[fast\]'"):
+        blocksim.simulate(d, backend="numba", t_final=0.1)
+
+
+def test_auto_picks_by_run_length(monkeypatch):
+    monkeypatch.setattr(backends, "numba_available", lambda: False)
+    path = os.path.join(ROOT, "diagrams", "rohrs.yaml")
+    d = blocksim.load(path)
+    short = blocksim.simulate(d, solver="rk4", dt=1e-3, t_final=0.1)
+    long = blocksim.simulate(d, solver="rk4", dt=1e-3, t_final=2.0)
+    assert short.stats["backend"] == "interpreted"
+    assert long.stats["backend"] == "python"
+
+
+def test_a_backend_that_does_not_apply_says_so():
+    """An algebraic loop solved by Newton stays interpreted, and the summary says why."""
+    path = os.path.join(ROOT, "diagrams", "examples", "algebraic_loop.yaml")
+    d = blocksim.load(path)
+    res = blocksim.simulate(d, backend="python", t_final=0.5)
+    if res.stats["backend"] == "interpreted":
+        assert any("backend python does not apply" in w for w in res.stats["warnings"])
+
+
+def test_generated_path_blames_the_right_block(tmp_path):
+    """A non-finite value found in generated code names the block and port."""
+    f = tmp_path / "nan.yaml"
+    f.write_text("""blocksim: 1
+blocks:
+  r: {type: Ramp, slope: -1}
+  g: {type: Gain, K: 1}
+  i: {type: Integrator}
+  sq: {type: Function, expression: "sqrt(u)"}
+connections:
+  - r.out -> g.in
+  - g.out -> sq.in
+  - sq.out -> i.in
+""")
+    d = blocksim.load(str(f))
+    errors = []
+    for backend in ("interpreted", "python"):
+        with pytest.raises(NonFiniteError) as info:
+            blocksim.simulate(d, backend=backend, solver="rk4", dt=1e-3, t_final=2.0)
+        errors.append(info.value)
+    assert errors[0].block == errors[1].block == "sq"
+    assert errors[0].port == errors[1].port
+    assert errors[0].time == errors[1].time
+
+
+def test_check_reports_the_backends(capsys):
+    from cli.main import main
+
+    path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
+    assert main(["check", path]) == 0
+    out = capsys.readouterr().out
+    assert "back ends:" in out
+    assert "python: generated code" in out
+    assert "calls the methods of" in out and "plant.delay" in out
+
+
+def test_cli_backend_option(tmp_path):
+    from cli.main import main
+
+    path = os.path.join(ROOT, "diagrams", "rohrs.yaml")
+    out = tmp_path / "r.csv"
+    assert main(["run", path, "--t-final", "0.5", "--backend", "python", "-o", str(out),
+                 "--quiet"]) == 0
+    assert out.exists()
