@@ -10,8 +10,9 @@ For each paper design (diagrams/*.yaml, default case) in one run:
   (the plan compiled once; best of --repeat runs; numba's first call, which
   compiles or loads the cache, timed separately);
 * the hand-written yardsticks of the same equations: the Python loop of
-  bench/paper_monolithic.py and, when bench/paper_numba.py is present and numba
-  is installed, its numba loop;
+  bench/paper_monolithic.py and, when numba is installed, the numba loop of
+  bench/paper_numba.py, each timed by its own ``wall_time`` (the integration loop
+  with its logging; blocksim's time is the whole ``simulate`` call);
 * the ratios asked by issue 13: python / hand-written Python (target <= 1.5),
   numba / hand-written numba (target <= 2), and max |dy| between back ends.
 
@@ -45,13 +46,15 @@ DESIGNS = {"rohrs": mono.simulate_rohrs, "nonlinear": mono.simulate_nonlinear,
            "two_cart": mono.simulate_two_cart}
 
 
-def best(fn, repeat):
+def best(fn, repeat, own=False):
+    """Best wall time of ``repeat`` calls; ``own``: the yardstick's own ``wall_time``
+    (its integration loop, without building its tables and log arrays)."""
     times = []
     out = None
     for _ in range(repeat):
         t = time.perf_counter()
         out = fn()
-        times.append(time.perf_counter() - t)
+        times.append(out["wall_time"] if own else time.perf_counter() - t)
     return min(times), out
 
 
@@ -84,7 +87,7 @@ def design(name, t_final, repeat):
         results[b] = res
         rows.append((b, first, run, f"ran {ran}" + ("" if ran == b else
                                                    f" ({'; '.join(res.stats['warnings'])})")))
-    hand_py, _ = best(lambda: DESIGNS[name](t_final=t_final), repeat)
+    hand_py, _ = best(lambda: DESIGNS[name](t_final=t_final), repeat, own=True)
     rows.append(("hand-written Python", None, hand_py, "bench/paper_monolithic.py"))
     fn, why = numba_yardstick(name, t_final)
     hand_nb = None
@@ -92,7 +95,7 @@ def design(name, t_final, repeat):
         t = time.perf_counter()
         fn()
         first = time.perf_counter() - t
-        hand_nb, _ = best(fn, repeat)
+        hand_nb, _ = best(fn, repeat, own=True)
         rows.append(("hand-written numba", first, hand_nb, "bench/paper_numba.py"))
     else:
         rows.append(("hand-written numba", None, None, why))

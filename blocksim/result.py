@@ -55,6 +55,9 @@ class Recorder:
         return self.t[:self.n], self.data[:self.n]
 
 
+_CSV_ROWS = 4096      # rows formatted by one string operation (bounds the memory)
+
+
 class Result:
     """Outcome of :func:`blocksim.simulate`.
 
@@ -190,7 +193,11 @@ class Result:
 
         def write(f):
             f.write(",".join(header) + "\n")
-            np.savetxt(f, table, delimiter=",", fmt="%.17g")
+            # what np.savetxt(fmt="%.17g") writes, formatted a block of rows at a time
+            row = ",".join(["%.17g"] * table.shape[1]) + "\n"
+            for k in range(0, table.shape[0], _CSV_ROWS):
+                block = table[k:k + _CSV_ROWS]
+                f.write((row * block.shape[0]) % tuple(block.ravel().tolist()))
         atomic_write(path, write, text=True)
 
     def to_npz(self, path, signals=None):

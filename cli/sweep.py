@@ -164,6 +164,8 @@ def command(args):
                              title=f"{args.file}: {plural(int(res.ok.sum()), 'run')}")
             written.append((args.plot, "envelopes"))
         staged.commit()
+    for text in res.stats.get("warnings", ()):
+        print(f"blocksim: warning: {text}", file=sys.stderr)
     failed = int((~res.ok).sum())
     if failed:
         first = next(i for i, e in enumerate(res.errors) if e is not None)

@@ -184,3 +184,11 @@ def test_cli_backend_option(tmp_path):
     assert main(["run", path, "--t-final", "0.5", "--backend", "python", "-o", str(out),
                  "--quiet"]) == 0
     assert out.exists()
+
+
+def test_an_ensemble_says_it_runs_interpreted():
+    path = os.path.join(ROOT, "diagrams", "rohrs.yaml")
+    res = blocksim.simulate_ensemble(path, [{"theta": -2}, {"theta": -1}], backend="python",
+                                     t_final=0.2)
+    assert res.stats["backend"] == "interpreted"
+    assert any("does not apply to an ensemble" in w for w in res.stats["warnings"])

@@ -177,7 +177,7 @@ def test_paper_expressions():
     # Function: (1 + th)*u**3 with the constant th folded; u a width-1 input (a float).
     fn = compile_expr("(1 + th)*u**3", names=["u", "t"], bound={"th": 0.25})
     code = emit(fn, by_name)
-    assert code == "1.25 * _rt_pow(u, 3.0)"
+    assert code == "1.25 * (u * u * u)"
     f = function_of(code, ["u"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -188,7 +188,7 @@ def test_paper_expressions():
     ns = compile_expr("-x[0] - (1 + u[1])*x[0]**3 + u[0] + u[2]", names=["t", "x", "u"])
     assert ns.indexed_only("x") and ns.indexed_only("u")
     code = emit(ns, lambda name, index: f"{name}{index}")
-    assert code == "-x0 - (1 + u1) * _rt_pow(x0, 3.0) + u0 + u2"
+    assert code == "-x0 - (1 + u1) * (x0 * x0 * x0) + u0 + u2"
     f = function_of(code, ["x0", "u0", "u1", "u2"])
     few = [0.0, -0.0, 1.5, -2.0, 1e103, 1e-110, inf, -inf, nan]
     with warnings.catch_warnings():

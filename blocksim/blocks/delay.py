@@ -32,7 +32,15 @@ class _DelayMemory:
         self.extrapolations = 0
         self.jumps = []         # indices i with t[i] == t[i-1]: a jump of the input
         self.jump_times = []    # t[i] of each jump, for bisection
-        self.meta = np.zeros(2, dtype=np.int64)   # [n, extrapolations] for the kernels
+        self.meta = np.zeros(3, dtype=np.int64)   # [n, extrapolations, k] for the kernels
+
+
+def _close(a, b):
+    """``np.allclose(a, b, rtol=1e-10, atol=1e-300)``, in Python floats for one value."""
+    if a.size == 1:
+        x, y = a.item(0), b.item(0)
+        return x == y or abs(x - y) <= 1e-300 + 1e-10 * abs(y)
+    return bool(np.allclose(a, b, rtol=1e-10, atol=1e-300))
 
 
 @register
@@ -177,7 +185,7 @@ class Delay(Block):
             # Same time again: the engine shows the left limit, then the value at
             # a breakpoint. A different value is a jump, kept as a second point.
             # (a continuous input differs only by rounding: not a jump)
-            if np.allclose(work.v[n - 1], u[0], rtol=1e-10, atol=1e-300):
+            if _close(work.v[n - 1], u[0]):
                 return
             if work.jumps and work.jumps[-1] == n - 1:
                 work.v[n - 1] = u[0]
@@ -228,6 +236,7 @@ class Delay(Block):
             self._make_room(float(work.t[work.n - 1]) if work.n else 0.0, work)
         work.meta[0] = work.n
         work.meta[1] = work.extrapolations
+        work.meta[2] = work.k
         return (work.t, work.v, work.meta, np.array(work.jumps, dtype=np.int64),
                 np.array(work.jump_times, dtype=float))
 
@@ -236,6 +245,7 @@ class Delay(Block):
         if work is not None:
             work.n = int(work.meta[0])
             work.extrapolations = int(work.meta[1])
+            work.k = int(work.meta[2])
 
     def max_step_after(self, t, work, rtol, atol):
         """Step bound that keeps the interpolation error of the history within tolerance.

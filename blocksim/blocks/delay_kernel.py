@@ -9,8 +9,9 @@ block's history packed by :meth:`Delay.kernel_pack`:
     Accepted times; ``T[:n]`` are used.
 ``V`` (capacity, width)
     The input at those times.
-``meta`` int64 (2,)
-    ``[n, extrapolations]``.
+``meta`` int64 (3,)
+    ``[n, extrapolations, k]``: points stored, extrapolations, and the
+    interval of the last lookup (where the next one starts looking).
 ``J``, ``JT``
     Indices and times of the jumps of the input (two points at one time).
 """
@@ -49,14 +50,25 @@ def delay_value(T, V, meta, J, JT, t, tau, order, i):
         return V[last, i] * a + (1.0 - a) * V[last - 1, i]
     if q <= T[0]:
         return V[0, i]
-    lo, hi = 0, n                # k = bisect_right(T[:n], q) - 1
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if q < T[mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    k = lo - 1
+    # k with T[k] <= q < T[k+1]: a walk from the last interval, else bisection
+    k = min(max(meta[2], 0), last - 1)
+    steps = 0
+    while T[k] > q and steps <= 8:
+        k -= 1
+        steps += 1
+    while T[k + 1] <= q and steps <= 8:
+        k += 1
+        steps += 1
+    if steps > 8:
+        lo, hi = 0, n            # bisect_right(T[:n], q) - 1
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if q < T[mid]:
+                hi = mid
+            else:
+                lo = mid + 1
+        k = lo - 1
+    meta[2] = k
     tk = T[k]
     h = T[k + 1] - tk
     s = q - tk

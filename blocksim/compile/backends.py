@@ -29,6 +29,7 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+import weakref
 
 import numpy as np
 
@@ -122,7 +123,7 @@ class GeneratedContext(Context):
         cached_only = dialect == "numba?"
         dialect = dialect.rstrip("?")
         super().__init__(plan, t0, zero_crossings=zero_crossings)
-        src = generate(plan, self, dialect, locked=zero_crossings, method=method)
+        src = _generated(plan, self, dialect, zero_crossings, method)
         if cached_only and not is_cached(src):
             raise Unsupported("numba has not compiled this plan yet and the run is short "
                               f"(compiling pays from about {NUMBA_MIN_STEPS} steps; "
@@ -132,7 +133,7 @@ class GeneratedContext(Context):
         py = src
         if dialect != "python":
             try:
-                py = generate(plan, self, "python", locked=zero_crossings)
+                py = _generated(plan, self, "python", zero_crossings, None)
             except Unsupported:
                 py = None     # (the interpreted passes serve)
         self.source = src
@@ -285,6 +286,29 @@ class GeneratedContext(Context):
             from .runtime import _located
             raise _located(exc, None, t, "witness") from exc
         return self.w
+
+
+_SOURCES = weakref.WeakKeyDictionary()
+
+
+def _generated(plan, ctx, dialect, zero_crossings, method):
+    """The generated module of ``plan`` (made once per plan and settings, then reused).
+
+    What the source and ``P`` depend on is the plan (its blocks, configured
+    once), the dialect, the mode locking, the method and the start time.
+    """
+    per_plan = _SOURCES.setdefault(plan, {})
+    key = (dialect, bool(zero_crossings), method, float(ctx.t0))
+    got = per_plan.get(key)
+    if got is None:
+        try:
+            got = generate(plan, ctx, dialect, locked=zero_crossings, method=method)
+        except Unsupported as exc:
+            got = exc
+        per_plan[key] = got
+    if isinstance(got, Unsupported):
+        raise got
+    return got
 
 
 def _key(text):

@@ -406,7 +406,7 @@ class Context:
                     self._note_reset(name)
                 reset |= bool(r)
             self.outputs(t)
-            if np.array_equal(self.buf, before, equal_nan=True):
+            if _same(self.buf, before):
                 break
         return reset
 
@@ -481,6 +481,14 @@ def _located(exc, block, t, what):
         return exc.located(block=block)
     return SimulationError(f"{what} failed at t = {t:.10g}: {type(exc).__name__}: {exc}",
                            block=block, time=t)
+
+
+def _same(a, b):
+    """Equal arrays, NaN equal to NaN (``np.array_equal(a, b, equal_nan=True)``)."""
+    eq = a == b
+    if eq.all():
+        return True
+    return bool(np.all(eq | (np.isnan(a) & np.isnan(b))))
 
 
 def _bad(vals):

@@ -146,7 +146,12 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         chunks = _chunks(0, len(runs), _spread(size, len(runs), runner, spread))
         outputs = runner.map(chunks)
         n_workers = runner.n_workers
-    return _assemble(outputs, chunks, runs, t_start, n_workers)
+    res = _assemble(outputs, chunks, runs, t_start, n_workers)
+    if opts.backend not in ("auto", "interpreted"):
+        res.stats["warnings"].append(f"backend {opts.backend} does not apply to an ensemble "
+                                     "(its batches run the blocks' batched methods): ran "
+                                     "interpreted")
+    return res
 
 
 def _pilot(spec, params, opts):
@@ -345,5 +350,6 @@ def _assemble(outputs, chunks, runs, t_start, n_workers):
                 arr = signals[name] = np.full((n,) + v.shape[1:], np.nan)
             arr[a:b] = v
     stats = {"runs": n, "failed": sum(e is not None for e in errors), "batches": batches,
-             "steps": steps, "wall_time": time.perf_counter() - t_start, "workers": n_workers}
+             "steps": steps, "wall_time": time.perf_counter() - t_start, "workers": n_workers,
+             "backend": "interpreted", "warnings": []}
     return EnsembleResult(t, signals, runs, errors, events, stats)

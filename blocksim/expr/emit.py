@@ -535,6 +535,11 @@ class _Emitter:
                     return _Val(f"{_wrap(fa, _P_MUL)} * {_wrap(fa, _P_MUL + 1)}", _P_MUL,
                                 atoms)
                 return _Val(f"_rt_sq({fa.src})", _P_ATOM, atoms)
+            if k is not None and k in (3, 4) and type(k) is int and fa.simple:
+                # a product, within two roundings of C pow (which a libm call costs
+                # ten times more for); signs of zero, inf and nan as pow gives them
+                f = _wrap(fa, _P_MUL + 1)
+                return _Val(" * ".join([f] * k), _P_MUL, atoms)
             return _Val(f"_rt_pow({fa.src}, {fb.src})", _P_ATOM, atoms)
         # A base that may be an int or a float, a constant integer exponent: a
         # float exponent (numba's float ** int64 is an integer-power loop) gives
@@ -791,10 +796,10 @@ def emit(expr: Expr, bind: Callable[[str, int | None], str], *,
     >>> from blocksim.expr import compile_expr
     >>> expr = compile_expr("(1 + th)*u**3", names=["u"], bound={"th": 0.5})
     >>> emit(expr, lambda name, index: name)
-    '1.5 * _rt_pow(u, 3.0)'
+    '1.5 * (u * u * u)'
     >>> f = compile_expr("-x[0] - (1 + u[1])*x[0]**3 + u[0] + u[2]", names=["x", "u"])
     >>> emit(f, lambda name, index: f"{name}{index}")
-    '-x0 - (1 + u1) * _rt_pow(x0, 3.0) + u0 + u2'
+    '-x0 - (1 + u1) * (x0 * x0 * x0) + u0 + u2'
     """
     if not isinstance(expr, Expr):
         raise TypeError(f"expected an Expr (from compile_expr), got {type(expr).__name__}")

@@ -251,6 +251,10 @@ class Run:
         self.backend_notes = []
         if ctx is None:
             ctx = self._context(plan, opts)
+        elif opts.backend not in ("auto", getattr(ctx, "backend", "interpreted")):
+            self.backend_notes.append(f"backend {opts.backend} does not apply to a batch of "
+                                      "runs (an ensemble runs its batched blocks): ran "
+                                      "interpreted")
         self.ctx = ctx
         self.fixed = opts.solver in FIXED_METHODS
         span = opts.t_final - opts.t0
