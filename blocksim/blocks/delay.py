@@ -18,7 +18,7 @@ class _DelayMemory:
     """Per-run history of a :class:`Delay`: accepted times and inputs."""
 
     __slots__ = ("t", "v", "n", "k", "t_switch", "initial", "j0", "bw", "extrapolations",
-                 "jumps", "jump_times", "meta")
+                 "jumps", "jump_times", "meta", "memo_key", "memo")
 
     def __init__(self, capacity, shape, t_switch, initial):
         self.t = np.empty(capacity)
@@ -33,6 +33,10 @@ class _DelayMemory:
         self.jumps = []         # indices i with t[i] == t[i-1]: a jump of the input
         self.jump_times = []    # t[i] of each jump, for bisection
         self.meta = np.zeros(3, dtype=np.int64)   # [n, extrapolations, k] for the kernels
+        # the last lookup: (t, points, jumps) -> output (a Runge-Kutta step asks twice
+        # for its midpoint, and the accepted point asks what the last stage asked)
+        self.memo_key = None
+        self.memo = None
 
 
 def _close(a, b):
@@ -314,6 +318,21 @@ class Delay(Block):
         if t < work.t_switch:
             y[0][:] = work.initial
             return
+        key = (t, work.n, len(work.jumps))
+        out = y[0]
+        if key == work.memo_key:             # the same query of the same history
+            if out.size == 1:
+                out.flat[0] = work.memo
+            else:
+                np.copyto(out, work.memo)
+            return
+        self._lookup(t, out, work)
+        work.memo_key = key
+        work.memo = out.item(0) if out.size == 1 else out.copy()
+
+    def _lookup(self, t, out, work):
+        """The history at ``t - tau`` into ``out`` (see the class notes)."""
+        y = (out,)
         T, V, n = work.t, work.v, work.n
         at = T.item                     # Python floats: cheaper than numpy scalars
         q = float(t) - self.tau
