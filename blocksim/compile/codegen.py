@@ -144,8 +144,6 @@ class _Function:
     """Lines of one generated function and the locals it defines or needs."""
 
     def __init__(self, gen):
-        self.gen = gen
-        self.body = []
         self.defined = set()      # signals computed in this function
         self.needed = set()       # signals read from buf at the top
         self.dx_written = set()
@@ -172,11 +170,21 @@ class Source:
         Length of the mode vector ``M``.
     mode_start : dict of str to int
         Moded block -> the offset of its modes in ``M``.
+    has_advance : bool
+        Whether the module has the fixed-step loop ``advance``.
+    no_advance : str or None
+        Why not (None when it has).
+    packers : list of str
+        Blocks whose memory the numba kernels read as arrays (``A``).
     """
 
-    def __init__(self, text, params, fallbacks, dialect, n_modes, mode_start):
+    def __init__(self, text, params, fallbacks, dialect, n_modes, mode_start,
+                 no_advance=None, packers=()):
         self.text, self.params, self.fallbacks = text, params, fallbacks
         self.dialect, self.n_modes, self.mode_start = dialect, n_modes, mode_start
+        self.no_advance = no_advance
+        self.has_advance = no_advance is None
+        self.packers = list(packers)
 
 
 class _Generator:
@@ -272,7 +280,7 @@ class _Generator:
     def _linear_rows(self, fn, op, r0, out_name):
         """``out_name(row) = sum P[k] * column`` for every row of a fused op."""
         lines = []
-        m = op.dense if op.dense is not None else None
+        m = op.dense
         rows = op.shape[0]
         if m is not None:
             entries = [[(op.c0 + c, m[r, c]) for c in np.flatnonzero(m[r])] for r in range(rows)]
@@ -363,56 +371,62 @@ class _Generator:
             lines += kern if kern is not None else self._call(fn, name, "witness")
         return lines
 
-    def _load_states(self, src):
+    def _load(self, fn, states):
+        """Lines loading the states (from ``buf`` or ``y``) and the signals ``fn`` reads.
+
+        Plain Python reads ``buf`` once as a list of floats (numpy scalars are
+        several times slower in arithmetic).
+        """
         ns = self.ns
-        if ns == 0:
-            return []
         names = ", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "")
-        if self.dialect == "python":
-            return [f"{names} = {src}.tolist()" if src != "y_list" else f"{names} = y_list"]
-        return [f"x{i} = {src}[{i}]" for i in range(ns)]
+        need = sorted(fn.needed)
+        if self.dialect == "numba":
+            return ([f"x{i} = {states}[{i}]" for i in range(ns)]
+                    + [f"s{k} = buf[{ns + k}]" for k in need])
+        lines = []
+        if need or states == "buf":
+            lines.append("_b = buf.tolist()")
+        if ns:
+            lines.append(f"{names} = _b[:{ns}]" if states == "buf"
+                         else f"{names} = {states}.tolist()")
+        return lines + [f"s{k} = _b[{ns + k}]" for k in need]
 
     def _load_signals(self, fn):
-        if not fn.needed:
-            return []
+        """Lines loading the signals ``fn`` reads from ``buf`` (states given otherwise)."""
         ns = self.ns
+        need = sorted(fn.needed)
+        if not need:
+            return []
         if self.dialect == "python":
-            return ["_b = buf.tolist()"] + [f"s{k} = _b[{ns + k}]" for k in sorted(fn.needed)]
-        return [f"s{k} = buf[{ns + k}]" for k in sorted(fn.needed)]
+            return ["_b = buf.tolist()"] + [f"s{k} = _b[{ns + k}]" for k in need]
+        return [f"s{k} = buf[{ns + k}]" for k in need]
 
     def function(self, kind):
         """Source lines of generated function ``kind``."""
         ns = self.ns
         fn = _Function(self)
+        head = []
         if kind == "outputs":
             body = self._output_pass(fn)
-            head = self._load_states("buf[:%d]" % ns if self.dialect == "python" else "buf")
             tail = [f"buf[{ns + k}] = s{k}" for k in sorted(fn.defined)]
             sig = "outputs(t, buf, P, M, A)"
         elif kind == "rhs":
             body = self._output_pass(fn) + self._deriv_pass(fn)
-            head = []
             if self.fallbacks and ns:
                 head.append(f"buf[:{ns}] = y")
-            head += self._load_states("y")
             tail = [f"dx[{k}] = d{k}" for k in sorted(fn.dx_written)]
             sig = "rhs(t, y, buf, dx, P, M, A)"
         elif kind == "derivs":
             body = self._deriv_pass(fn)
-            head = self._load_states("buf[:%d]" % ns if self.dialect == "python" else "buf")
             tail = [f"dx[{k}] = d{k}" for k in sorted(fn.dx_written)]
             sig = "derivs(t, buf, dx, P, M, A)"
         else:
             body = self._witness_pass(fn)
-            head = self._load_states("buf[:%d]" % ns if self.dialect == "python" else "buf")
             tail = []
             sig = "witness(t, buf, w, P, M, A)"
-        head += self._load_signals(fn)
-        lines = head + body + tail
-        deco = ["@njit(cache=True, fastmath=False, error_model='numpy')"] \
-            if self.dialect == "numba" else []
-        return deco + [f"def {sig}:"] + ["    " + ln for ln in lines or ["pass"]] \
-            + ["    return 0"]
+        head += self._load(fn, "y" if kind == "rhs" else "buf")
+        # (numba's witness is called from its loop only)
+        return self._def(sig, head + body + tail + ["return 0"], internal=kind == "witness")
 
     # -- the fixed-step loop --------------------------------------------------------
     def _tuple(self, items):
@@ -436,7 +450,8 @@ class _Generator:
             store += [f"    buf[{i}] = x{i}" for i in range(ns)]
         store += [f"    buf[{ns + k}] = s{k}" for k in sorted(fn.defined)]
         ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
-        return self._def("_f(t, X, P, M, A, buf, store)", head + body + store + ret)
+        return self._def("_f(t, X, P, M, A, buf, store)", head + body + store + ret,
+                         internal=True)
 
     def _wrappers(self):
         """numba, adaptive solvers: ``rhs`` over ``_f``."""
@@ -446,10 +461,14 @@ class _Generator:
         return self._def("rhs(t, y, buf, dx, P, M, A)",
                          [f"d = _f(t, {from_y}, P, M, A, buf, False)"] + store + ["return 0"])
 
-    def _def(self, sig, lines, inline=False):
+    def _def(self, sig, lines, internal=False):
+        """A function ``def sig:`` of ``lines`` (jitted, cached, numpy's float
+        semantics in the numba dialect; ``internal``: called from compiled code
+        only, so numba builds no Python entry point for it)."""
         deco = []
         if self.dialect == "numba":
-            deco = ["@njit(cache=True, error_model='numpy')"]
+            extra = ", no_cpython_wrapper=True" if internal else ""
+            deco = [f"@njit(cache=True, error_model='numpy'{extra})"]
         return deco + [f"def {sig}:"] + ["    " + ln for ln in lines]
 
     def _step_lines(self, method):
@@ -459,12 +478,15 @@ class _Generator:
         if method == "euler":
             return [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"]
         if method == "heun":
-            return [f"k2 = _f(t + h, {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}, "
-                    "P, M, A, buf, False)",
-                    f"xn = {self._tuple([f'(k1[{i}] + k2[{i}]) * (0.5 * h) + x[{i}]' for i in r])}"]
-        return [f"k2 = _f(t + hh, {self._tuple([f'k1[{i}] * hh + x[{i}]' for i in r])}, P, M, A, buf, False)",
-                f"k3 = _f(t + hh, {self._tuple([f'k2[{i}] * hh + x[{i}]' for i in r])}, P, M, A, buf, False)",
-                f"k4 = _f(t + h, {self._tuple([f'k3[{i}] * h + x[{i}]' for i in r])}, P, M, A, buf, False)",
+            k2 = self._tuple([f"k1[{i}] * h + x[{i}]" for i in r])
+            return [f"k2 = _f(t + h, {k2}, P, M, A, buf, False)",
+                    "xn = " + self._tuple([f"(k1[{i}] + k2[{i}]) * (0.5 * h) + x[{i}]"
+                                           for i in r])]
+        def stage(k, h):
+            return self._tuple([f"{k}[{i}] * {h} + x[{i}]" for i in r])
+        return [f"k2 = _f(t + hh, {stage('k1', 'hh')}, P, M, A, buf, False)",
+                f"k3 = _f(t + hh, {stage('k2', 'hh')}, P, M, A, buf, False)",
+                f"k4 = _f(t + h, {stage('k3', 'h')}, P, M, A, buf, False)",
                 "h6 = h / 6.0",
                 "xn = " + self._tuple([f"(k1[{i}] + 2.0 * k2[{i}] + 2.0 * k3[{i}] + k4[{i}]) * h6"
                                        f" + x[{i}]" for i in r])]
@@ -479,7 +501,7 @@ class _Generator:
                 raise Unsupported(f"block {name!r} has step memory and no numba kernel")
             body += kern
         return self._def("_step(t, buf, P, M, A)", self._load_signals(fn) + body
-                         + ["return 0"])
+                         + ["return 0"], internal=True)
 
     def _hook_lines(self):
         """Python dialect: the ``on_step`` hooks of the accepted step (fallback calls)."""
@@ -505,7 +527,8 @@ class _Generator:
         r = range(ns)
         load = (["x = " + self._tuple([f"y_arr[{i}]" for i in r]),
                  "k1 = " + self._tuple([f"k1_arr[{i}]" for i in r])] if numba else
-                ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())"])
+                ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())",
+                 "M = M.tolist()"])      # (modes change only between calls: Python ints)
         finite = (["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"] if numba
                   else ["tot = _sum(buf)"])
         cross = ([f"for i in range({nw}):",
@@ -546,8 +569,8 @@ class _Generator:
                 + ["    k1 = k1n"]
                 + [f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
                 + ["return t, n, steps, row, k_out, status"])
-        sig = ("advance(t, n, t_bound, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, M, A, "
-               "out_t, k_out, every, LT, LD, LI, row)")
+        sig = ("advance(t, n, t_bound, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
+               "M, A, out_t, k_out, every, LT, LD, LI, row)")
         return self._def(sig, body)
 
     def module(self, method=None):
@@ -569,10 +592,11 @@ class _Generator:
         for alias, where in sorted(helpers.items()):
             module, func = where.split(":")
             parts.append(f"from {module} import {func} as _{alias}_src")
-            parts.append(f"{alias} = njit(cache=True)(_{alias}_src)" if self.dialect == "numba"
-                         else f"{alias} = _{alias}_src")
+            parts.append(f"{alias} = njit(cache=True, no_cpython_wrapper=True)(_{alias}_src)"
+                         if self.dialect == "numba" else f"{alias} = _{alias}_src")
         parts.append("")
         self.has_advance = False
+        self.no_advance = "no fixed-step method" if method is None else "no continuous states"
         if self.dialect == "numba" and self.ns:
             # Only what runs many times is compiled (numba takes about a second
             # per function): the fixed-step loop and what it calls, or the RHS
@@ -600,13 +624,10 @@ class _Generator:
                     for part in loop:
                         parts += part + [""]
                     self.has_advance = True
-        src = Source("\n".join(parts) + "\n", np.array(self.params, dtype=float),
-                     dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start)
-        src.has_advance = self.has_advance
-        src.packers = list(self.packers)
-        src.no_advance = getattr(self, "no_advance", None if self.has_advance else
-                                 "no fixed-step method (or no states)")
-        return src
+        no_advance = None if self.has_advance else self.no_advance
+        return Source("\n".join(parts) + "\n", np.array(self.params, dtype=float),
+                      dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
+                      no_advance, self.packers)
 
 
 def _def(fn, k):
