@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 
 import numpy as np
 import pytest
@@ -192,3 +193,30 @@ def test_an_ensemble_says_it_runs_interpreted():
                                      t_final=0.2)
     assert res.stats["backend"] == "interpreted"
     assert any("does not apply to an ensemble" in w for w in res.stats["warnings"])
+
+
+def test_expression_constants_are_parameters_not_source():
+    """Example 6's expressions use the constant theta_hat: another value, the same source."""
+    path = os.path.join(ROOT, "diagrams", "nonlinear.yaml")
+    texts = []
+    for theta_hat in (0.0, 0.37):
+        plan = blocksim.compile_diagram(blocksim.load(path, overrides={"theta_hat": theta_hat}))
+        src = generate(plan, plan.new_context(0.0), "python", method="rk4")
+        assert "controller.cube" not in src.fallbacks and "plant.x" not in src.fallbacks
+        assert "0.37" not in src.text and not re.search(r"\bth\b", src.text)
+        texts.append(src.text)
+    assert texts[0] == texts[1]
+
+
+def test_a_hostile_expression_never_reaches_the_generator(tmp_path):
+    """The loader refuses it (the emitter re-validates what it is given anyway)."""
+    f = tmp_path / "evil.yaml"
+    f.write_text("""blocksim: 1
+blocks:
+  r: {type: Step}
+  g: {type: Function, expression: "u.__class__"}
+connections:
+  - r.out -> g.in
+""")
+    with pytest.raises(blocksim.BlocksimError, match="attribute"):
+        blocksim.simulate(blocksim.load(str(f)), backend="python", t_final=1.0)
