@@ -207,12 +207,11 @@ class Delay(Block):
     # -- the compiled form (numba back end; see delay_kernel) ------------------------
     def kernel(self, k):
         w = self.outputs["out"]
-        if self.tau == 0:
-            if k.what != "output":
-                return False
-            for i in range(w):
-                k.line(f"{k.y('out', i)} = {k.u('in', i)}")
-            return True
+        if self.tau == 0:           # the identity, with no memory
+            if k.what == "output":
+                for i in range(w):
+                    k.line(f"{k.y('out', i)} = {k.u('in', i)}")
+            return k.what in ("output", "step")
         if k.dialect != "numba":
             return False     # the block's own methods are faster in plain Python
         T, V, meta, J, JT = (k.memory(i) for i in range(5))
