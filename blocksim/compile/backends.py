@@ -223,7 +223,8 @@ class GeneratedContext(Context):
         try:
             t, n, steps, row, k_out, _ = self._g_advance(
                 solver.t, solver.n, solver.t_bound, solver.dt, solver.grid0, solver.snap,
-                max_n, solver.y, solver.k1, self.buf, self.w, w_prev, self._P_loop, self.M, A,
+                max_n, solver.y, solver.k1, self.buf, self.w, w_prev, self._P_loop, self.M,
+                *A,
                 times, k_out, every, rec.t, rec.data, rec.index, rec.n)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
@@ -248,16 +249,16 @@ class GeneratedContext(Context):
     # -- the hot passes, generated ------------------------------------------------
     def outputs(self, t):
         try:
-            self._g_outputs(t, self.buf, self.P, self.M, ())
+            self._g_outputs(t, self.buf, self.P, self.M)
         except Exception as exc:
             raise self._blame(t, exc) from exc
 
     def _outputs(self, t):
-        self._g_outputs(t, self.buf, self.P, self.M, ())
+        self._g_outputs(t, self.buf, self.P, self.M)
 
     def derivatives(self, t):
         try:
-            self._g_derivs(t, self.buf, self.dx, self.P, self.M, ())
+            self._g_derivs(t, self.buf, self.dx, self.P, self.M)
         except Exception as exc:
             raise self._blame(t, exc) from exc
         return self.dx
@@ -268,7 +269,7 @@ class GeneratedContext(Context):
         self.n_rhs += 1
         try:
             self._g_rhs(t, self.x, self.buf, self.dx, self._P_rhs, self.M,
-                       self._pack(0) if self._rhs_packs else ())
+                        *(self._pack(0) if self._rhs_packs else ()))
         except Exception as exc:
             raise self._blame(t, exc) from exc
         return self.dx
@@ -281,7 +282,7 @@ class GeneratedContext(Context):
 
     def witnesses(self, t):
         try:
-            self._g_witness(t, self.buf, self.w, self.P, self.M, ())
+            self._g_witness(t, self.buf, self.w, self.P, self.M)
         except Exception as exc:
             from .runtime import _located
             raise _located(exc, None, t, "witness") from exc

@@ -17,7 +17,9 @@ and, for the fixed-step methods, ``advance`` (see :mod:`.fixed_loop`).
 the values kernels asked for: they never enter the source as text, so one
 source, and one numba compilation, serves every parameter set of a
 structure); ``M`` the int8 vector of the blocks' locked modes (the
-``work.m`` arrays of the blocks are views of it).
+``work.m`` arrays of the blocks are views of it); ``A`` stands for the
+memory arrays of the numba kernels (:meth:`Block.kernel_pack`), passed as
+separate arguments ``A0, A1, ...``.
 
 Fused linear operations become one sum of products per row. A block writes
 its own lines through :meth:`Block.kernel` and a :class:`KernelWriter`; a
@@ -125,7 +127,7 @@ class KernelWriter:
         start = self._gen.memory_start.get(self._name)
         if start is None:
             raise Unsupported("the block's memory is not packed in this dialect")
-        return f"A[{start + i}]"
+        return f"A{start + i}"
 
     def line(self, text):
         """Append one statement."""
@@ -216,6 +218,7 @@ class _Generator:
                     self.memory_start[name] = k
                     self.packers.append(name)
                     k += n
+        self.n_memory = k
 
     def param(self, v):
         self.params.append(v)
@@ -454,7 +457,7 @@ class _Generator:
                          internal=True)
 
     def _wrappers(self):
-        """numba, adaptive solvers: ``rhs`` over ``_f``."""
+        """numba: ``rhs`` over ``_f``."""
         r = range(self.ns)
         from_y = self._tuple([f"y[{i}]" for i in r])
         store = [f"dx[{i}] = d[{i}]" for i in r]
@@ -599,12 +602,12 @@ class _Generator:
         self.no_advance = "no fixed-step method" if method is None else "no continuous states"
         if self.dialect == "numba" and self.ns:
             # Only what runs many times is compiled (numba takes about a second
-            # per function): the fixed-step loop and what it calls, or the RHS
-            # an adaptive solver calls. The python module serves the rest.
-            parts += self._state_function() + [""] + self.function("witness") + [""]
-            if method is None:
-                parts += self._wrappers() + [""]
-            else:
+            # per function): the fixed-step loop and what it calls, and the RHS
+            # (an adaptive solver's, or the steps onto breakpoints and the
+            # location of crossings). The python module serves the rest.
+            parts += self._state_function() + [""] + self.function("witness") + [""] \
+                + self._wrappers() + [""]
+            if method is not None:
                 try:
                     if self.ctx.on_step_blocks:
                         parts += self._step_function() + [""]
@@ -625,7 +628,11 @@ class _Generator:
                         parts += part + [""]
                     self.has_advance = True
         no_advance = None if self.has_advance else self.no_advance
-        return Source("\n".join(parts) + "\n", np.array(self.params, dtype=float),
+        # The memory arrays are separate arguments A0, A1, ...: numba types an
+        # array argument in well under a microsecond, a tuple of them in tens.
+        args = "P, M" + "".join(f", A{j}" for j in range(self.n_memory))
+        text = "\n".join(parts).replace("P, M, A)", args + ")").replace("P, M, A,", args + ",")
+        return Source(text + "\n", np.array(self.params, dtype=float),
                       dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
                       no_advance, self.packers)
 
