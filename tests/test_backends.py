@@ -80,8 +80,10 @@ def test_generated_rk4_loop_equals_interpreted(path):
     assert_same(ref, gen, tol=1e-11)
 
 
+#: One of each kind of kernel under numba (compiling takes seconds): saturation and sines,
+#: the delay and the expression blocks, the sampled noise, a NonlinearSystem.
 NUMBA_DIAGRAMS = [p for p in DIAGRAMS if os.path.basename(p) in
-                  ("rohrs.yaml", "harmonic_oscillator.yaml")]
+                  ("rohrs.yaml", "nonlinear.yaml", "two_cart.yaml", "van_der_pol.yaml")]
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")

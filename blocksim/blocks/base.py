@@ -716,21 +716,23 @@ class Block:
         ``k`` is a :class:`~blocksim.compile.codegen.KernelWriter`: the block
         appends statements with ``k.line`` over scalar sources — inputs
         ``k.u(port, i)``, states ``k.x(i)``, the time ``k.t``, locked modes
-        ``k.mode(i)`` and parameters ``k.param(value)`` (values go into the
-        run's parameter vector, never into the source) — assigning outputs
-        ``k.y(port, i)``, derivatives ``k.dx(i)`` or witnesses ``k.w(i)``.
-        The code may use ``math``; it must depend only on the block's
-        structure (widths, which branch of the contract), never on parameter
-        values, and compute exactly what :meth:`output`, :meth:`derivative`
-        and :meth:`witness` compute (``k.locked`` False: what
-        :meth:`output_unlocked` computes). Blocks with memory other than
-        modes (``on_step``, ``on_sample``) have no kernel.
+        ``k.mode(i)``, parameters ``k.param(value)`` (values go into the
+        run's parameter vector, never into the source) and, for the numba
+        dialect, the arrays of :meth:`kernel_pack` (``k.memory(i)``) — assigning
+        outputs ``k.y(port, i)``, derivatives ``k.dx(i)`` or witnesses
+        ``k.w(i)``. The code may use ``math`` and the functions named in
+        :attr:`kernel_functions`; it must depend only on the block's structure
+        (widths, which branch of the contract), never on parameter values, and
+        compute exactly what :meth:`output`, :meth:`derivative`,
+        :meth:`witness` and (pass ``"step"``, numba only) :meth:`on_step`
+        compute (``k.locked`` False: what :meth:`output_unlocked` computes).
+        Sample hits (``on_sample``, ``on_update``) stay the block's methods.
 
         Parameters
         ----------
         k : KernelWriter
-            The writer of the pass ``k.what`` (``"output"``, ``"derivative"``
-            or ``"witness"``).
+            The writer of the pass ``k.what`` (``"output"``, ``"derivative"``,
+            ``"witness"`` or ``"step"``).
 
         Returns
         -------

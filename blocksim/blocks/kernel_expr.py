@@ -89,9 +89,12 @@ def scalar(k, expr, variables, constants, numpy_names=()):
         raise NotEmittable(f"constant {name} is not used as a scalar")
 
     widths = {n: len(v) for n, v in variables.items() if not isinstance(v, str)}
+    numpy_names = list(numpy_names)
     for c, v in constants.items():
         if np.ndim(v) == 1:
             widths[c] = int(np.size(v))
+        if isinstance(v, (np.ndarray, np.generic)) and c not in variables:
+            numpy_names.append(c)      # the evaluator sees numpy values there
     try:
         return emit(ex, bind, widths=widths, numpy_names=numpy_names)
     except NotEmittable as exc:

@@ -210,6 +210,15 @@ class Product(Block):
                 acc /= v
         y[0][:] = acc
 
+    def kernel(self, k):
+        if k.what != "output" or len(self.ops) == 1 or "/" in self.ops:
+            return False     # (a quotient: numpy's inf at 0 is the method's)
+        ports = [f"in{j + 1}" for j in range(len(self.ops))]
+        for i in range(self.outputs["out"]):
+            factors = [k.u(p, 0 if self.inputs[p] == 1 else i) for p in ports]
+            k.line(f"{k.y('out', i)} = {' * '.join(factors)}")
+        return True
+
 
 def _input_names(value, error):
     """Port names and variable names of a Function's ``inputs`` parameter."""

@@ -85,6 +85,15 @@ class Step(Block):
     def output(self, t, x, u, y, work):
         y[0][:] = self.final if t >= self.time else self.initial
 
+    def kernel(self, k):
+        if k.what != "output":
+            return False
+        time = k.param(self.time)
+        finals, initials = k.param(self.final), k.param(self.initial)
+        for i, (f, a) in enumerate(zip(finals, initials)):
+            k.line(f"{k.y('out', i)} = {f} if {k.t} >= {time} else {a}")
+        return True
+
 
 @register
 class Sine(Block):

@@ -264,6 +264,8 @@ class _Generator:
         for name in self.plan.called:
             b = self.blocks[name]
             for what in ("output", "derivative", "witness", "step"):
+                if what == "output" and b.constant_output:
+                    continue      # computed once by the context
                 if what == "derivative" and b.n_states == 0:
                     continue
                 if what == "witness" and not b.n_witnesses:

@@ -83,6 +83,9 @@ Modules
     validated :mod:`ast` tree (for a code generator).
 :mod:`~blocksim.expr.compiler`
     The validated tree turned into closures.
+:mod:`~blocksim.expr.emit`, :mod:`~blocksim.expr.emit_runtime`
+    The validated tree of a scalar expression written as Python source (for
+    the generated back ends), and the helpers that source calls.
 This module holds the API: :func:`compile_expr`, :class:`Expr`,
 :func:`evaluate`.
 
