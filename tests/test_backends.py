@@ -61,7 +61,8 @@ def test_python_backend_equals_interpreted(path):
     ref = blocksim.simulate(d, backend="interpreted", **opts)
     gen = blocksim.simulate(d, backend="python", **opts)
     assert ref.stats["backend"] == "interpreted"
-    assert gen.stats["backend"] in ("python", "interpreted")
+    applies = backends.report(blocksim.compile_diagram(d))["python"]["ok"]
+    assert gen.stats["backend"] == ("python" if applies else "interpreted")
     assert_same(ref, gen)
 
 
@@ -139,8 +140,9 @@ def test_a_backend_that_does_not_apply_says_so():
     path = os.path.join(ROOT, "diagrams", "examples", "algebraic_loop.yaml")
     d = blocksim.load(path)
     res = blocksim.simulate(d, backend="python", t_final=0.5)
-    if res.stats["backend"] == "interpreted":
-        assert any("backend python does not apply" in w for w in res.stats["warnings"])
+    assert res.stats["backend"] == "interpreted"
+    assert any("backend python does not apply" in w and "algebraic loop" in w
+               for w in res.stats["warnings"])
 
 
 def test_generated_path_blames_the_right_block(tmp_path):
