@@ -270,7 +270,8 @@ def _summary(args, result, plan, written, stream):
         f"{plural(st.get('states', plan.n_states), 'state')}; "
         f"{st.get('solver', '?')}: {plural(st.get('steps', 0), 'step')}, "
         f"{plural(st.get('rhs_evaluations', 0), 'rhs evaluation')}, "
-        f"{span} in {st.get('wall_time', 0.0):.3g} s wall", file=stream)
+        f"{span} in {st.get('wall_time', 0.0):.3g} s wall"
+        + (f" ({st['backend']} back end)" if "backend" in st else ""), file=stream)
     if len(t) and result.signals:
         items = list(result.signals.items())
         shown = ", ".join(f"{n} = {_format_value(v[-1])}" for n, v in items[:8])

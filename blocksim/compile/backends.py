@@ -15,9 +15,9 @@
 ``auto``
     numba when it is installed, every block has a kernel and either the plan's
     module is in the cache already or the run is long enough to pay for
-    compiling (:data:`NUMBA_MIN_STEPS` expected steps); else python when the
-    plan can be generated and the run is long enough (:data:`PYTHON_MIN_STEPS`);
-    else interpreted. Expected steps are
+    compiling (:data:`NUMBA_MIN_STEPS` expected steps; a cached plan from
+    :data:`NUMBA_CACHED_MIN_STEPS`); else python when the plan can be generated
+    and the run is long enough (:data:`PYTHON_MIN_STEPS`); else interpreted. Expected steps are
     ``span / dt`` (fixed step) or ``span / max_step`` (adaptive, when given).
 
 Every back end computes the same numbers (to round-off, 1e-12) through the
@@ -37,8 +37,9 @@ from ..errors import OptionError
 from .codegen import Unsupported, generate
 from .runtime import Context
 
-__all__ = ["BACKENDS", "GeneratedContext", "choose", "numba_available", "cache_dir",
-           "NUMBA_MIN_STEPS"]
+__all__ = ["BACKENDS", "GeneratedContext", "check_backend", "choose", "new_context", "report",
+           "numba_available", "is_cached", "cache_dir", "NUMBA_MIN_STEPS",
+           "NUMBA_CACHED_MIN_STEPS", "PYTHON_MIN_STEPS"]
 
 BACKENDS = ("auto", "interpreted", "python", "numba")
 
@@ -46,6 +47,10 @@ NUMBA_MIN_STEPS = 200000
 """``auto`` compiles with numba for runs of at least this many expected solver steps
 (a compilation takes seconds); shorter runs use numba only when the plan's module is
 already in the cache."""
+
+NUMBA_CACHED_MIN_STEPS = 30000
+"""``auto`` uses a plan numba has compiled already for runs of at least this many
+expected steps (loading numba and its cache takes about a second in a new process)."""
 
 PYTHON_MIN_STEPS = 1000
 """``auto`` picks the python back end for runs of at least this many expected steps
@@ -98,7 +103,7 @@ def choose(requested, expected_steps):
         return ["numba"]
     if expected_steps < PYTHON_MIN_STEPS:
         return []
-    if numba_available():
+    if numba_available() and expected_steps >= NUMBA_CACHED_MIN_STEPS:
         return ["numba?" if expected_steps < NUMBA_MIN_STEPS else "numba", "python"]
     return ["python"]
 
