@@ -101,6 +101,21 @@ class _NominalModelBlock(LinearBlock):
         self.n_states = self.n
         self.x0 = x0
 
+    def kernel(self, k):
+        if self._model is not None:
+            return False          # (the linear form is fused)
+        if k.what == "derivative":
+            self._drift_kernel(k, next(iter(self.inputs)))    # u (Observer), u_p (ASDSplit)
+            return True
+        if k.what != "output":
+            return False
+        self._output_kernel(k)
+        return True
+
+    def _output_kernel(self, k):
+        """Kernel lines of the outputs (the nonlinear form)."""
+        raise NotImplementedError
+
     def _drift_kernel(self, k, u_port):
         """Kernel lines of ``dx = f(t, x) + B u`` (the nonlinear form)."""
         from .kernel_expr import linear_terms, system_function
@@ -216,22 +231,14 @@ class Observer(_NominalModelBlock):
             return super().derivative(t, x, u, dx, work)
         self._drift(t, x, u[0], dx)
 
-    def kernel(self, k):
+    def _output_kernel(self, k):
         from .kernel_expr import linear_terms
 
-        if self._model is not None:
-            return False          # (the linear form is fused)
-        if k.what == "derivative":
-            self._drift_kernel(k, "u")
-            return True
-        if k.what != "output":
-            return False
         xs = [k.x(i) for i in range(self.n)]
         for i in range(self.n):
             k.line(f"{k.y('xhat', i)} = {xs[i]}")
         for j, cx in enumerate(linear_terms(k, self.C, xs)):
             k.line(f"{k.y('dhat', j)} = {k.u('y', j)} - {cx}")
-        return True
 
 
 @register
@@ -334,16 +341,9 @@ class ASDSplit(_NominalModelBlock):
             return super().derivative(t, x, u, dx, work)
         self._drift(t, x, u[0], dx)
 
-    def kernel(self, k):
+    def _output_kernel(self, k):
         from .kernel_expr import linear_terms
 
-        if self._model is not None:
-            return False          # (the linear form is fused)
-        if k.what == "derivative":
-            self._drift_kernel(k, "u_p")
-            return True
-        if k.what != "output":
-            return False
         names = list(self.outputs)
         n = self.n
         xs = [k.x(i) for i in range(n)]
@@ -357,4 +357,3 @@ class ASDSplit(_NominalModelBlock):
                 k.line(f"{k.y(names[2], j)} = {src}")
             for j, src in enumerate(linear_terms(k, self.C, xsec)):
                 k.line(f"{k.y(names[3], j)} = {src}")
-        return True

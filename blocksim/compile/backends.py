@@ -185,7 +185,6 @@ class GeneratedContext(Context):
         self.method = method
         #: Why the fixed-step loop is not generated (None when it is).
         self.no_advance = src.no_advance
-        self.module = mod
 
     def _bind_fallbacks(self, ns, zero_crossings, fallbacks):
         plan = self.plan

@@ -376,35 +376,27 @@ class _Generator:
             lines += kern if kern is not None else self._call(fn, name, "witness")
         return lines
 
-    def _load(self, fn, states):
-        """Lines loading the states (from ``buf`` or ``y``) and the signals ``fn`` reads.
+    def _load(self, fn, states=None):
+        """Lines loading the states (from ``buf`` or ``y``; None: given otherwise) and
+        the signals ``fn`` reads.
 
         Plain Python reads ``buf`` once as a list of floats (numpy scalars are
         several times slower in arithmetic).
         """
         ns = self.ns
-        names = ", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "")
         need = sorted(fn.needed)
+        load_x = states is not None and ns > 0
+        names = ", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "")
         if self.dialect == "numba":
-            return ([f"x{i} = {states}[{i}]" for i in range(ns)]
+            return ([f"x{i} = {states}[{i}]" for i in range(ns) if load_x]
                     + [f"s{k} = buf[{ns + k}]" for k in need])
         lines = []
-        if need or states == "buf":
+        if need or (load_x and states == "buf"):
             lines.append("_b = buf.tolist()")
-        if ns:
+        if load_x:
             lines.append(f"{names} = _b[:{ns}]" if states == "buf"
                          else f"{names} = {states}.tolist()")
         return lines + [f"s{k} = _b[{ns + k}]" for k in need]
-
-    def _load_signals(self, fn):
-        """Lines loading the signals ``fn`` reads from ``buf`` (states given otherwise)."""
-        ns = self.ns
-        need = sorted(fn.needed)
-        if not need:
-            return []
-        if self.dialect == "python":
-            return ["_b = buf.tolist()"] + [f"s{k} = _b[{ns + k}]" for k in need]
-        return [f"s{k} = buf[{ns + k}]" for k in need]
 
     def function(self, kind):
         """Source lines of generated function ``kind``."""
@@ -449,7 +441,7 @@ class _Generator:
         head = [", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "") + " = X"]
         if self.fallbacks:
             head.append(f"buf[:{ns}] = X")
-        head += self._load_signals(fn)
+        head += self._load(fn)
         store = ["if store:"]
         if not self.fallbacks:
             store += [f"    buf[{i}] = x{i}" for i in range(ns)]
@@ -505,7 +497,7 @@ class _Generator:
             if kern is None:
                 raise Unsupported(f"block {name!r} has step memory and no numba kernel")
             body += kern
-        return self._def("_step(t, buf, P, M, A)", self._load_signals(fn) + body
+        return self._def("_step(t, buf, P, M, A)", self._load(fn) + body
                          + ["return 0"], internal=True)
 
     def _hook_lines(self):

@@ -426,13 +426,15 @@ class Run:
     def _advance(self, solver, w_prev):
         """Plain steps in the context's generated loop, logged and counted."""
         opts = self.opts
-        left = self.max_steps_budget - self.stats["steps"]
         # progress every 256 steps (as the interpreted loop); a memory block's
         # packed history grows by at most a chunk
         chunk = 256 if opts.progress is not None else \
             4096 if getattr(self.ctx, "packs_memory", False) else 1 << 30
-        n = min(int((solver.t_bound - solver.t) / opts.dt) + 2, left, chunk)
-        while n > 0:
+        while True:
+            n = min(int((solver.t_bound - solver.t) / opts.dt) + 2,
+                    self.max_steps_budget - self.stats["steps"], chunk)
+            if n <= 0:
+                return
             steps, self.k_out = self.ctx.advance(solver, self.rec, self.out_times, self.k_out,
                                                  w_prev, n)
             self.stats["steps"] += steps
@@ -440,8 +442,6 @@ class Run:
                 opts.progress(solver.t, opts.t_final)
             if steps < n or n < chunk:
                 return
-            n = min(int((solver.t_bound - solver.t) / opts.dt) + 2,
-                    self.max_steps_budget - self.stats["steps"], chunk)
 
     def _solver(self, method, t, x, t_bound, h):
         plan, opts = self.plan, self.opts
