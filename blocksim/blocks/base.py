@@ -320,6 +320,11 @@ class Block:
     #: The mode is a function of the inputs alone (a saturation, not a relay):
     #: with zero-crossing location off it is chosen at every evaluation.
     memoryless_modes: ClassVar[bool] = False
+    #: :meth:`update_mode` changes nothing while no witness has changed its
+    #: activity since the last mode update (every witness says "this mode" or
+    #: "a switch is due"): the generated fixed-step loop then passes sample
+    #: hits and breakpoints without calling it.
+    modes_follow_witnesses: ClassVar[bool] = False
     #: Helper functions the block's kernels call: name -> ``"module:function"``
     #: (plain functions over arrays; the numba back end jits them).
     kernel_functions: ClassVar[dict] = {}
@@ -726,13 +731,17 @@ class Block:
         compute exactly what :meth:`output`, :meth:`derivative`,
         :meth:`witness` and (pass ``"step"``, numba only) :meth:`on_step`
         compute (``k.locked`` False: what :meth:`output_unlocked` computes).
-        Sample hits (``on_sample``, ``on_update``) stay the block's methods.
+        Passes ``"sample"`` and ``"update"`` (numba only) compute what
+        :meth:`on_sample` and :meth:`on_update` compute, the hit's number
+        being ``k.tick``; without them a plan with sample hits runs on numba
+        with its loop stopping at every hit (the python back end calls the
+        methods).
 
         Parameters
         ----------
         k : KernelWriter
             The writer of the pass ``k.what`` (``"output"``, ``"derivative"``,
-            ``"witness"`` or ``"step"``).
+            ``"witness"``, ``"step"``, ``"sample"`` or ``"update"``).
 
         Returns
         -------

@@ -32,7 +32,7 @@ class _DelayMemory:
         self.extrapolations = 0
         self.jumps = []         # indices i with t[i] == t[i-1]: a jump of the input
         self.jump_times = []    # t[i] of each jump, for bisection
-        self.meta = np.zeros(3, dtype=np.int64)   # [n, extrapolations, k] for the kernels
+        self.meta = np.zeros(4, dtype=np.int64)   # [n, extrapolations, k, nj] (kernels)
         # the last lookup: (t, points, jumps) -> output (a Runge-Kutta step asks twice
         # for its midpoint, and the accepted point asks what the last stage asked)
         self.memo_key = None
@@ -227,7 +227,7 @@ class Delay(Block):
             return True
         if k.what == "step":
             for i in range(w):
-                k.line(f"delay_push({T}, {V}, {meta}, {k.t}, {i}, {k.u('in', i)})")
+                k.line(f"delay_push({T}, {V}, {meta}, {J}, {JT}, {k.t}, {i}, {k.u('in', i)})")
             return True
         return False
 
@@ -240,15 +240,24 @@ class Delay(Block):
         work.meta[0] = work.n
         work.meta[1] = work.extrapolations
         work.meta[2] = work.k
-        return (work.t, work.v, work.meta, np.array(work.jumps, dtype=np.int64),
-                np.array(work.jump_times, dtype=float))
+        nj = len(work.jumps)
+        work.meta[3] = nj
+        J = np.zeros(nj + room + 1, dtype=np.int64)
+        JT = np.zeros(nj + room + 1)
+        J[:nj] = work.jumps
+        JT[:nj] = work.jump_times
+        return (work.t, work.v, work.meta, J, JT)
 
     def kernel_unpack(self, work, arrays):
-        """Take back what the kernels changed (points stored, extrapolations)."""
+        """Take back what the kernels changed (points, extrapolations, jumps)."""
         if work is not None:
             work.n = int(work.meta[0])
             work.extrapolations = int(work.meta[1])
             work.k = int(work.meta[2])
+            nj = int(work.meta[3])
+            if nj != len(work.jumps):
+                work.jumps = arrays[3][:nj].tolist()
+                work.jump_times = arrays[4][:nj].tolist()
 
     def max_step_after(self, t, work, rtol, atol):
         """Step bound that keeps the interpolation error of the history within tolerance.

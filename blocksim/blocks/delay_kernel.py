@@ -9,11 +9,13 @@ block's history packed by :meth:`Delay.kernel_pack`:
     Accepted times; ``T[:n]`` are used.
 ``V`` (capacity, width)
     The input at those times.
-``meta`` int64 (3,)
-    ``[n, extrapolations, k]``: points stored, extrapolations, and the
-    interval of the last lookup (where the next one starts looking).
+``meta`` int64 (4,)
+    ``[n, extrapolations, k, nj]``: points stored, extrapolations, the
+    interval of the last lookup (where the next one starts looking) and the
+    number of jumps.
 ``J``, ``JT``
-    Indices and times of the jumps of the input (two points at one time).
+    Indices and times of the jumps of the input (two points at one time),
+    ``[:nj]`` used, with room for more.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ def delay_value(T, V, meta, J, JT, t, tau, order, i):
     """Element ``i`` of the delay's output at ``t >= t0 + tau`` (see ``Delay.output``)."""
     n = meta[0]
     q = t - tau
-    nj = J.size
+    nj = meta[3]
     if nj:
         lo, hi = 0, nj           # bisect_right(JT, q)
         while lo < hi:
@@ -112,12 +114,37 @@ def delay_value(T, V, meta, J, JT, t, tau, order, i):
     return num / den
 
 
-def delay_push(T, V, meta, t, i, value):
-    """Store element ``i`` of the input at an accepted ``t`` (``i`` = width - 1 commits)."""
-    n = meta[0]
-    T[n] = t
-    V[n, i] = value
-    if i == V.shape[1] - 1:
-        meta[0] = n + 1
-    return 0
+def delay_push(T, V, meta, J, JT, t, i, value):
+    """Element ``i`` of the input at an accepted ``t``; element ``width - 1`` commits.
 
+    As ``Delay.on_step``: at the time of the newest point again (a breakpoint
+    shows the left limit, then the value) a different value is a jump, kept
+    as a second point at that time; a second different value replaces it.
+    """
+    n = meta[0]
+    w = V.shape[1]
+    V[n, i] = value
+    if i < w - 1:
+        return 0
+    if n and t <= T[n - 1]:
+        close = True
+        for c in range(w):
+            a = V[n - 1, c]
+            b = V[n, c]
+            if not (a == b or abs(a - b) <= 1e-300 + 1e-10 * abs(b)):
+                close = False
+        if close:
+            return 0
+        nj = meta[3]
+        if nj and J[nj - 1] == n - 1:
+            for c in range(w):
+                V[n - 1, c] = V[n, c]
+            return 0
+        J[nj] = n
+        JT[nj] = T[n - 1]
+        meta[3] = nj + 1
+        T[n] = T[n - 1]
+    else:
+        T[n] = t
+    meta[0] = n + 1
+    return 0

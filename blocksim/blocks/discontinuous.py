@@ -63,6 +63,8 @@ class Saturation(Block):
     evaluation.
     """
 
+    modes_follow_witnesses = True
+
     memoryless_modes = True
     batched = True
     batch_varying = ("lower", "upper")
@@ -216,6 +218,8 @@ class DeadZone(Block):
     continuous in ``u``.
     Its branch is a zero-crossing mode, as for Saturation.
     """
+
+    modes_follow_witnesses = True
 
     memoryless_modes = True
 
@@ -395,6 +399,8 @@ class Relay(Block):
     equal points give a threshold (on at or above it).
     """
 
+    modes_follow_witnesses = True
+
     parameters = (
         Param("on_point", 0.0, "input at or above which the relay turns on", "vector"),
         Param("off_point", 0.0, "input at or below which the relay turns off", "vector"),
@@ -475,6 +481,8 @@ class Switch(Block):
     where ``control`` crosses ``threshold`` (for ``"!=0"``: where it jumps
     to or from zero), located as a zero crossing.
     """
+
+    modes_follow_witnesses = True
 
     memoryless_modes = True
 

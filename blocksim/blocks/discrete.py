@@ -75,6 +75,38 @@ class ZeroOrderHold(Block):
     def output(self, t, x, u, y, work):
         y[0][:] = work.y
 
+    def kernel(self, k):
+        return _held_kernel(self, k, {"sample": lambda i: k.u("in", i)})
+
+    def kernel_pack(self, work, room):
+        return (work.y,)
+
+
+def _held_kernel(block, k, passes, rows=None):
+    """Numba kernel of a block whose output is its held sample ``memory(0)``.
+
+    ``passes``: pass -> function of row ``i`` giving the source assigned to
+    ``memory(0)[i]`` (``"sample"``) or ``memory(1)[i]`` (``"update"``);
+    ``rows`` the length of each (default: the output width).
+    """
+    if k.dialect != "numba" or (k.what != "output" and k.what not in passes):
+        return False
+    held = k.memory(0)
+    w = block.outputs["out"]
+    if k.what == "output":
+        for i in range(w):
+            k.line(f"{k.y('out', i)} = {held}[{i}]")
+        return True
+    n = (rows or {}).get(k.what, w)
+    target = held if k.what == "sample" else k.memory(1)
+    values = [passes[k.what](i) for i in range(n)]
+    tmp = [k.local("v") for _ in range(n)]
+    for v, src in zip(tmp, values):      # all rows from the old values, then stored
+        k.line(f"{v} = {src}")
+    for i, v in enumerate(tmp):
+        k.line(f"{target}[{i}] = {v}")
+    return True
+
 
 @register
 class UnitDelay(Block):
@@ -121,6 +153,14 @@ class UnitDelay(Block):
     def output(self, t, x, u, y, work):
         y[0][:] = work.y
 
+    def kernel(self, k):
+        mem = k.memory(1) if k.dialect == "numba" else None
+        return _held_kernel(self, k, {"sample": lambda i: f"{mem}[{i}]",
+                                      "update": lambda i: k.u("in", i)})
+
+    def kernel_pack(self, work, room):
+        return (work.y, work.x)
+
 
 class _DiscreteLinear(Block):
     """``x[k+1] = A x[k] + B u[k]``, ``y[k] = C x[k] + D u[k]`` at each hit.
@@ -161,6 +201,37 @@ class _DiscreteLinear(Block):
 
     def output(self, t, x, u, y, work):
         y[0][:] = work.y
+
+    #: Largest ``A`` (entries) written out as scalar code.
+    KERNEL_ENTRIES = 400
+
+    def kernel(self, k):
+        n, m, p = self.A.shape[0], self.B.shape[1], self.C.shape[0]
+        if k.dialect != "numba":
+            return False
+        if n * n > self.KERNEL_ENTRIES:
+            k.fail(f"{n} discrete states (more than {self.KERNEL_ENTRIES} entries of A)")
+        xd = k.memory(1)
+        A, B, C, D = (k.param(M.reshape(-1)) if M.size else [] for M in
+                      (self.A, self.B, self.C, self.D))
+
+        def row(M, cols, r, src):
+            terms = [f"{M[r * cols + c]} * {src(c)}" for c in range(cols)]
+            return " + ".join(terms) if terms else "0.0"
+
+        def sample(r):
+            y = row(C, n, r, lambda c: f"{xd}[{c}]")
+            return y + (" + " + row(D, m, r, lambda c: k.u("in", c)) if self._direct else "")
+
+        def update(r):
+            return row(A, n, r, lambda c: f"{xd}[{c}]") + " + " + \
+                row(B, m, r, lambda c: k.u("in", c))
+
+        return _held_kernel(self, k, {"sample": sample, "update": update},
+                            rows={"sample": p, "update": n})
+
+    def kernel_pack(self, work, room):
+        return (work.y, work.x)
 
 
 @register

@@ -544,14 +544,22 @@ class FromTable(Block):
 
 
 class NoiseMemory:
-    """Per-run memory of a :class:`SampledNoise` block."""
+    """Per-run memory of a :class:`SampledNoise` block.
 
-    __slots__ = ("rng", "y", "drawn")
+    The samples are drawn ahead in chunks (the same stream as one draw per
+    hit): ``ahead[k - base]`` is sample ``k`` for ``base <= k < base + have``,
+    already scaled; ``drawn`` samples have left the generator.
+    """
+
+    __slots__ = ("rng", "y", "drawn", "ahead", "base", "have", "meta")
 
     def __init__(self, rng, y):
         self.rng = rng
         self.y = y
-        self.drawn = 0
+        self.drawn = self.base = self.have = 0
+        self.ahead = np.zeros((0, y.size))
+        #: ``[base, last tick sampled]`` for the numba kernels
+        self.meta = np.array([0, -1], dtype=np.int64)
 
 
 class _BatchNoise:
@@ -591,10 +599,31 @@ class SampledNoise(Block):
             self._raw(rng, n * w)
             samples -= n
 
-    def _skip(self, work, tick):
-        if work.drawn < tick:
-            self._discard(work.rng, tick - work.drawn)
-            work.drawn = tick
+    #: Samples drawn ahead at a time by one run.
+    CHUNK = 256
+
+    def _fill(self, work, tick, upto):
+        """Make ``work.ahead`` hold samples ``tick .. upto - 1`` (drawn ahead in chunks)."""
+        end = work.base + work.have
+        if work.base <= tick and upto <= end:
+            return
+        w = self.outputs["out"]
+        if tick < work.base:
+            raise ValueError("a noise block cannot go back in its stream")
+        if tick >= end:                       # nothing to keep
+            if work.drawn < tick:
+                self._discard(work.rng, tick - work.drawn)
+                work.drawn = tick
+            keep = np.zeros((0, w))
+            start = tick
+        else:
+            keep = work.ahead[tick - work.base:work.have]
+            start = tick
+        n = max(upto - max(end, tick), self.CHUNK)
+        fresh = self._value(self._raw(work.rng, n * w).reshape(n, w))
+        work.ahead = np.concatenate([keep, fresh]) if keep.size else fresh
+        work.base, work.have = start, keep.shape[0] + n
+        work.drawn = start + work.have
 
     batched = True
     batch_varying = ("seed",)
@@ -634,6 +663,7 @@ class SampledNoise(Block):
         # Before the first hit the run makes, hold the sample of the interval
         # containing t0.
         first = self.first_tick(t0)
+        work.meta[1] = first - 1
         if first >= 1 and first * ts > t0 + 1e-9 * ts:
             self.on_sample(t0, first - 1, (), work)
         return work
@@ -642,23 +672,32 @@ class SampledNoise(Block):
         if isinstance(work, _BatchNoise):
             self._batch_sample(tick, work)
             return
-        self._skip(work, tick)
-        work.y[:] = self._value(self._raw(work.rng, self.outputs["out"]))
-        work.drawn = tick + 1
+        self._fill(work, tick, tick + 1)
+        work.y[:] = work.ahead[tick - work.base]
+        work.meta[1] = tick
 
     def output(self, t, x, u, y, work):
         y[0][:] = work.y
 
     def kernel(self, k):
-        if k.what != "output" or k.dialect != "numba":
-            return False      # (plain Python: the method's copy is as cheap)
-        held = k.memory(0)
+        if k.dialect != "numba" or k.what not in ("output", "sample"):
+            return False      # (plain Python: the methods are as cheap)
+        held, ahead, meta = k.memory(0), k.memory(1), k.memory(2)
         for i in range(self.outputs["out"]):
-            k.line(f"{k.y('out', i)} = {held}[{i}]")
+            if k.what == "output":
+                k.line(f"{k.y('out', i)} = {held}[{i}]")
+            else:
+                k.line(f"{held}[{i}] = {ahead}[{k.tick} - {meta}[0], {i}]")
+        if k.what == "sample":
+            k.line(f"{meta}[1] = {k.tick}")
         return True
 
     def kernel_pack(self, work, room):
-        return (work.y,)
+        # samples for every hit the call can make: one per accepted point
+        nxt = int(work.meta[1]) + 1
+        self._fill(work, nxt, nxt + room + 1)
+        work.meta[0] = work.base
+        return (work.y, work.ahead, work.meta)
 
 
 @register

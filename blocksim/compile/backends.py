@@ -185,6 +185,11 @@ class GeneratedContext(Context):
         self.method = method
         #: Why the fixed-step loop is not generated (None when it is).
         self.no_advance = src.no_advance
+        # the loop's tick counters, hit flags and the times of breakpoints passed
+        self._TK = np.zeros(len(plan.sampled), dtype=np.int64)
+        self._HF = np.zeros(len(plan.sampled), dtype=np.int8)
+        self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
+        self._BT = np.empty(0)
 
     def _bind_fallbacks(self, ns, zero_crossings, fallbacks):
         plan = self.plan
@@ -199,6 +204,11 @@ class GeneratedContext(Context):
                        f"D{i}": b.derivative, f"G{i}": b.witness, f"X{i}": x, f"U{i}": u,
                        f"Y{i}": y, f"DX{i}": dx, f"K{i}": self.works[name],
                        f"WV{i}": wviews.get(name), f"H{i}": b.on_step})
+        for name in plan.sampled:           # the sample hits the loop passes
+            i = plan.called.index(name)
+            b = self.blocks[name]
+            ns.update({f"S{i}": b.on_sample, f"UP{i}": b.on_update,
+                       f"U{i}": self._views[name][1], f"K{i}": self.works[name]})
 
     # -- the fixed-step loop, generated ----------------------------------------------
     @property
@@ -206,49 +216,72 @@ class GeneratedContext(Context):
         """Whether :meth:`advance` runs plain fixed steps in generated code."""
         return self._g_advance is not None
 
-    def advance(self, solver, rec, out_times, k_out, w_prev, max_n):
-        """Take plain steps of ``solver`` (a FixedStepSolver) in generated code.
+    @property
+    def crosses(self):
+        """Whether :meth:`advance` passes sample hits and breakpoints itself."""
+        return self._g_advance is not None and self.source.no_crossing is None
 
-        Stops before the segment's last step, before a step with an output
+    def advance(self, solver, rec, out_times, k_out, w_prev, max_n, t_stop, pending=()):
+        """Take fixed steps of ``solver`` (a FixedStepSolver) in generated code.
+
+        Stops before the step onto ``t_stop``, before a step with an output
         time inside it, a witness change or a non-finite value (the driver
-        takes those), or after ``max_n`` steps. Accepted points are logged
-        into ``rec``; ``w_prev`` is updated in place.
+        takes those), or after ``max_n`` steps. Where :attr:`crosses`, the
+        sample hits and the breakpoints ``pending`` (sorted times) before
+        ``t_stop`` are passed on the way (see ``codegen.advance``); else
+        ``t_stop`` must be the segment's end. Accepted points are logged into
+        ``rec``; ``w_prev`` is updated in place.
 
         Returns
         -------
-        (steps, k_out)
-            Steps accepted and the next output-time index.
+        (steps, k_out, status, passed)
+            Steps accepted, the next output-time index, the loop's status (5:
+            the driver finishes the point reached, whose hits are
+            :meth:`flagged_hits`) and the times of the breakpoints passed.
         """
         every = out_times is None
         times = _EMPTY if every else out_times
         rows = max_n if every else min(max_n, times.size - k_out)
         rec.reserve(rows)
-        A = self._pack(max_n)
+        # a breakpoint may store two points in a history (its left limit and value)
+        packs = self._pack(2 * max_n + 2)
+        A = tuple(a for arrays in packs for a in arrays)
+        TK = self._TK
+        for j, name in enumerate(self.plan.sampled):
+            TK[j] = self.ticks[name]
+        BP = np.asarray(pending, dtype=float)
+        if self._BT.size < max_n + 1:
+            self._BT = np.empty(max_n + 1)
         try:
-            t, n, steps, row, k_out, _ = self._g_advance(
-                solver.t, solver.n, solver.t_bound, solver.dt, solver.grid0, solver.snap,
+            t, n, steps, row, k_out, status, nb = self._g_advance(
+                solver.t, solver.n, t_stop, solver.dt, solver.grid0, solver.snap,
                 max_n, solver.y, solver.k1, self.buf, self.w, w_prev, self._P_loop, self.M,
                 *A,
-                times, k_out, every, rec.t, rec.data, rec.index, rec.n)
+                times, k_out, every, rec.t, rec.data, rec.index, rec.n, TK, self._HF, BP,
+                self._BT)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:
-            for block, work in self._packers:
-                block.kernel_unpack(work, A)
+            for (block, work), arrays in zip(self._packers, packs):
+                block.kernel_unpack(work, arrays)
+        for j, name in enumerate(self.plan.sampled):
+            self.ticks[name] = int(TK[j])
         if steps:
             solver.t, solver.n = t, n
             rec.n = row
             self.n_rhs += steps * self._STAGES[self.method]
-        return steps, k_out
+        return steps, k_out, status, self._BT[:nb]
+
+    def flagged_hits(self):
+        """``[(block, tick)]``: the sample hits of the point where :meth:`advance`
+        returned status 5 (their ``on_update`` is still to come)."""
+        return [(name, int(self._TK[j])) for j, name in enumerate(self.plan.sampled)
+                if self._HF[j]]
 
     def _pack(self, room):
-        """The memory arrays ``A`` of the kernels, with room for ``room`` accepted points."""
-        if not self._packers:
-            return ()
-        out = ()
-        for block, work in self._packers:
-            out += block.kernel_pack(work, room)
-        return out
+        """The memory arrays of the kernels, one tuple per packing block, with room
+        for ``room`` more points."""
+        return [block.kernel_pack(work, room) for block, work in self._packers]
 
     # -- the hot passes, generated ------------------------------------------------
     def outputs(self, t):
@@ -271,9 +304,10 @@ class GeneratedContext(Context):
         if t >= self.seg_end:
             t = self.seg_end_minus
         self.n_rhs += 1
+        A = () if not self._rhs_packs else \
+            tuple(a for arrays in self._pack(0) for a in arrays) + (self._TK, self._HZ)
         try:
-            self._g_rhs(t, self.x, self.buf, self.dx, self._P_rhs, self.M,
-                        *(self._pack(0) if self._rhs_packs else ()))
+            self._g_rhs(t, self.x, self.buf, self.dx, self._P_rhs, self.M, *A)
         except Exception as exc:
             raise self._blame(t, exc) from exc
         return self.dx

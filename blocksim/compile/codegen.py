@@ -59,9 +59,10 @@ class KernelWriter:
 
     Attributes
     ----------
-    what : {"output", "derivative", "witness", "step"}
-        The pass being written (``"step"``: what ``on_step`` does at an
-        accepted point, numba loop only).
+    what : {"output", "derivative", "witness", "step", "sample", "update"}
+        The pass being written (numba loop only: ``"step"``, what ``on_step``
+        does at an accepted point; ``"sample"`` and ``"update"``, what
+        ``on_sample`` and ``on_update`` do at a sample hit).
     dialect : {"python", "numba"}
     t0 : float
         Start time of the run, s.
@@ -71,6 +72,9 @@ class KernelWriter:
         evaluation (what ``output_unlocked`` does).
     t : str
         The source of the time.
+    tick : str or None
+        The source of the number of the block's sample hit (an int; discrete
+        blocks).
     """
 
     t = "t"
@@ -80,6 +84,8 @@ class KernelWriter:
         self.locked = gen.locked
         self.dialect = gen.dialect
         self.t0 = gen.ctx.t0
+        j = gen.sample_index.get(name)
+        self.tick = None if j is None else f"TK[{j}]"
         self.lines = []
 
     def u(self, port, i=0):
@@ -178,15 +184,19 @@ class Source:
         Why not (None when it has).
     packers : list of str
         Blocks whose memory the numba kernels read as arrays (``A``).
+    no_crossing : str or None
+        Why ``advance`` stops at every sample hit and breakpoint (None: it
+        passes them itself).
     """
 
     def __init__(self, text, params, fallbacks, dialect, n_modes, mode_start,
-                 no_advance=None, packers=()):
+                 no_advance=None, packers=(), no_crossing=None):
         self.text, self.params, self.fallbacks = text, params, fallbacks
         self.dialect, self.n_modes, self.mode_start = dialect, n_modes, mode_start
         self.no_advance = no_advance
         self.has_advance = no_advance is None
         self.packers = list(packers)
+        self.no_crossing = no_crossing
 
 
 class _Generator:
@@ -199,6 +209,9 @@ class _Generator:
         self.params = []
         self.n_fresh = 0
         self.witness_start = {n: sl.start for n, sl in ctx.witness_slices.items()}
+        #: sampled block -> its index in the tick vector ``TK`` (``plan.sampled`` order)
+        self.sample_index = {n: j for j, n in enumerate(plan.sampled)}
+        self.no_crossing = None
         self.mode_start, k = {}, 0
         for name in plan.called:
             work = ctx.works.get(name)
@@ -275,11 +288,62 @@ class _Generator:
                 if self._kernel(_Function(self), name, what) is None:
                     break
         self.params = saved
+        self.no_crossing = self._crossing_problem()
+        self.params = saved
         if self.dialect == "numba" and not self.ns:
             raise Unsupported("no continuous states (nothing worth compiling)")
         if self.dialect == "numba" and self.fallbacks:
             names = ", ".join(sorted(self.fallbacks))
             raise Unsupported(f"no numba kernel for {names}")
+
+    def _crossing_problem(self):
+        """Why the loop cannot pass sample hits and breakpoints itself (None: it can).
+
+        At a breakpoint the driver lets every block with modes choose its mode;
+        the loop skips that where it changes nothing (no witness changed
+        activity, :attr:`~blocksim.blocks.base.Block.modes_follow_witnesses`)
+        and hands the point back otherwise. numba also needs the sample-hit
+        kernels of the discrete blocks.
+        """
+        for name in self.ctx._moded:
+            if not self.blocks[name].modes_follow_witnesses:
+                return f"block {name!r} chooses its mode at every breakpoint"
+        if self.dialect != "numba":
+            return None
+        for name in self.plan.sampled:
+            for what, hook in (("sample", "on_sample"), ("update", "on_update")):
+                if self.blocks[name].has_hook(hook):
+                    try:
+                        self._hit_lines(_Function(self), name, what)
+                    except Unsupported as exc:
+                        return f"no numba {what} kernel for {name!r} ({exc})"
+        return None
+
+    def _hit_lines(self, fn, name, what):
+        """Lines of block ``name``'s sample hit (``what``: "sample" or "update").
+
+        numba: the block's kernel (Unsupported without one); python: a call
+        of its method (globals ``S<i>``, ``UP<i>``) after flushing its inputs.
+        """
+        block = self.blocks[name]
+        if self.dialect == "numba":
+            k = KernelWriter(self, fn, name, what)
+            try:
+                ok = block.kernel(k)
+            except Unsupported:
+                raise
+            if not ok:
+                raise Unsupported("no kernel")
+            return k.lines
+        plan, i = self.plan, self.fallback_index(name)
+        lines = []
+        for p in block.inputs:
+            sl = plan.signal_slices[plan.drivers[PortRef(name, p)]]
+            lines += [f"buf[{self.ns + k}] = s{k}" for k in range(sl.start, sl.stop)
+                      if k in fn.defined]
+        j = self.sample_index[name]
+        hook = "S" if what == "sample" else "UP"
+        return lines + [f"{hook}{i}(t, int(TK[{j}]), U{i}, K{i})"]
 
     # -- passes -------------------------------------------------------------------
     def _linear_rows(self, fn, op, r0, out_name):
@@ -342,20 +406,33 @@ class _Generator:
             lines.append(f"G{i}(t, X{i}, U{i}, K{i}, WV{i})")
         return lines
 
-    def _output_pass(self, fn):
+    def _output_pass(self, fn, hits=False):
+        """The output pass; with ``hits`` each sampled block's ``on_sample`` runs
+        just before its output where its flag ``HF[j]`` is set (as
+        :meth:`Context.major` does at a sample hit)."""
         plan = self.plan
         lines = []
+        pending = dict(self.sample_index) if hits else {}
         for idx, st in enumerate(plan.stages):
             if st.kind == "linear":
                 op, r0, _ = plan.batch_ops[idx]
                 lines += self._linear_rows(fn, op, r0, lambda k: _def(fn, k))
                 continue
+            if st.block in pending:
+                lines += self._sample_lines(fn, st.block, pending.pop(st.block))
             b = self.blocks[st.block]
             if b.constant_output:
                 continue          # computed once by the context, read from buf
             kern = self._kernel(fn, st.block, "output")
             lines += kern if kern is not None else self._call(fn, st.block, "output")
+        for name, j in pending.items():
+            lines += self._sample_lines(fn, name, j)
         return lines
+
+    def _sample_lines(self, fn, name, j):
+        if not self.blocks[name].has_hook("on_sample"):
+            return []
+        return [f"if HF[{j}]:"] + ["    " + ln for ln in self._hit_lines(fn, name, "sample")]
 
     def _deriv_pass(self, fn):
         plan = self.plan
@@ -426,37 +503,69 @@ class _Generator:
         return self._def(sig, head + body + tail + ["return 0"], internal=kind == "witness")
 
     # -- the fixed-step loop --------------------------------------------------------
+    #: Longest tuple display written at once: CPython builds longer ones through a
+    #: list (past 30 items), which numba's bytecode front end can fail on.
+    TUPLE_CHUNK = 24
+
     def _tuple(self, items):
+        n = self.TUPLE_CHUNK
+        if len(items) > n:
+            return " + ".join(self._tuple(items[i:i + n]) for i in range(0, len(items), n))
         return "(" + ", ".join(items) + ("," if len(items) == 1 else "") + ")"
 
     def _state_function(self):
-        """``_f(t, X, P, M, A, buf, store)``: the derivative tuple at the state tuple ``X``.
+        """``_f``: the derivative at the state ``X``, every signal on the way.
 
-        With ``store`` the states and every signal are also written into
-        ``buf`` (an accepted point: one pass gives the outputs and ``k1``).
+        python: ``_f(t, X, P, M, A, buf, store, TK, HF)`` returns the
+        derivative tuple of the state tuple ``X``; numba: ``_f(t, X, P, M, A,
+        buf, store, TK, HF, D)`` writes it into the array ``D`` from the array
+        ``X`` (a loop over arrays compiles much faster than tuples). With
+        ``store`` the states and every signal are also written into ``buf`` (an
+        accepted point: one pass gives the outputs and ``k1``). Where the loop
+        passes sample hits, the blocks flagged in ``HF`` sample first (as
+        :meth:`Context.major` does at a hit); the stages pass no flags.
         """
         ns = self.ns
+        numba = self.dialect == "numba"
         fn = _Function(self)
-        body = self._output_pass(fn) + self._deriv_pass(fn)
-        head = [", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "") + " = X"]
+        hits = self.no_crossing is None and bool(self.sample_index)
+        body = self._output_pass(fn, hits) + self._deriv_pass(fn)
+        if numba:
+            head = [f"x{i} = X[{i}]" for i in range(ns)]
+        else:
+            head = [", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "") + " = X"]
         if self.fallbacks:
             head.append(f"buf[:{ns}] = X")
         head += self._load(fn)
-        store = ["if store:"]
-        if not self.fallbacks:
-            store += [f"    buf[{i}] = x{i}" for i in range(ns)]
-        store += [f"    buf[{ns + k}] = s{k}" for k in sorted(fn.defined)]
-        ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
-        return self._def("_f(t, X, P, M, A, buf, store)", head + body + store + ret,
+        store = ([] if self.fallbacks else [f"buf[{i}] = x{i}" for i in range(ns)]) \
+            + [f"buf[{ns + k}] = s{k}" for k in sorted(fn.defined)]
+        if numba:
+            # (always stored: a store flag would be a literal at each call, and
+            # numba would compile _f once for True and once for False)
+            ret = [f"D[{i}] = d{i}" for i in range(ns)] + ["return 0"]
+            sig = "_f(t, X, P, M, A, buf, TK, HF, D)"
+        else:
+            store = ["if store:"] + ["    " + ln for ln in store]
+            ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
+            sig = "_f(t, X, P, M, A, buf, store, TK, HF)"
+        return self._def(sig, head + body + store + ret, internal=True)
+
+    def _update_function(self):
+        """``_upd(t, buf, P, M, A, TK, HF)``: ``on_update`` of the flagged blocks
+        (signals current in ``buf``), then their ticks advance."""
+        fn = _Function(self)
+        body = []
+        for name, j in self.sample_index.items():
+            lines = self._hit_lines(fn, name, "update") \
+                if self.blocks[name].has_hook("on_update") else []
+            body += [f"if HF[{j}]:"] + ["    " + ln for ln in lines] + [f"    TK[{j}] += 1"]
+        return self._def("_upd(t, buf, P, M, A, TK, HF)", self._load(fn) + body + ["return 0"],
                          internal=True)
 
     def _wrappers(self):
         """numba: ``rhs`` over ``_f``."""
-        r = range(self.ns)
-        from_y = self._tuple([f"y[{i}]" for i in r])
-        store = [f"dx[{i}] = d[{i}]" for i in r]
-        return self._def("rhs(t, y, buf, dx, P, M, A)",
-                         [f"d = _f(t, {from_y}, P, M, A, buf, False)"] + store + ["return 0"])
+        return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF)",
+                         ["_f(t, y, P, M, A, buf, TK, HF, dx)", "return 0"])
 
     def _def(self, sig, lines, internal=False):
         """A function ``def sig:`` of ``lines`` (jitted, cached, numpy's float
@@ -469,21 +578,44 @@ class _Generator:
         return deco + [f"def {sig}:"] + ["    " + ln for ln in lines]
 
     def _step_lines(self, method):
-        """Statements computing ``xn`` (the state tuple at ``t + h``) from ``x``, ``k1``."""
+        """Statements computing ``xn`` (the state at ``t + h``) from ``x`` and ``k1``.
+
+        The last stage is evaluated at ``tl`` (``t + h``, or the left limit
+        of a breakpoint the step ends on). python: tuples; numba: arrays
+        (``xs`` the stage state), the same arithmetic element by element.
+        """
         ns = self.ns
         r = range(ns)
+        if self.dialect == "numba":
+            def stage(k, h):
+                return [f"for i in range({ns}):", f"    xs[i] = {k}[i] * {h} + x[i]"]
+            f = "P, M, A, buf, TK, HZ"
+            if method == "euler":
+                return [f"for i in range({ns}):", "    xn[i] = k1[i] * h + x[i]"]
+            if method == "heun":
+                return stage("k1", "h") + [f"_f(tl, xs, {f}, k2)",
+                                           f"for i in range({ns}):",
+                                           "    xn[i] = (k1[i] + k2[i]) * (0.5 * h) + x[i]"]
+            return (stage("k1", "hh") + [f"_f(t + hh, xs, {f}, k2)"]
+                    + stage("k2", "hh") + [f"_f(t + hh, xs, {f}, k3)"]
+                    + stage("k3", "h") + [f"_f(tl, xs, {f}, k4)", "h6 = h / 6.0",
+                                          f"for i in range({ns}):",
+                                          "    xn[i] = (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + "
+                                          "k4[i]) * h6 + x[i]"])
+        f = "P, M, A, buf, False, TK, HZ"
         if method == "euler":
             return [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"]
         if method == "heun":
             k2 = self._tuple([f"k1[{i}] * h + x[{i}]" for i in r])
-            return [f"k2 = _f(t + h, {k2}, P, M, A, buf, False)",
+            return [f"k2 = _f(tl, {k2}, {f})",
                     "xn = " + self._tuple([f"(k1[{i}] + k2[{i}]) * (0.5 * h) + x[{i}]"
                                            for i in r])]
-        def stage(k, h):
+
+        def tup(k, h):
             return self._tuple([f"{k}[{i}] * {h} + x[{i}]" for i in r])
-        return [f"k2 = _f(t + hh, {stage('k1', 'hh')}, P, M, A, buf, False)",
-                f"k3 = _f(t + hh, {stage('k2', 'hh')}, P, M, A, buf, False)",
-                f"k4 = _f(t + h, {stage('k3', 'h')}, P, M, A, buf, False)",
+        return [f"k2 = _f(t + hh, {tup('k1', 'hh')}, {f})",
+                f"k3 = _f(t + hh, {tup('k2', 'hh')}, {f})",
+                f"k4 = _f(tl, {tup('k3', 'h')}, {f})",
                 "h6 = h / 6.0",
                 "xn = " + self._tuple([f"(k1[{i}] + 2.0 * k2[{i}] + 2.0 * k3[{i}] + k4[{i}]) * h6"
                                        f" + x[{i}]" for i in r])]
@@ -508,66 +640,158 @@ class _Generator:
             lines.append(f"H{i}(t, X{i}, U{i}, K{i})")
         return lines
 
-    def advance(self, method):
-        """``advance``: plain fixed steps of ``method`` up to a segment's last one.
+    def _next_boundary(self):
+        """Lines setting ``se``, the next point the loop must land on, and ``sm``
+        (its left limit): a sample hit, a pending breakpoint ``BP[ib]`` or ``t_stop``."""
+        lines = ["se = t_stop"]
+        if self.no_crossing is None:
+            for name, j in self.sample_index.items():
+                period, offset = self.blocks[name].sample_time
+                lines += [f"tj = {self.param(float(offset))} + TK[{j}] * "
+                          f"{self.param(float(period))}",
+                          "if tj < se:", "    se = tj"]
+            lines += ["if ib < nbp and BP[ib] < se:", "    se = BP[ib]"]
+        nextafter = "np.nextafter" if self.dialect == "numba" else "math.nextafter"
+        return lines + [f"sm = {nextafter}(se, -math.inf)"]
 
-        Returns ``(t, n, steps, row, k_out, status)``; status 1: the next step
-        is the segment's last (or past ``max_n``: 0), 2: an output time falls
+    def _hit_flags(self):
+        """Lines flagging the sampled blocks with a hit at ``t`` (``HF[j]``)."""
+        lines = []
+        for name, j in self.sample_index.items():
+            period, offset = self.blocks[name].sample_time
+            lines.append(f"HF[{j}] = 1 if {self.param(float(offset))} + TK[{j}] * "
+                         f"{self.param(float(period))} <= t + snap else 0")
+        return lines
+
+    def advance(self, method):
+        """``advance``: plain fixed steps of ``method``, through sample hits and breakpoints.
+
+        Steps land on the grid and on every sample hit and pending breakpoint
+        ``BP`` before ``t_stop``. At such a point the loop does what the
+        driver does there (the left limits and ``on_step``, the sample hits
+        before each output, ``on_step`` again, ``on_update``) and records its
+        time in ``BT``; the driver replays it through the transport delays
+        afterwards, so ``t_stop`` is at most the first such point plus the
+        shortest delay. Where the plan cannot (:attr:`Source.no_crossing`) or
+        ``t_stop`` is the segment's end, the loop stops before the step onto
+        it.
+
+        Returns ``(t, n, steps, row, k_out, status, nb)``; status 1: the next
+        step reaches ``t_stop`` (or past ``max_n``: 0), 2: an output time falls
         inside the next step, 3: a witness changed activity, 4: a non-finite
-        value. The step of status 2-4 is not accepted: the driver takes it.
+        value (the step of 2-4 is not accepted: the driver takes it); 5: the
+        step onto a breakpoint is accepted and its sample hits taken, but a
+        witness changed activity there or a value is non-finite: the driver
+        finishes that point (modes, ``on_step``, ``on_update``). ``nb``: the
+        breakpoints passed, in ``BT[:nb]``.
         """
         ns = self.ns
         nw = self.ctx.n_witnesses
         numba = self.dialect == "numba"
+        cross = self.no_crossing is None
         hooks = ["_step(t, buf, P, M, A)"] if numba and self.ctx.on_step_blocks \
             else self._hook_lines()
         r = range(ns)
-        load = (["x = " + self._tuple([f"y_arr[{i}]" for i in r]),
-                 "k1 = " + self._tuple([f"k1_arr[{i}]" for i in r])] if numba else
-                ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())",
-                 "M = M.tolist()"])      # (modes change only between calls: Python ints)
-        finite = (["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"] if numba
-                  else ["tot = _sum(buf)"])
-        cross = ([f"for i in range({nw}):",
-                  "    if (w[i] > 0.0) != (wp[i] > 0.0):",
-                  "        status = 3",
-                  "if status == 3:",
-                  "    break"] if nw else [])
-        log = (["if every or (k_out < n_out and abs(out_t[k_out] - tn) <= snap):",
-                "    LT[row] = tn if every else out_t[k_out]"]
-               + (["    for j in range(LI.size):", "        LD[row, j] = buf[LI[j]]"] if numba
-                  else ["    LD[row] = buf[LI]"])
+        if numba:
+            load = ["x = y_arr.copy()", "k1 = k1_arr.copy()", "xn = np.empty(x.size)",
+                    "k1n = np.empty(x.size)", "xs = np.empty(x.size)", "k2 = np.empty(x.size)",
+                    "k3 = np.empty(x.size)", "k4 = np.empty(x.size)", "HZ = np.zeros_like(HF)"]
+            ev = "P, M, A, buf, TK, {flags}, k1n"
+            accept = ["x, xn = xn, x"]
+            take_k1 = ["k1, k1n = k1n, k1"]
+            # (loops: a slice assignment brings numba's shape-mismatch error, seconds
+            # to compile)
+            store = ["for i in range(x.size):", "    y_arr[i] = x[i]", "    k1_arr[i] = k1[i]"]
+            finite = ["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"]
+            log_row = ["    for j in range(LI.size):", "        LD[row, j] = buf[LI[j]]"]
+        else:
+            load = ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())",
+                    "M = M.tolist()",      # (modes change only between calls: Python ints)
+                    "HZ = np.zeros_like(HF)"]
+            ev = "P, M, A, buf, True, TK, {flags}"
+            accept = ["x = xn"]
+            take_k1 = ["k1 = k1n"]
+            store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r])
+            finite = ["tot = _sum(buf)"]
+            log_row = ["    LD[row] = buf[LI]"]
+
+        def call_f(t, flags, state="xn"):
+            f = f"_f({t}, {state}, {ev.format(flags=flags)})"
+            return f if numba else f"k1n = {f}"
+
+        def changed(status):
+            return ([f"for i in range({nw}):",
+                     "    if (w[i] > 0.0) != (wp[i] > 0.0):",
+                     f"        status = {status}"] if nw else [])
+
+        log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
+                "    LT[row] = t if every else out_t[k_out]"] + log_row
                + ["    row += 1", "    if not every:", "        k_out += 1"])
-        body = (load + ["steps = 0", "status = 0", "n_out = out_t.size",
-                        "while steps < max_n:",
-                        "    tg = grid0 + n * dt",
-                        "    if tg >= t_bound - snap:",
-                        "        status = 1",
-                        "        break",
-                        "    if not every and k_out < n_out and out_t[k_out] < tg - snap:",
-                        "        status = 2",
-                        "        break",
-                        "    h = tg - t",
-                        "    hh = 0.5 * h"]
+        # te is a breakpoint: after the left limits (as the driver's
+        # outputs_left), what Context.major does there
+        boundary = (hooks
+                    + self._hit_flags()
+                    + [call_f("t", "HF", "x")]         # (x: the state accepted)
+                    + ([f"witness(t, buf, w, P, M, A)"] if nw else [])
+                    + changed(5) + finite
+                    + ["if not math.isfinite(tot):", "    status = 5",
+                       "if status == 5:",
+                       "    n = int(math.floor((t - grid0 + snap) / dt)) + 1",
+                       "    break"]
+                    + hooks
+                    + (["_upd(t, buf, P, M, A, TK, HF)"] if self.sample_index else [])
+                    + ["BT[nb] = t",
+                       "nb += 1",
+                       "while ib < nbp and BP[ib] <= t + snap:",
+                       "    ib += 1",
+                       "n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
+                    + self._next_boundary()) if cross else ["pass"]
+        body = (load + ["steps = 0", "status = 0", "n_out = out_t.size", "nb = 0", "ib = 0",
+                        "nbp = BP.size"]
+                + self._next_boundary()
+                + ["while steps < max_n:",
+                   "    tg = grid0 + n * dt",
+                   "    bound = False",
+                   "    if tg >= se - snap:",
+                   "        if se >= t_stop - snap:",
+                   "            status = 1",
+                   "            break",
+                   "        te = se",
+                   "        bound = True",
+                   "    else:",
+                   "        te = tg",
+                   "    if not every and k_out < n_out and out_t[k_out] < te - snap:",
+                   "        status = 2",
+                   "        break",
+                   "    h = te - t",
+                   "    hh = 0.5 * h",
+                   "    tl = t + h",
+                   "    if bound and tl >= se:",
+                   "        tl = sm"]
                 + ["    " + ln for ln in self._step_lines(method)]
-                + ["    tn = tg",
-                   "    k1n = _f(tn, xn, P, M, A, buf, True)"]
-                + (["    witness(tn, buf, w, P, M, A)"] if nw else [])
-                + ["    " + ln for ln in cross + finite]
+                + ["    " + call_f("sm if bound else te", "HZ")]
+                + (["    witness(te, buf, w, P, M, A)"] if nw else [])
+                + ["    " + ln for ln in changed(3)]
+                + (["    if status == 3:", "        break"] if nw else [])
+                + ["    " + ln for ln in finite]
                 + ["    if not math.isfinite(tot):",
                    "        status = 4",
                    "        break",
-                   "    t = tn",
-                   "    n += 1",
-                   "    x = xn",
-                   "    steps += 1"]
-                + ["    " + ln for ln in hooks + log]
+                   "    t = te"]
+                + ["    " + ln for ln in accept]
+                + ["    steps += 1",
+                   "    if bound:"]
+                + ["        " + ln for ln in boundary]
+                + ["    else:",
+                   "        n += 1"]
+                + ["        " + ln for ln in hooks]
+                + ["    " + ln for ln in log]
                 + ([f"    for i in range({nw}):", "        wp[i] = w[i]"] if nw else [])
-                + ["    k1 = k1n"]
-                + [f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
-                + ["return t, n, steps, row, k_out, status"])
-        sig = ("advance(t, n, t_bound, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
-               "M, A, out_t, k_out, every, LT, LD, LI, row)")
+                + ["    " + ln for ln in take_k1]
+                + store
+                + ["return t, n, steps, row, k_out, status, nb"])
+        sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
+               "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT)")
         return self._def(sig, body)
 
     def module(self, method=None):
@@ -576,7 +800,7 @@ class _Generator:
                  "import math"]
         jit = self.dialect == "numba"
         if jit:
-            parts.append("from numba import njit")
+            parts += ["import numpy as np", "from numba import njit"]
         else:
             parts += ["import numpy as np", "_sum = np.add.reduce"]
         # the helpers of emitted expressions (blocksim.expr.emit_runtime)
@@ -605,7 +829,7 @@ class _Generator:
                 try:
                     if self.ctx.on_step_blocks:
                         parts += self._step_function() + [""]
-                    parts += self.advance(method) + [""]
+                    parts += self._update_functions() + self.advance(method) + [""]
                     self.has_advance = True
                 except Unsupported as exc:
                     self.no_advance = str(exc)
@@ -614,7 +838,8 @@ class _Generator:
                 parts += self.function(kind) + [""]
             if method is not None and self.ns:
                 try:
-                    loop = [self._state_function(), self.advance(method)]
+                    loop = [self._state_function(), self._update_functions(),
+                            self.advance(method)]
                 except Unsupported as exc:
                     self.no_advance = str(exc)
                 else:
@@ -628,7 +853,14 @@ class _Generator:
         text = "\n".join(parts).replace("P, M, A)", args + ")").replace("P, M, A,", args + ",")
         return Source(text + "\n", np.array(self.params, dtype=float),
                       dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
-                      no_advance, self.packers)
+                      no_advance, self.packers,
+                      self.no_crossing if self.has_advance else no_advance)
+
+    def _update_functions(self):
+        """``_upd`` where the loop passes sample hits."""
+        if self.no_crossing is not None or not self.sample_index:
+            return []
+        return self._update_function() + [""]
 
 
 def _def(fn, k):

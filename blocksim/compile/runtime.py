@@ -334,6 +334,22 @@ class Context:
             self._update(t, hits)
         return reset
 
+    def finish_major(self, t, hits, modes):
+        """The rest of :meth:`major` at a breakpoint ``t`` whose left limits,
+        ``on_step`` and sample hits (``on_sample``, the outputs) are done: the
+        modes, ``on_step`` again, ``on_update``. Returns whether a state was reset."""
+        reset = False
+        if modes and self._moded:
+            try:
+                reset = self._settle_modes(t)
+            except Exception as exc:
+                raise self._blame(t, exc) from exc
+        if self._on_step:
+            self._call_on_step(t)
+        if hits:
+            self._update(t, hits)
+        return reset
+
     def outputs_left(self, t, y):
         """Outputs for states ``y`` at ``t`` as seen from inside the segment.
 
@@ -395,9 +411,15 @@ class Context:
             fn(t, x, u, y, w)
         for name, tick in pending.items():
             self._hook(blocks[name].on_sample, name, t, tick)
-        reset = False
         if not (modes and self._moded):
-            return reset
+            return False
+        return self._settle_modes(t)
+
+    def _settle_modes(self, t):
+        """Every block with modes chooses its mode, the outputs follow, until
+        no signal changes. Returns whether a state was reset."""
+        blocks = self.blocks
+        reset = False
         for _ in range(len(self._moded) + 1):
             before = self.buf.copy()
             for name in self._moded:

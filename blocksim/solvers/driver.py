@@ -295,6 +295,11 @@ class Run:
         self.max_step = min(opts.max_step or math.inf, ctx.max_step or math.inf)
         if not self.fixed and ctx.n_witnesses:
             self.max_step = min(self.max_step, span / WITNESS_STEPS)
+        # for the generated loop's windows (see _advance)
+        reach = self.bps.reach
+        self._shortest_delay = min((tau for lst in reach.values() for _, tau in lst),
+                                   default=math.inf)
+        self._periods = [plan.diagram.blocks[n].sample_time[0] for n in plan.sampled]
 
     def _context(self, plan, opts):
         """A context of ``plan`` from the back end ``opts.backend`` asks for."""
@@ -365,7 +370,11 @@ class Run:
             restarted = False
             while solver.status == "running" and not restarted:
                 if fast:
-                    self._advance(solver, w_prev)
+                    if self._advance(solver, w_prev):
+                        t, x = solver.t, ctx.x.copy()    # a point the loop handed back
+                        restarted = True
+                        break
+                    t_bound = solver.t_bound
                 t_prev = solver.t
                 message = solver.step()
                 if solver.status == "failed":
@@ -424,24 +433,89 @@ class Run:
                 h = min(h, self.max_step, self.step_bound)
 
     def _advance(self, solver, w_prev):
-        """Plain steps in the context's generated loop, logged and counted."""
-        opts = self.opts
+        """Fixed steps in the context's generated loop, logged and counted.
+
+        Where the loop passes sample hits and breakpoints itself, it runs in
+        windows that end where a breakpoint it passes could first come out of
+        a transport delay (the first one plus the shortest delay): after each
+        window the points passed are replayed through the delays, and
+        ``solver`` is moved to the segment it is in.
+
+        Returns
+        -------
+        bool
+            True when the loop handed back a breakpoint it reached (a mode to
+            change there, or a non-finite value), finished here: the segment
+            restarts from ``solver.t``.
+        """
+        opts, ctx, bps = self.opts, self.ctx, self.bps
         # progress every 256 steps (as the interpreted loop); a memory block's
         # packed history grows by at most a chunk
         chunk = 256 if opts.progress is not None else \
-            4096 if getattr(self.ctx, "packs_memory", False) else 1 << 30
+            4096 if getattr(ctx, "packs_memory", False) else 1 << 30
+        crosses = ctx.crosses
         while True:
-            n = min(int((solver.t_bound - solver.t) / opts.dt) + 2,
+            if crosses:
+                t_stop = min(solver.t_bound + self._shortest_delay, opts.t_final)
+                pending = sorted(e[0] for e in bps.heap if e[0] < t_stop)
+                span = t_stop - solver.t
+                grid = int(span / opts.dt) + 2
+                extra = min(len(pending) + sum(int(span / p) + 1 for p in self._periods), grid)
+            else:
+                t_stop, pending = solver.t_bound, ()
+                span, extra = t_stop - solver.t, 0
+            n = min(int(span / opts.dt) + 2 + extra,
                     self.max_steps_budget - self.stats["steps"], chunk)
             if n <= 0:
-                return
-            steps, self.k_out = self.ctx.advance(solver, self.rec, self.out_times, self.k_out,
-                                                 w_prev, n)
+                return False
+            ticks = dict(ctx.ticks)
+            steps, self.k_out, status, passed = ctx.advance(
+                solver, self.rec, self.out_times, self.k_out, w_prev, n, t_stop, pending)
             self.stats["steps"] += steps
+            if passed.size:
+                self._replay(passed, ticks)
+            if status == 5:
+                self._finish_point(solver.t, w_prev)
+                return True
+            if crosses:
+                t_bound = bps.next_after(solver.t)
+                ctx.set_segment(t_bound)
+                solver.t_bound = t_bound
             if opts.progress is not None and steps:
                 opts.progress(solver.t, opts.t_final)
-            if steps < n or n < chunk:
-                return
+            if steps and (status == 0 and n == chunk
+                          or status == 1 and crosses and t_stop < opts.t_final - self.tol):
+                continue          # a full chunk, or the end of a window: go on
+            return False
+
+    def _replay(self, passed, ticks):
+        """The breakpoints the generated loop passed (times ``passed``, in order):
+        pop them and replay them through the transport delays. ``ticks``: the
+        sample-hit counters before the loop ran."""
+        bps, tol, blocks = self.bps, self.tol, self.plan.diagram.blocks
+        reaching = [n for n in self.plan.sampled if n in bps.reach] if bps.reach else ()
+        for tb in passed.tolist():
+            origins = bps.due(tb)
+            for name in reaching:
+                period, offset = blocks[name].sample_time
+                k = ticks[name]
+                if offset + k * period <= tb + tol:
+                    origins.append((name, 0))
+                    ticks[name] = k + 1
+            if origins:
+                bps.discontinuity(tb, origins)
+
+    def _finish_point(self, t, w_prev):
+        """Finish the breakpoint ``t`` the generated loop reached and handed back
+        (its sample hits taken): modes, hooks, updates, the log, its replays."""
+        ctx, bps = self.ctx, self.bps
+        hits = ctx.flagged_hits()
+        ctx.finish_major(t, hits, self.moded)
+        ctx.check_finite(t)
+        self._log_point(t)
+        bps.discontinuity(t, bps.due(t) + [(n, 0) for n, _ in hits])
+        if self.zc or self.moded:
+            w_prev[:] = ctx.witnesses(t)
 
     def _solver(self, method, t, x, t_bound, h):
         plan, opts = self.plan, self.opts
