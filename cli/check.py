@@ -155,9 +155,12 @@ def _backend_lines(plan):
             called = len(plan.called)
             text = f"{dialect}: generated code; kernels for {called - len(r['fallbacks'])} " \
                    f"of {plural(called, 'called block')}"
-            if method:
-                text += f"; {method} loop " + ("generated" if r["loop"] is None
-                                               else f"interpreted ({r['loop']})")
+            if method and r["loop"] is not None:
+                text += f"; {method} loop interpreted ({r['loop']})"
+            elif method:
+                text += f"; {method} loop generated" + (
+                    ", through sample hits and breakpoints" if r["crossing"] is None
+                    else f", stopping at each sample hit and breakpoint ({r['crossing']})")
         lines += textwrap.wrap(text, WIDTH, initial_indent="  ", subsequent_indent="    ",
                                break_on_hyphens=False)
         if r["ok"] and r["fallbacks"]:

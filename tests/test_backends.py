@@ -175,10 +175,16 @@ def test_check_reports_the_backends(capsys):
 
     path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
     assert main(["check", path]) == 0
-    out = capsys.readouterr().out
+    out = " ".join(capsys.readouterr().out.split())
     assert "back ends:" in out
-    assert "python: generated code" in out
-    assert "calls the methods of" in out and "plant.delay" in out
+    assert "python: generated code; kernels for 4 of 4 called blocks; rk4 loop generated, " \
+           "through sample hits and breakpoints" in out
+    # a block without a python kernel is called through its methods, and said so
+    path = os.path.join(ROOT, "diagrams", "examples", "discrete_pi_zoh.yaml")
+    assert main(["check", path]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert re.search(r"python: generated code; kernels for \d+ of \d+ called blocks", out)
+    assert re.search(r"calls the methods of: \[?[\w., ]*(zoh|hold)", out), out
 
 
 def test_cli_backend_option(tmp_path):

@@ -213,7 +213,11 @@ class Delay(Block):
                     k.line(f"{k.y('out', i)} = {k.u('in', i)}")
             return k.what in ("output", "step")
         if k.dialect != "numba":
-            return False     # the block's own methods are faster in plain Python
+            if k.what != "output":
+                return False
+            for i in range(w):       # plain Python: the method, memo included
+                k.line(f"{k.y('out', i)} = {k.block()}.value_at({k.t}, {k.work()}, {i})")
+            return True
         T, V, meta, J, JT = (k.memory(i) for i in range(5))
         tau = k.param(self.tau)
         if k.what == "output":
@@ -318,6 +322,19 @@ class Delay(Block):
             t_new[:n] = T[:n]
             v_new[:n] = work.v[:n]
             work.t, work.v = t_new, v_new
+
+    def value_at(self, t, work, i):
+        """Element ``i`` of the output at ``t`` (a float; what :meth:`output` writes)."""
+        if t < work.t_switch:
+            return float(work.initial[i])
+        key = (t, work.n, len(work.jumps))
+        if key != work.memo_key:
+            out = np.empty(work.initial.size)
+            self._lookup(t, out, work)
+            work.memo_key = key
+            work.memo = out.item(0) if out.size == 1 else out
+        m = work.memo
+        return m if type(m) is float else float(m[i])   # (width 1: a float)
 
     def output(self, t, x, u, y, work):
         if work is None:

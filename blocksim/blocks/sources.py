@@ -680,8 +680,14 @@ class SampledNoise(Block):
         y[0][:] = work.y
 
     def kernel(self, k):
-        if k.dialect != "numba" or k.what not in ("output", "sample"):
-            return False      # (plain Python: the methods are as cheap)
+        if k.dialect != "numba":
+            if k.what != "output":
+                return False
+            for i in range(self.outputs["out"]):
+                k.line(f"{k.y('out', i)} = {k.work()}.y.item({i})")
+            return True
+        if k.what not in ("output", "sample"):
+            return False
         held, ahead, meta = k.memory(0), k.memory(1), k.memory(2)
         for i in range(self.outputs["out"]):
             if k.what == "output":

@@ -157,7 +157,7 @@ class GeneratedContext(Context):
         if py is not None:
             self.P = py.params.tolist()
             mod = _load(py)
-            self._bind_fallbacks(mod, zero_crossings, py.fallbacks)
+            self._bind_globals(mod, zero_crossings)
             self._g_outputs, self._g_rhs = mod["outputs"], mod["rhs"]
             self._g_derivs, self._g_witness = mod["derivs"], mod["witness"]
         else:
@@ -173,6 +173,7 @@ class GeneratedContext(Context):
             else:
                 self._P_rhs = self.P
         self._g_advance = mod.get("advance") if src.has_advance else None
+        self._g_locate = mod.get("locate") if src.has_advance else None
         if py is None:     # the interpreted passes, where numba does not serve
             base = super()
             for name in ("outputs", "_outputs", "derivatives", "outputs_left", "witnesses"):
@@ -191,24 +192,23 @@ class GeneratedContext(Context):
         self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
         self._BT = np.empty(0)
 
-    def _bind_fallbacks(self, ns, zero_crossings, fallbacks):
+    def _bind_globals(self, ns, zero_crossings):
+        """Bind what the python module's calls of block methods name: for block
+        number ``i`` its methods ``O<i>`` (output), ``D<i>``, ``G<i>``, ``H<i>``
+        (on_step), ``S<i>``, ``UP<i>`` (sample hits), its views ``X<i>``, ``U<i>``,
+        ``Y<i>``, ``DX<i>``, ``WV<i>``, its work ``K<i>`` and the block ``B<i>``."""
         plan = self.plan
         wviews = {name: self.w[sl] for name, sl in self.witness_slices.items()}
         ns["DXA"] = self.dx
-        for name in fallbacks:
-            i = plan.called.index(name)
+        for i, name in enumerate(plan.called):
             b = self.blocks[name]
             x, u, y, dx = self._views[name]
             unlocked = not zero_crossings and b.memoryless_modes
             ns.update({f"O{i}": b.output_unlocked if unlocked else b.output,
                        f"D{i}": b.derivative, f"G{i}": b.witness, f"X{i}": x, f"U{i}": u,
                        f"Y{i}": y, f"DX{i}": dx, f"K{i}": self.works[name],
-                       f"WV{i}": wviews.get(name), f"H{i}": b.on_step})
-        for name in plan.sampled:           # the sample hits the loop passes
-            i = plan.called.index(name)
-            b = self.blocks[name]
-            ns.update({f"S{i}": b.on_sample, f"UP{i}": b.on_update,
-                       f"U{i}": self._views[name][1], f"K{i}": self.works[name]})
+                       f"WV{i}": wviews.get(name), f"H{i}": b.on_step, f"B{i}": b,
+                       f"S{i}": b.on_sample, f"UP{i}": b.on_update})
 
     # -- the fixed-step loop, generated ----------------------------------------------
     @property
@@ -253,12 +253,13 @@ class GeneratedContext(Context):
         if self._BT.size < max_n + 1:
             self._BT = np.empty(max_n + 1)
         try:
+            # (every scalar of one type: numba compiles once per combination)
             t, n, steps, row, k_out, status, nb = self._g_advance(
-                solver.t, solver.n, t_stop, solver.dt, solver.grid0, solver.snap,
-                max_n, solver.y, solver.k1, self.buf, self.w, w_prev, self._P_loop, self.M,
-                *A,
-                times, k_out, every, rec.t, rec.data, rec.index, rec.n, TK, self._HF, BP,
-                self._BT)
+                float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
+                float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
+                self.buf, self.w, w_prev, self._P_loop, self.M, *A,
+                times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
+                self._HF, BP, self._BT)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:
@@ -271,6 +272,35 @@ class GeneratedContext(Context):
             rec.n = row
             self.n_rhs += steps * self._STAGES[self.method]
         return steps, k_out, status, self._BT[:nb]
+
+    @property
+    def can_locate(self):
+        """Whether :meth:`locate` finds crossings in compiled code."""
+        return self._g_locate is not None
+
+    def locate(self, solver, t_a, t_b, w_a, w_b, crossed, tol):
+        """The first crossing of the witnesses ``crossed`` (indices) in the last
+        step ``(t_a, t_b]`` of ``solver``, as ``Run._locate`` finds it.
+
+        Returns ``(t, x)`` just past it; the signals (left limits) and the
+        witnesses there are left in the context.
+        """
+        mask = np.zeros(self.n_witnesses, dtype=np.bool_)
+        mask[crossed] = True
+        xb = np.empty(self.x.size)
+        self._pack_last = packs = self._pack(0)
+        A = tuple(a for arrays in packs for a in arrays)
+        try:
+            t = self._g_locate(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b,
+                               mask, float(tol), float(self.seg_end),
+                               float(self.seg_end_minus), self.buf, self.w, xb,
+                               self._P_loop, self.M, *A, self._TK, self._HZ)
+        except Exception as exc:
+            raise self._blame(t_a, exc) from exc
+        finally:
+            for (block, work), arrays in zip(self._packers, self._pack_last):
+                block.kernel_unpack(work, arrays)
+        return t, xb
 
     def flagged_hits(self):
         """``[(block, tick)]``: the sample hits of the point where :meth:`advance`
@@ -307,7 +337,7 @@ class GeneratedContext(Context):
         A = () if not self._rhs_packs else \
             tuple(a for arrays in self._pack(0) for a in arrays) + (self._TK, self._HZ)
         try:
-            self._g_rhs(t, self.x, self.buf, self.dx, self._P_rhs, self.M, *A)
+            self._g_rhs(float(t), self.x, self.buf, self.dx, self._P_rhs, self.M, *A)
         except Exception as exc:
             raise self._blame(t, exc) from exc
         return self.dx
@@ -420,8 +450,10 @@ def report(plan, method=None, zero_crossings=True):
     -------
     dict
         ``"python"`` and ``"numba"`` -> ``{"ok": bool, "why": str or None,
-        "fallbacks": {block: reason}, "loop": str or None}``; ``loop`` is
-        None when the fixed-step loop is generated, else why not.
+        "fallbacks": {block: reason}, "loop": str or None, "crossing": str or
+        None}``; ``loop`` is None when the fixed-step loop is generated, else
+        why not; ``crossing`` None when that loop passes sample hits and
+        breakpoints itself, else why it stops at each.
     """
     out = {}
     for dialect in ("python", "numba"):
@@ -429,10 +461,12 @@ def report(plan, method=None, zero_crossings=True):
         try:
             src = generate(plan, ctx, dialect, locked=zero_crossings, method=method)
         except Unsupported as exc:
-            out[dialect] = {"ok": False, "why": str(exc), "fallbacks": {}, "loop": None}
+            out[dialect] = {"ok": False, "why": str(exc), "fallbacks": {}, "loop": None,
+                            "crossing": None}
             continue
         out[dialect] = {"ok": True, "why": None, "fallbacks": src.fallbacks,
-                        "loop": None if src.has_advance else src.no_advance}
+                        "loop": None if src.has_advance else src.no_advance,
+                        "crossing": src.no_crossing}
     if out["numba"]["ok"] and not numba_available():
         out["numba"].update(ok=False, why=f"numba is not installed: {_PIP_FAST}")
     return out

@@ -135,6 +135,19 @@ class KernelWriter:
             raise Unsupported("the block's memory is not packed in this dialect")
         return f"A{start + i}"
 
+    def block(self):
+        """python dialect: the source of the block object itself (its methods)."""
+        return self._python_global("B")
+
+    def work(self):
+        """python dialect: the source of the block's per-run memory (:meth:`Block.start`)."""
+        return self._python_global("K")
+
+    def _python_global(self, stem):
+        if self.dialect != "python":
+            raise Unsupported("the block's Python objects are not reachable from numba")
+        return f"{stem}{self._gen.fallback_index(self._name)}"
+
     def line(self, text):
         """Append one statement."""
         self.lines.append(text)
@@ -647,10 +660,11 @@ class _Generator:
         if self.no_crossing is None:
             for name, j in self.sample_index.items():
                 period, offset = self.blocks[name].sample_time
-                lines += [f"tj = {self.param(float(offset))} + TK[{j}] * "
-                          f"{self.param(float(period))}",
+                lines += [f"tj = float({self.param(float(offset))} + TK[{j}] * "
+                          f"{self.param(float(period))})",
                           "if tj < se:", "    se = tj"]
-            lines += ["if ib < nbp and BP[ib] < se:", "    se = BP[ib]"]
+            # (float: a numpy scalar would make every later step's arithmetic numpy's)
+            lines += ["if ib < nbp and BP[ib] < se:", "    se = float(BP[ib])"]
         nextafter = "np.nextafter" if self.dialect == "numba" else "math.nextafter"
         return lines + [f"sm = {nextafter}(se, -math.inf)"]
 
@@ -707,7 +721,10 @@ class _Generator:
         else:
             load = ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())",
                     "M = M.tolist()",      # (modes change only between calls: Python ints)
-                    "HZ = np.zeros_like(HF)"]
+                    "HZ = np.zeros_like(HF)",
+                    # Python floats throughout (numpy scalars are several times slower)
+                    "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
+                    "float(grid0), float(snap)"]
             ev = "P, M, A, buf, True, TK, {flags}"
             accept = ["x = xn"]
             take_k1 = ["k1 = k1n"]
@@ -794,6 +811,96 @@ class _Generator:
                "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT)")
         return self._def(sig, body)
 
+    def locate(self, method):
+        """``locate``: the driver's location of a crossing (``Run._locate``) in
+        generated code, on the last fixed step taken again shorter.
+
+        ``locate(ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb, P, M,
+        A, TK, HZ)``: Illinois on ``g``, the largest of the crossing witnesses
+        (``mask``) signed to rise through 0, with a bisection whenever three
+        iterations did not halve the bracket, until it is shorter than
+        ``tol``. Returns the bracket's right end; ``xb`` gets the state there,
+        ``buf`` and ``w`` its signals (left limits) and witnesses. The same
+        arithmetic as the driver's, step for step.
+        """
+        nw = self.ctx.n_witnesses
+        numba = self.dialect == "numba"
+        restep = (["t = ta", "h = tq - t", "hh = 0.5 * h", "tl = t + h",
+                   "if tl >= se:", "    tl = sm"] + self._step_lines(method))
+
+        def copy(src, out):
+            if numba:
+                return ["for i in range(xa.size):", f"    {out}[i] = {src}[i]"]
+            return [f"{out} = {src}"]
+
+        def dense(tq, out):
+            # the step from (ta, xa) taken again to tq, into out
+            return [f"tq = {tq}"] + restep + copy("xn", out)
+
+        def g_of(wv):
+            return ["g = -math.inf", f"for i in range({nw}):", "    if mask[i]:",
+                    f"        v = sg[i] * {wv}[i]", "        if v > g:", "            g = v"]
+
+        def at(tq, xv):     # outputs_left and the witnesses at tq
+            f = f"_f(tc_l, {xv}, P, M, A, buf, TK, HZ, dd)" if numba else \
+                f"_f(tc_l, {xv}, P, M, A, buf, True, TK, HZ)"
+            return ["tc_l = tq_l = " + tq, "if tq_l >= se:", "    tc_l = sm", f,
+                    "witness(tq_l, buf, w, P, M, A)"]
+
+        if numba:
+            head = ["x = xa", "k1 = k1a", "xn = np.empty(xa.size)", "xs = np.empty(xa.size)",
+                    "k2 = np.empty(xa.size)", "k3 = np.empty(xa.size)",
+                    "k4 = np.empty(xa.size)", "dd = np.empty(xa.size)",
+                    "xc = np.empty(xa.size)", "xbt = xb", f"sg = np.empty({nw})"]
+        else:
+            head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())", "M = M.tolist()",
+                    "ta, tb, tol, se, sm = float(ta), float(tb), float(tol), float(se), "
+                    "float(sm)", "mask = mask.tolist()", "wa = wa.tolist()",
+                    "wb = wb.tolist()", f"sg = [0.0] * {nw}"]
+        body = (head
+                + [f"for i in range({nw}):",
+                   "    sg[i] = -1.0 if wa[i] > 0.0 else 1.0",
+                   "a = ta", "b = tb"]
+                + g_of("wa") + ["fa = g"] + g_of("wb") + ["fb = g"]
+                + dense("tb", "xbt")
+                + ["side = 0", "since = 0", "width = b - a",
+                   "for _it in range(200):",
+                   "    if b - a <= tol:",
+                   "        break",
+                   "    if since >= 3 or not fb > fa:",
+                   "        tc = 0.5 * (a + b)",
+                   "        since = 0",
+                   "        width = 0.5 * (b - a)",
+                   "    else:",
+                   "        tc = b - fb * (b - a) / (fb - fa)",
+                   "    tc = min(max(tc, a + 0.5 * tol), b - 0.5 * tol)"]
+                + ["    " + ln for ln in dense("tc", "xc") + at("tc", "xc") + g_of("w")]
+                + ["    hit = False",
+                   f"    for i in range({nw}):",
+                   "        if mask[i] and (w[i] > 0.0) != (wa[i] > 0.0):",
+                   "            hit = True",
+                   "    if hit:",
+                   "        b = tc",
+                   "        fb = max(g, 0.0)"]
+                + ["        " + ln for ln in copy("xc", "xbt")]
+                + ["        if side == 1:",
+                   "            fa *= 0.5",
+                   "        side = 1",
+                   "    else:",
+                   "        a = tc",
+                   "        fa = min(g, -1e-300)",
+                   "        if side == -1:",
+                   "            fb *= 0.5",
+                   "        side = -1",
+                   "    if b - a <= 0.5 * width:",
+                   "        since = 0",
+                   "        width = b - a",
+                   "    else:",
+                   "        since += 1"]
+                + at("b", "xbt") + ([] if numba else ["xb[:] = xbt"]) + ["return b"])
+        return self._def("locate(ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb, "
+                         "P, M, A, TK, HZ)", body)
+
     def module(self, method=None):
         self.probe()
         parts = [f'"""Generated by blocksim for one plan ({self.dialect} back end)."""',
@@ -831,6 +938,8 @@ class _Generator:
                         parts += self._step_function() + [""]
                     parts += self._update_functions() + self.advance(method) + [""]
                     self.has_advance = True
+                    if self.ctx.n_witnesses:
+                        parts += self.locate(method) + [""]
                 except Unsupported as exc:
                     self.no_advance = str(exc)
         else:
@@ -846,6 +955,8 @@ class _Generator:
                     for part in loop:
                         parts += part + [""]
                     self.has_advance = True
+                    if self.ctx.n_witnesses:
+                        parts += self.locate(method) + [""]
         no_advance = None if self.has_advance else self.no_advance
         # The memory arrays are separate arguments A0, A1, ...: numba types an
         # array argument in well under a microsecond, a tuple of them in tens.

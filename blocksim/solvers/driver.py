@@ -638,7 +638,12 @@ class Run:
         dense = solver.dense_output()
         w_b = ctx.w.copy()
         crossed = self._crossed(w_prev, w_b)
-        t_c, x_c, which = self._locate(dense, t_prev, t_b, w_prev, w_b, crossed)
+        if self.fixed and getattr(ctx, "can_locate", False) and solver.t == t_b:
+            # the same search in the generated code
+            t_c, x_c = ctx.locate(solver, t_prev, t_b, w_prev, w_b, crossed, self.tol)
+            which = self._crossed(w_prev, ctx.w)
+        else:
+            t_c, x_c, which = self._locate(dense, t_prev, t_b, w_prev, w_b, crossed)
         if which is None:         # cannot happen: the bracket keeps a crossing
             which = crossed
         bps = self.bps

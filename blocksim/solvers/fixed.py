@@ -149,6 +149,11 @@ class FixedStepSolver:
             self.status = "finished"
         return None
 
+    @property
+    def y_old(self):
+        """The state at the start of the last step (at ``t_old``)."""
+        return self._y_old
+
     def dense_output(self):
         """The method's own solution at any time of the last step.
 
