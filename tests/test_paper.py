@@ -98,9 +98,22 @@ STEP_NOISE_FREE = [f"two_cart-c{c}-step-noise_free" for c in (1, 2, 3)]
 
 
 def _group(case):
-    """xdist group of a case: the case itself, except that the three noise-free
-    two-cart steps, compared with each other, share one."""
-    return "paper:" + ("two_cart-step-noise_free" if case in STEP_NOISE_FREE else case)
+    """xdist group of a case: the case itself, except the two-cart's: all cases of
+    one reference share one (one structure, compiled once where numba runs them,
+    see :func:`_backend`; the three noise-free steps are also compared)."""
+    if case.startswith("two_cart"):
+        return "paper:two_cart-" + case.split("-")[2]
+    return "paper:" + case
+
+
+def _backend(case):
+    """The back end of a case's full run: numba for the two-cart where it is
+    installed (its six cases of one reference share one structure: one
+    compilation of a few seconds, then 0.3-0.8 s a run against 3-5 s on the
+    python back end), else auto. Every back end equals the interpreted one
+    (tests/test_backends.py), so the checks below hold for all."""
+    from blocksim.compile.backends import numba_available
+    return "numba" if case.startswith("two_cart") and numba_available() else "auto"
 
 
 def cases(ids):
@@ -179,7 +192,7 @@ def run():
                 d.name_signal("xhat_p", "controller.asd.x_p")
                 d.name_signal("xhat_s", "controller.asd.x_s")
             # one row per grid time: located saturation corners add no rows
-            cache[case] = blocksim.simulate(d, output_interval=DT)
+            cache[case] = blocksim.simulate(d, output_interval=DT, backend=_backend(case))
         return cache[case]
     return get
 
