@@ -190,6 +190,7 @@ class GeneratedContext(Context):
         self._TK = np.zeros(len(plan.sampled), dtype=np.int64)
         self._HF = np.zeros(len(plan.sampled), dtype=np.int8)
         self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
+        self._rhs_tail = (self._TK, self._HZ)
         self._BT = np.empty(0)
 
     def _bind_globals(self, ns, zero_crossings):
@@ -334,8 +335,8 @@ class GeneratedContext(Context):
         if t >= self.seg_end:
             t = self.seg_end_minus
         self.n_rhs += 1
-        A = () if not self._rhs_packs else \
-            tuple(a for arrays in self._pack(0) for a in arrays) + (self._TK, self._HZ)
+        A = () if not self._rhs_packs else self._rhs_tail if not self._packers else \
+            tuple(a for arrays in self._pack(0) for a in arrays) + self._rhs_tail
         try:
             self._g_rhs(float(t), self.x, self.buf, self.dx, self._P_rhs, self.M, *A)
         except Exception as exc:
