@@ -354,9 +354,10 @@ class Run:
             self._bound_step(None, t)
         w_prev = ctx.witnesses(t).copy() if self.zc or self.moded else None
         method = FIXED_METHODS[opts.solver](ctx.x.size) if self.fixed else None
-        # plain fixed steps in generated code (a compiled back end), not past a
-        # segment's last step nor into a step where a witness changes (located,
-        # or switched at the step with location off), an output time or a NaN
+        # fixed steps in generated code (a compiled back end), through sample hits
+        # and breakpoints where it can (see _advance), not into a step where a
+        # witness changes (located, or switched at the step with location off),
+        # an output time or a NaN
         fast = self.fixed and getattr(ctx, "can_advance", False)
         if fast and w_prev is None:
             w_prev = np.zeros(0)
