@@ -93,6 +93,17 @@ def test_python_loop_equals_interpreted(reference):
     assert_same(reference, res, tol=1e-11)
 
 
+@pytest.mark.parametrize("method", ["euler", "heun"])
+def test_python_loop_of_the_other_methods_equals_interpreted(method):
+    """(numba writes the same steps; checked by hand for both methods, 10 s of
+    compiling each)"""
+    opts = dict(OPTS, solver=method)
+    ref = blocksim.simulate(hybrid(), backend="interpreted", **opts)
+    res = blocksim.simulate(hybrid(), backend="python", **opts)
+    assert res.stats["backend"] == "python"
+    assert_same(ref, res, tol=1e-11)
+
+
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
 def test_numba_loop_equals_interpreted(reference):
     res = blocksim.simulate(hybrid(), backend="numba", **OPTS)

@@ -289,7 +289,7 @@ class GeneratedContext(Context):
         mask = np.zeros(self.n_witnesses, dtype=np.bool_)
         mask[crossed] = True
         xb = np.empty(self.x.size)
-        self._pack_last = packs = self._pack(0)
+        packs = self._pack(0)
         A = tuple(a for arrays in packs for a in arrays)
         try:
             t = self._g_locate(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b,
@@ -299,7 +299,7 @@ class GeneratedContext(Context):
         except Exception as exc:
             raise self._blame(t_a, exc) from exc
         finally:
-            for (block, work), arrays in zip(self._packers, self._pack_last):
+            for (block, work), arrays in zip(self._packers, packs):
                 block.kernel_unpack(work, arrays)
         return t, xb
 
