@@ -52,6 +52,10 @@ NUMBA_CACHED_MIN_STEPS = 30000
 """``auto`` uses a plan numba has compiled already for runs of at least this many
 expected steps (loading numba and its cache takes about a second in a new process)."""
 
+PY_LOCATE_CROSSINGS = 64
+"""A numba run locates its first crossings with the python module's ``locate``
+(compiling numba's takes seconds; it serves from this many crossings on)."""
+
 PYTHON_MIN_STEPS = 1000
 """``auto`` picks the python back end for runs of at least this many expected steps
 (generating the module costs about as much as a few hundred interpreted steps)."""
@@ -137,8 +141,8 @@ class GeneratedContext(Context):
         # python module's; numba compiles only the loop (or an adaptive RHS).
         py = src
         if dialect != "python":
-            try:
-                py = _generated(plan, self, "python", zero_crossings, None)
+            try:    # (with the method: its locate serves the first crossings)
+                py = _generated(plan, self, "python", zero_crossings, method)
             except Unsupported:
                 py = None     # (the interpreted passes serve)
         self.source = src
@@ -160,20 +164,25 @@ class GeneratedContext(Context):
             self._bind_globals(mod, zero_crossings)
             self._g_outputs, self._g_rhs = mod["outputs"], mod["rhs"]
             self._g_derivs, self._g_witness = mod["derivs"], mod["witness"]
+            self._py_locate = mod.get("locate") if py.has_advance else None
         else:
+            self._py_locate = None
             self.P = None
             self._g_outputs = self._g_rhs = self._g_derivs = self._g_witness = None
         self._P_rhs = self._P_loop = self.P
         if dialect == "numba":
             mod = _load(src)
             self._P_loop = src.params
-            if "rhs" in mod:
+            # numba's RHS for an adaptive solver; with a generated fixed-step loop
+            # the driver's few own steps use the python module's (no compiling)
+            if "rhs" in mod and (py is None or not src.has_advance):
                 self._g_rhs, self._P_rhs = mod["rhs"], src.params
                 self._rhs_packs = True
             else:
                 self._P_rhs = self.P
         self._g_advance = mod.get("advance") if src.has_advance else None
         self._g_locate = mod.get("locate") if src.has_advance else None
+        self._n_located = 0
         if py is None:     # the interpreted passes, where numba does not serve
             base = super()
             for name in ("outputs", "_outputs", "derivatives", "outputs_left", "witnesses"):
@@ -276,8 +285,8 @@ class GeneratedContext(Context):
 
     @property
     def can_locate(self):
-        """Whether :meth:`locate` finds crossings in compiled code."""
-        return self._g_locate is not None
+        """Whether :meth:`locate` finds crossings in generated code."""
+        return self._g_locate is not None or self._py_locate is not None
 
     def locate(self, solver, t_a, t_b, w_a, w_b, crossed, tol):
         """The first crossing of the witnesses ``crossed`` (indices) in the last
@@ -289,6 +298,20 @@ class GeneratedContext(Context):
         mask = np.zeros(self.n_witnesses, dtype=np.bool_)
         mask[crossed] = True
         xb = np.empty(self.x.size)
+        self._n_located += 1
+        if self._py_locate is not None and (self._g_locate is None or self._g_locate is
+                                            self._py_locate
+                                            or self._n_located <= PY_LOCATE_CROSSINGS):
+            # the python module's (numba's locate compiles in seconds: worth it
+            # only for runs with many crossings)
+            try:
+                t = self._py_locate(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b,
+                                    mask, float(tol), float(self.seg_end),
+                                    float(self.seg_end_minus), self.buf, self.w, xb,
+                                    self.P, self.M, self._TK, self._HZ)
+            except Exception as exc:
+                raise self._blame(t_a, exc) from exc
+            return t, xb
         packs = self._pack(0)
         A = tuple(a for arrays in packs for a in arrays)
         try:
