@@ -318,7 +318,7 @@ class _Generator:
         and hands the point back otherwise. numba also needs the sample-hit
         kernels of the discrete blocks.
         """
-        for name in self.ctx._moded:
+        for name in self.ctx.witness_slices:        # (every block with modes)
             if not self.blocks[name].modes_follow_witnesses:
                 return f"block {name!r} chooses its mode at every breakpoint"
         if self.dialect != "numba":
@@ -341,11 +341,7 @@ class _Generator:
         block = self.blocks[name]
         if self.dialect == "numba":
             k = KernelWriter(self, fn, name, what)
-            try:
-                ok = block.kernel(k)
-            except Unsupported:
-                raise
-            if not ok:
+            if not block.kernel(k):
                 raise Unsupported("no kernel")
             return k.lines
         plan, i = self.plan, self.fallback_index(name)
