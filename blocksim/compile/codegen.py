@@ -12,7 +12,12 @@ locals (one local per state, signal and derivative element):
 ``witness(t, buf, w, P, M, A)``
     The witness functions with the signals current, written into ``w``.
 
-and, for the fixed-step methods, ``advance`` (see :mod:`.fixed_loop`).
+and, for the fixed-step methods, ``_f`` (the derivative at a state, every
+signal on the way; sample hits flagged in ``HF`` taken first), ``_upd`` (the
+hits' ``on_update``), ``advance`` (the loop, through sample hits and
+breakpoints: :meth:`_Generator.advance`) and ``locate`` (a crossing inside the
+last step: :meth:`_Generator.locate`); numba writes ``_f``'s stages over arrays
+and compiles only these (the python module serves the driver's other calls).
 ``P`` is the float vector of the run's parameters (fused matrix entries and
 the values kernels asked for: they never enter the source as text, so one
 source, and one numba compilation, serves every parameter set of a
