@@ -181,7 +181,8 @@ class GeneratedContext(Context):
             else:
                 self._P_rhs = self.P
         self._g_advance = mod.get("advance") if src.has_advance else None
-        self._g_locate = mod.get("locate") if src.has_advance else None
+        self._nb_locate = mod.get("locate") if dialect == "numba" and src.has_advance \
+            else None
         self._n_located = 0
         if py is None:     # the interpreted passes, where numba does not serve
             base = super()
@@ -255,7 +256,7 @@ class GeneratedContext(Context):
         rec.reserve(rows)
         # a breakpoint may store two points in a history (its left limit and value)
         packs = self._pack(2 * max_n + 2)
-        A = tuple(a for arrays in packs for a in arrays)
+        A = _flat(packs)
         TK = self._TK
         for j, name in enumerate(self.plan.sampled):
             TK[j] = self.ticks[name]
@@ -286,7 +287,7 @@ class GeneratedContext(Context):
     @property
     def can_locate(self):
         """Whether :meth:`locate` finds crossings in generated code."""
-        return self._g_locate is not None or self._py_locate is not None
+        return self._nb_locate is not None or self._py_locate is not None
 
     def locate(self, solver, t_a, t_b, w_a, w_b, crossed, tol):
         """The first crossing of the witnesses ``crossed`` (indices) in the last
@@ -299,26 +300,17 @@ class GeneratedContext(Context):
         mask[crossed] = True
         xb = np.empty(self.x.size)
         self._n_located += 1
-        if self._py_locate is not None and (self._g_locate is None or self._g_locate is
-                                            self._py_locate
+        if self._py_locate is not None and (self._nb_locate is None
                                             or self._n_located <= PY_LOCATE_CROSSINGS):
             # the python module's (numba's locate compiles in seconds: worth it
             # only for runs with many crossings)
-            try:
-                t = self._py_locate(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b,
-                                    mask, float(tol), float(self.seg_end),
-                                    float(self.seg_end_minus), self.buf, self.w, xb,
-                                    self.P, self.M, self._TK, self._HZ)
-            except Exception as exc:
-                raise self._blame(t_a, exc) from exc
-            return t, xb
-        packs = self._pack(0)
-        A = tuple(a for arrays in packs for a in arrays)
+            fn, P, packs = self._py_locate, self.P, []
+        else:
+            fn, P, packs = self._nb_locate, self._P_loop, self._pack(0)
         try:
-            t = self._g_locate(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b,
-                               mask, float(tol), float(self.seg_end),
-                               float(self.seg_end_minus), self.buf, self.w, xb,
-                               self._P_loop, self.M, *A, self._TK, self._HZ)
+            t = fn(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b, mask, float(tol),
+                   float(self.seg_end), float(self.seg_end_minus), self.buf, self.w, xb,
+                   P, self.M, *_flat(packs), self._TK, self._HZ)
         except Exception as exc:
             raise self._blame(t_a, exc) from exc
         finally:
@@ -359,7 +351,7 @@ class GeneratedContext(Context):
             t = self.seg_end_minus
         self.n_rhs += 1
         A = () if not self._rhs_packs else self._rhs_tail if not self._packers else \
-            tuple(a for arrays in self._pack(0) for a in arrays) + self._rhs_tail
+            _flat(self._pack(0)) + self._rhs_tail
         try:
             self._g_rhs(float(t), self.x, self.buf, self.dx, self._P_rhs, self.M, *A)
         except Exception as exc:
@@ -379,6 +371,11 @@ class GeneratedContext(Context):
             from .runtime import _located
             raise _located(exc, None, t, "witness") from exc
         return self.w
+
+
+def _flat(packs):
+    """The packed memory arrays of every block in one tuple (the arguments ``A0, A1, ...``)."""
+    return tuple(a for arrays in packs for a in arrays)
 
 
 _SOURCES = weakref.WeakKeyDictionary()

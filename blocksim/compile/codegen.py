@@ -229,6 +229,7 @@ class _Generator:
         self.witness_start = {n: sl.start for n, sl in ctx.witness_slices.items()}
         #: sampled block -> its index in the tick vector ``TK`` (``plan.sampled`` order)
         self.sample_index = {n: j for j, n in enumerate(plan.sampled)}
+        self._tick_sources = {}
         self.no_crossing = None
         self.mode_start, k = {}, 0
         for name in plan.called:
@@ -349,15 +350,20 @@ class _Generator:
             if not block.kernel(k):
                 raise Unsupported("no kernel")
             return k.lines
-        plan, i = self.plan, self.fallback_index(name)
+        i, j = self.fallback_index(name), self.sample_index[name]
+        hook = "S" if what == "sample" else "UP"
+        return self._flush_inputs(fn, name) + [f"{hook}{i}(t, int(TK[{j}]), U{i}, K{i})"]
+
+    def _flush_inputs(self, fn, name):
+        """Lines writing the inputs of block ``name`` computed in ``fn`` into ``buf``
+        (before a call of its methods, which read its views of ``buf``)."""
+        plan = self.plan
         lines = []
-        for p in block.inputs:
+        for p in self.blocks[name].inputs:
             sl = plan.signal_slices[plan.drivers[PortRef(name, p)]]
             lines += [f"buf[{self.ns + k}] = s{k}" for k in range(sl.start, sl.stop)
                       if k in fn.defined]
-        j = self.sample_index[name]
-        hook = "S" if what == "sample" else "UP"
-        return lines + [f"{hook}{i}(t, int(TK[{j}]), U{i}, K{i})"]
+        return lines
 
     # -- passes -------------------------------------------------------------------
     def _linear_rows(self, fn, op, r0, out_name):
@@ -396,12 +402,7 @@ class _Generator:
         by the python back end when it loads the module.
         """
         plan, block = self.plan, self.blocks[name]
-        lines = []
-        for p in block.inputs:
-            sl = plan.signal_slices[plan.drivers[PortRef(name, p)]]
-            for k in range(sl.start, sl.stop):
-                if k in fn.defined:
-                    lines.append(f"buf[{self.ns + k}] = s{k}")
+        lines = self._flush_inputs(fn, name)
         i = self.fallback_index(name)
         if what == "output":
             lines.append(f"O{i}(t, X{i}, U{i}, Y{i}, K{i})")
@@ -659,11 +660,8 @@ class _Generator:
         (its left limit): a sample hit, a pending breakpoint ``BP[ib]`` or ``t_stop``."""
         lines = ["se = t_stop"]
         if self.no_crossing is None:
-            for name, j in self.sample_index.items():
-                period, offset = self.blocks[name].sample_time
-                lines += [f"tj = float({self.param(float(offset))} + TK[{j}] * "
-                          f"{self.param(float(period))})",
-                          "if tj < se:", "    se = tj"]
+            for j in self.sample_index.values():
+                lines += [f"tj = float({self._tick_time(j)})", "if tj < se:", "    se = tj"]
             # (float: a numpy scalar would make every later step's arithmetic numpy's)
             lines += ["if ib < nbp and BP[ib] < se:", "    se = float(BP[ib])"]
         nextafter = "np.nextafter" if self.dialect == "numba" else "math.nextafter"
@@ -671,12 +669,19 @@ class _Generator:
 
     def _hit_flags(self):
         """Lines flagging the sampled blocks with a hit at ``t`` (``HF[j]``)."""
-        lines = []
-        for name, j in self.sample_index.items():
+        return [f"HF[{j}] = 1 if {self._tick_time(j)} <= t + snap else 0"
+                for j in self.sample_index.values()]
+
+    def _tick_time(self, j):
+        """Source of the time of sampled block ``j``'s next hit, ``offset + TK[j] * period``
+        (as ``Context.due_hits`` computes it; both values in ``P``, entered once)."""
+        got = self._tick_sources.get(j)
+        if got is None:
+            name = self.plan.sampled[j]
             period, offset = self.blocks[name].sample_time
-            lines.append(f"HF[{j}] = 1 if {self.param(float(offset))} + TK[{j}] * "
-                         f"{self.param(float(period))} <= t + snap else 0")
-        return lines
+            got = self._tick_sources[j] = (f"{self.param(float(offset))} + TK[{j}] * "
+                                           f"{self.param(float(period))}")
+        return got
 
     def advance(self, method):
         """``advance``: plain fixed steps of ``method``, through sample hits and breakpoints.

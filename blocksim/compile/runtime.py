@@ -260,13 +260,17 @@ class Context:
         self.seg_end_minus = np.nextafter(t_end, -np.inf)
 
     # -- accepted points ------------------------------------------------------------
-    def due_hits(self, t, tol):
-        """``[(block, tick)]`` of discrete blocks with a sample hit at ``t``."""
+    def due_hits(self, t, tol, ticks=None):
+        """``[(block, tick)]`` of discrete blocks with a sample hit at ``t``.
+
+        ``ticks``: the counters to read (default: the context's own).
+        """
         hits = []
         blocks = self.blocks
+        ticks = self.ticks if ticks is None else ticks
         for name in self.plan.sampled:
             period, offset = blocks[name].sample_time
-            k = self.ticks[name]
+            k = ticks[name]
             if offset + k * period <= t + tol:
                 hits.append((name, k))
         return hits
@@ -328,10 +332,7 @@ class Context:
                 self._outputs(t)
         except Exception as exc:
             raise self._blame(t, exc) from exc
-        if self._on_step:
-            self._call_on_step(t)
-        if hits:
-            self._update(t, hits)
+        self._close_point(t, hits)
         return reset
 
     def finish_major(self, t, hits, modes):
@@ -344,11 +345,15 @@ class Context:
                 reset = self._settle_modes(t)
             except Exception as exc:
                 raise self._blame(t, exc) from exc
+        self._close_point(t, hits)
+        return reset
+
+    def _close_point(self, t, hits):
+        """The end of an accepted point: ``on_step``, then the hits' ``on_update``."""
         if self._on_step:
             self._call_on_step(t)
         if hits:
             self._update(t, hits)
-        return reset
 
     def outputs_left(self, t, y):
         """Outputs for states ``y`` at ``t`` as seen from inside the segment.

@@ -493,18 +493,12 @@ class Run:
         """The breakpoints the generated loop passed (times ``passed``, in order):
         pop them and replay them through the transport delays. ``ticks``: the
         sample-hit counters before the loop ran."""
-        bps, tol, blocks = self.bps, self.tol, self.plan.diagram.blocks
-        reaching = [n for n in self.plan.sampled if n in bps.reach] if bps.reach else ()
+        ctx, bps = self.ctx, self.bps
         for tb in passed.tolist():
-            origins = bps.due(tb)
-            for name in reaching:
-                period, offset = blocks[name].sample_time
-                k = ticks[name]
-                if offset + k * period <= tb + tol:
-                    origins.append((name, 0))
-                    ticks[name] = k + 1
-            if origins:
-                bps.discontinuity(tb, origins)
+            hits = ctx.due_hits(tb, self.tol, ticks)
+            for name, k in hits:
+                ticks[name] = k + 1
+            bps.discontinuity(tb, bps.due(tb) + [(n, 0) for n, _ in hits])
 
     def _finish_point(self, t, w_prev):
         """Finish the breakpoint ``t`` the generated loop reached and handed back
