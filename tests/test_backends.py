@@ -82,13 +82,26 @@ def test_generated_rk4_loop_equals_interpreted(path):
 
 
 #: One of each kind of kernel under numba (compiling takes seconds): saturation and sines,
-#: the delay and the expression blocks, the sampled noise, a NonlinearSystem.
-NUMBA_DIAGRAMS = [p for p in DIAGRAMS if os.path.basename(p) in
-                  ("rohrs.yaml", "nonlinear.yaml", "two_cart.yaml", "van_der_pol.yaml")]
+#: the delay and the expression blocks, the sampled noise, a NonlinearSystem. The paper's
+#: three share the xdist worker of tests/test_paper.py's full runs of the same plans
+#: (its groups), so each plan is compiled once in the suite.
+NUMBA_DIAGRAMS = {"rohrs.yaml": "paper:rohrs-step", "nonlinear.yaml": "paper:nonlinear-step",
+                  "two_cart.yaml": "paper:two_cart-step", "van_der_pol.yaml": None}
+
+
+def _numba_params():
+    out = []
+    for p in DIAGRAMS:
+        name = os.path.basename(p)
+        if name in NUMBA_DIAGRAMS:
+            group = NUMBA_DIAGRAMS[name]
+            marks = [pytest.mark.xdist_group(group)] if group else []
+            out.append(pytest.param(p, id=name, marks=marks))
+    return out
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
-@pytest.mark.parametrize("path", NUMBA_DIAGRAMS, ids=os.path.basename)
+@pytest.mark.parametrize("path", _numba_params())
 def test_numba_backend_equals_interpreted(path):
     d, opts = _short(path, solver="rk4", dt=1e-3)
     ref = blocksim.simulate(d, backend="interpreted", **opts)

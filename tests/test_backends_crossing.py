@@ -104,7 +104,13 @@ def test_python_loop_of_the_other_methods_equals_interpreted(method):
     assert_same(ref, res, tol=1e-11)
 
 
+#: The two numba tests run one plan (the start time is data, not structure): one
+#: xdist worker compiles it once.
+NUMBA_GROUP = pytest.mark.xdist_group("crossing:numba")
+
+
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@NUMBA_GROUP
 def test_numba_loop_equals_interpreted(reference):
     res = blocksim.simulate(hybrid(), backend="numba", **OPTS)
     assert res.stats["backend"] == "numba", res.stats["warnings"]
@@ -144,6 +150,7 @@ def test_a_block_that_chooses_its_mode_at_breakpoints_stops_the_loop_there():
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@NUMBA_GROUP
 def test_noise_from_a_later_start_time_on_numba():
     d = hybrid()
     opts = dict(OPTS, t_final=1.2)

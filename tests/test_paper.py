@@ -47,12 +47,14 @@ T_FINAL, DT = 60.0, 1e-3
 N = int(round(T_FINAL / DT)) + 1
 
 # Step halving and rk4 against the adaptive solvers: the largest differences over
-# [0, 60] are all reached before t = 7 s (rk4's error comes from the saturation
-# switching of the start; measured: halving max at t = 1.1 s (Rohrs sine) and
-# 4.7 s (two-cart c2), rk4 - RK45 at 1.0-5.8 s, RK45 - DOP853 at 6.8 s), and
-# after t = 20 s they are two to four orders of magnitude smaller. So these runs
-# stop at SHORT, three times past the last maximum, and the bounds are the same.
-SHORT = 20.0
+# [0, 20] are all reached before t = 7 s (rk4's error comes from the saturation
+# switching of the start; measured with the corners located: halving max at
+# t = 1.26 s (Rohrs sine) and 4.03 s (two-cart c2), rk4 - RK45 at 0.2-6.0 s,
+# RK45 - DOP853 at 4.96 s), so each maximum over [0, 10] is the maximum over
+# [0, 20]; the one exception is Rohrs step, whose rk4 - RK45 difference is
+# RK45's error on the settled loop (4.1e-9 over [0, 10], 4.7e-9 at t = 16 s,
+# both well inside its bound). These runs stop at SHORT, and the bounds are the same.
+SHORT = 10.0
 N_SHORT = int(round(SHORT / DT)) + 1
 # Fused against unfused plans: the same arithmetic reordered, so round-off from
 # the first step; 2 s covers the saturated start, the delay's first interpolated
@@ -60,11 +62,14 @@ N_SHORT = int(round(SHORT / DT)) + 1
 FUSED_SHORT = 2.0
 # The delay-stencil explanation: the one stage that differs is at t = tau, and
 # the full-horizon agreement is asserted against the unpatched reference.
-STENCIL_SHORT = 10.0
+STENCIL_SHORT = 5.0
 # Location off against the reference (the same semantics, so round-off): the
-# saturation's switching happens in the first seconds of every case and the
-# delay's first stages at tau = 0.1 s; 10 s has all of them.
-UNLOCATED_SHORT = 10.0
+# saturation's switching happens in the first seconds of every noise-free case
+# (the last switch at t = 2.2 s; the noisy cases switch throughout) and the delay's
+# first stages at tau = 0.1 s. Measured over [0, 10]: every largest difference of
+# y, u and d_new that is above round-off (1e-14) is reached before t = 4.4 s, so 5 s
+# asserts the same numbers.
+UNLOCATED_SHORT = 5.0
 
 THETA = [1.0, 2.0, 0.8, 0.5, 1.3, 0.9]      # two-cart, true
 THETA_ALT = [1.0, 1.0, 1.0, 0.9, 1.5, 1.0]  # two-cart, the cases' alternative
@@ -100,20 +105,29 @@ STEP_NOISE_FREE = [f"two_cart-c{c}-step-noise_free" for c in (1, 2, 3)]
 def _group(case):
     """xdist group of a case: the case itself, except the two-cart's: all cases of
     one reference share one (one structure, compiled once where numba runs them,
-    see :func:`_backend`; the three noise-free steps are also compared)."""
+    see :func:`_backend`; the three noise-free steps are also compared). The two
+    step cases of Rohrs and Example 6 and the two-cart's steps share theirs with
+    the numba test of the same diagram in tests/test_backends.py, which compiles
+    the same plan."""
     if case.startswith("two_cart"):
         return "paper:two_cart-" + case.split("-")[2]
     return "paper:" + case
 
 
+#: The cases whose full run is on numba where it is installed: the two-cart (its
+#: six cases of one reference share one structure: one compilation of a few
+#: seconds, then 0.3-0.8 s a run against 3-5 s on the python back end) and the two
+#: step cases whose plan tests/test_backends.py compiles in the same worker. (The
+#: sine and step references are two structures: a Sine of amplitude 0 is a constant.)
+NUMBA_RUNS = ("two_cart", "rohrs-step", "nonlinear-step")
+
+
 def _backend(case):
-    """The back end of a case's full run: numba for the two-cart where it is
-    installed (its six cases of one reference share one structure: one
-    compilation of a few seconds, then 0.3-0.8 s a run against 3-5 s on the
-    python back end), else auto. Every back end equals the interpreted one
+    """The back end of a case's full run: numba for :data:`NUMBA_RUNS` where it is
+    installed, else auto. Every back end equals the interpreted one
     (tests/test_backends.py), so the checks below hold for all."""
     from blocksim.compile.backends import numba_available
-    return "numba" if case.startswith("two_cart") and numba_available() else "auto"
+    return "numba" if case.startswith(NUMBA_RUNS) and numba_available() else "auto"
 
 
 def cases(ids):
@@ -176,6 +190,30 @@ def reference_one_sided():
         pytest.skip("bench/paper_monolithic.py changed: its delay stencil is not where "
                     "this test expects it")
     return _import(BENCH, "paper_monolithic_one_sided", src.replace(_STENCIL, _ONE_SIDED))
+
+
+@pytest.fixture(scope="module")
+def full_reference(reference):
+    """``full_reference(case)``: the hand-written reference of a two-cart case over the
+    full 60 s: bench/paper_numba.py's jitted loop where numba is installed (the same
+    equations, RK4 stages and noise draws as bench/paper_monolithic.py, equal to it to
+    1e-10 by tests/test_bench_numba.py; measured 0.1 s a run against 2.4 s, plus one
+    compilation of ~3 s or a load from its cache), else the Python reference itself."""
+    from blocksim.compile.backends import numba_available
+    if numba_available():
+        if os.path.dirname(BENCH) not in sys.path:
+            sys.path.insert(0, os.path.dirname(BENCH))    # paper_numba imports paper_monolithic
+        fn = _import(os.path.join(os.path.dirname(BENCH), "paper_numba.py"),
+                     "paper_numba_ref").two_cart
+    else:
+        fn = reference.simulate_two_cart
+    cache = {}
+
+    def get(case):
+        if case not in cache:
+            cache[case] = fn(t_final=T_FINAL, **CASES[case][2][1])
+        return cache[case]
+    return get
 
 
 @pytest.fixture(scope="module")
@@ -377,7 +415,7 @@ def test_input_is_bounded_by_a(run, case):
 
 
 @pytest.mark.parametrize("case", cases(NOISY))
-def test_noisy_two_cart_is_bounded_but_does_not_track(run, ref_run, case):
+def test_noisy_two_cart_is_bounded_but_does_not_track(run, full_reference, case):
     """docs/paper_notes.md section 8: with the specified noise, v saturates most of
     the time and y stays well below r. The test asserts what is true, and that it is
     the reference's behaviour, number for number."""
@@ -388,7 +426,7 @@ def test_noisy_two_cart_is_bounded_but_does_not_track(run, ref_run, case):
     assert m["max_err"] > 0.1           # reference: 0.16-0.71: no tracking
     if "-step-" in case:
         assert m["mean_err"] < -0.15    # reference: -0.41 / -0.20 / -0.39, a bias below r
-    ref = ref_run(case)
+    ref = full_reference(case)
     mr = metrics(ref["t"], ref["y"], ref["r"], ref["u"], ref["v"], 1.0)
     # blocksim locates the saturation's corners, the reference clips at every stage:
     # that moves these metrics by at most 9.6e-5 relative (measured over the 8 noisy
@@ -511,7 +549,7 @@ def test_secondary_state_obeys_the_secondary_system(run, case):
 # c2 noise-free step): the error comes from the few steps where v crosses the
 # linear band of sat (no zero-crossing location), so it is first order; x3.
 # rk4 keeps its order through the located saturation corners: halving dt moves y
-# by 4.3e-12 (Rohrs sine) and 1.2e-8 (two-cart c2) over [0, 20] (before the
+# by 4.3e-12 (Rohrs sine) and 1.2e-8 (two-cart c2) over [0, 10] (before the
 # corners were located: 5e-6 and 2e-4, first order at each corner).
 HALVING = {"rohrs-sine": 2e-11, "two_cart-c2-step-noise_free": 5e-8}
 

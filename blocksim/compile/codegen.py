@@ -601,12 +601,15 @@ class _Generator:
         """
         ns = self.ns
         r = range(ns)
+        if ns == 0 or method == "euler":
+            # no states: no stage has anything to integrate
+            return ([f"for i in range({ns}):", "    xn[i] = k1[i] * h + x[i]"]
+                    if self.dialect == "numba" else
+                    [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"])
         if self.dialect == "numba":
             def stage(k, h):
                 return [f"for i in range({ns}):", f"    xs[i] = {k}[i] * {h} + x[i]"]
             f = "P, M, A, buf, TK, HZ"
-            if method == "euler":
-                return [f"for i in range({ns}):", "    xn[i] = k1[i] * h + x[i]"]
             if method == "heun":
                 return stage("k1", "h") + [f"_f(tl, xs, {f}, k2)",
                                            f"for i in range({ns}):",
@@ -618,8 +621,6 @@ class _Generator:
                                           "    xn[i] = (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + "
                                           "k4[i]) * h6 + x[i]"])
         f = "P, M, A, buf, False, TK, HZ"
-        if method == "euler":
-            return [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"]
         if method == "heun":
             k2 = self._tuple([f"k1[{i}] * h + x[{i}]" for i in r])
             return [f"k2 = _f(tl, {k2}, {f})",

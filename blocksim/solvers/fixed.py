@@ -5,7 +5,8 @@ Each method advances ``x' = f(t, x)`` by one step ``h`` given ``k1 = f(t, x)``
 method's own ``k1`` array). The right-hand side is
 ``f(t)`` evaluated at the state the method writes into ``stage`` (the run
 context's own state view, so no copy is made); ``f`` may return the same array
-on every call, and the methods copy what they keep.
+on every call, and the methods copy what they keep. Without states a step
+evaluates nothing (its stages have nothing to integrate).
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ class Heun:
         self.k2 = np.zeros(n)
 
     def step(self, f, stage, t, x, h, k1, out):
+        if not out.size:        # no states: the stages have nothing to integrate
+            return
         k2 = self.k2
         np.multiply(k1, h, out=stage)
         stage += x
@@ -61,6 +64,8 @@ class RK4:
         self.k1 = self.K[0]
 
     def step(self, f, stage, t, x, h, k1, out):
+        if not out.size:        # no states: the stages have nothing to integrate
+            return
         K = self.K
         if k1 is not self.k1:
             np.copyto(self.k1, k1)
