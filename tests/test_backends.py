@@ -85,8 +85,8 @@ def test_generated_rk4_loop_equals_interpreted(path):
 #: the delay and the expression blocks, the sampled noise, a NonlinearSystem. The paper's
 #: three share the xdist worker of tests/test_paper.py's full runs of the same plans
 #: (its groups), so each plan is compiled once in the suite.
-NUMBA_DIAGRAMS = {"rohrs.yaml": "paper:rohrs-step", "nonlinear.yaml": "paper:nonlinear-step",
-                  "two_cart.yaml": "paper:two_cart-step", "van_der_pol.yaml": None}
+NUMBA_DIAGRAMS = {"rohrs.yaml": "paper:rohrs", "nonlinear.yaml": "paper:nonlinear",
+                  "two_cart.yaml": "paper:two_cart", "van_der_pol.yaml": None}
 
 
 def _numba_params():

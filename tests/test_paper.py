@@ -23,7 +23,8 @@ tests (module-scoped cache), and so is its reference run. Checks whose
 horizon proves nothing beyond the first seconds run shorter (:data:`SHORT`,
 :data:`FUSED_SHORT`, :data:`STENCIL_SHORT`; each says why where it is set)
 and compare with the start of the full run. Under pytest-xdist the tests of
-one case share a worker (``xdist_group``), so no case is simulated twice.
+one design share a worker (``xdist_group``), so no case is simulated twice and
+numba, where installed, compiles each design's plan once.
 """
 
 from __future__ import annotations
@@ -103,31 +104,21 @@ STEP_NOISE_FREE = [f"two_cart-c{c}-step-noise_free" for c in (1, 2, 3)]
 
 
 def _group(case):
-    """xdist group of a case: the case itself, except the two-cart's: all cases of
-    one reference share one (one structure, compiled once where numba runs them,
-    see :func:`_backend`; the three noise-free steps are also compared). The two
-    step cases of Rohrs and Example 6 and the two-cart's steps share theirs with
-    the numba test of the same diagram in tests/test_backends.py, which compiles
-    the same plan."""
-    if case.startswith("two_cart"):
-        return "paper:two_cart-" + case.split("-")[2]
-    return "paper:" + case
-
-
-#: The cases whose full run is on numba where it is installed: the two-cart (its
-#: six cases of one reference share one structure: one compilation of a few
-#: seconds, then 0.3-0.8 s a run against 3-5 s on the python back end) and the two
-#: step cases whose plan tests/test_backends.py compiles in the same worker. (The
-#: sine and step references are two structures: a Sine of amplitude 0 is a constant.)
-NUMBA_RUNS = ("two_cart", "rohrs-step", "nonlinear-step")
+    """xdist group of a case: its design's. The cases of one design share one plan
+    structure (their references and variants differ in parameter values only), so
+    where numba runs them (see :func:`_backend`) it compiles once; the numba test of
+    the same diagram in tests/test_backends.py joins the group, and the three
+    noise-free two-cart steps are also compared with each other."""
+    return "paper:" + CASES[case][0]
 
 
 def _backend(case):
-    """The back end of a case's full run: numba for :data:`NUMBA_RUNS` where it is
-    installed, else auto. Every back end equals the interpreted one
+    """The back end of a case's full run: numba where it is installed (one
+    compilation of a few seconds per design, then 0.05-0.8 s a run against 2-5 s
+    on the python back end), else auto. Every back end equals the interpreted one
     (tests/test_backends.py), so the checks below hold for all."""
     from blocksim.compile.backends import numba_available
-    return "numba" if case.startswith(NUMBA_RUNS) and numba_available() else "auto"
+    return "numba" if numba_available() else "auto"
 
 
 def cases(ids):

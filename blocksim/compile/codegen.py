@@ -296,7 +296,7 @@ class _Generator:
         for name in self.plan.called:
             b = self.blocks[name]
             for what in ("output", "derivative", "witness", "step"):
-                if what == "output" and b.constant_output:
+                if what == "output" and _constant(b):
                     continue      # computed once by the context
                 if what == "derivative" and b.n_states == 0:
                     continue
@@ -436,7 +436,7 @@ class _Generator:
             if st.block in pending:
                 lines += self._sample_lines(fn, st.block, pending.pop(st.block))
             b = self.blocks[st.block]
-            if b.constant_output:
+            if _constant(b):
                 continue          # computed once by the context, read from buf
             kern = self._kernel(fn, st.block, "output")
             lines += kern if kern is not None else self._call(fn, st.block, "output")
@@ -979,6 +979,16 @@ class _Generator:
         if self.no_crossing is not None or not self.sample_index:
             return []
         return self._update_function() + [""]
+
+
+def _constant(block):
+    """Whether the module leaves ``block``'s outputs to the context (computed once a run).
+
+    Only blocks constant by their type (a Constant): one constant by its values
+    (a Sine of amplitude 0) is computed like any other, so that the source, and
+    numba's cache, depend on the plan's structure and not on parameter values.
+    """
+    return bool(type(block).constant_output)
 
 
 def _def(fn, k):
