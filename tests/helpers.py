@@ -1,6 +1,24 @@
-"""Small diagram builders shared by the engine tests."""
+"""Small diagram builders shared by the engine tests, and the bench yardsticks."""
+
+import importlib
+import os
+import sys
 
 import blocksim
+
+BENCH = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "bench")
+
+
+def bench_module(name):
+    """The module ``bench/<name>.py``, imported once per process under its own name.
+
+    The numba yardsticks (``paper_numba``) keep their machine code in numba's cache
+    beside the file, which refers to the module by name: every test that uses them
+    imports them through here, so a cache written by one worker loads in another.
+    """
+    if BENCH not in sys.path:
+        sys.path.insert(0, BENCH)      # paper_numba imports paper_monolithic
+    return importlib.import_module(name)
 
 
 def chain(n, *, step_time=0.0):

@@ -9,33 +9,20 @@ numba cache, ~9 s for the three; loaded from numba's cache in bench/__pycache__
 in well under a second after that).  Skipped when numba is not installed.
 """
 
-import importlib.util
-import os
-import sys
-
 import numpy as np
 import pytest
 
+from helpers import bench_module
+
 pytest.importorskip("numba")
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-BENCH = os.path.join(ROOT, "bench")
 SHORT = 2.0
 TOL = 1e-10
 
 
-def _import(name):
-    if BENCH not in sys.path:
-        sys.path.insert(0, BENCH)          # paper_numba imports paper_monolithic
-    spec = importlib.util.spec_from_file_location(name, os.path.join(BENCH, name + ".py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 @pytest.fixture(scope="module")
 def mods():
-    return _import("paper_numba"), _import("paper_monolithic")
+    return bench_module("paper_numba"), bench_module("paper_monolithic")
 
 
 CASES = [("rohrs", "simulate_rohrs", {}),

@@ -192,10 +192,8 @@ def full_reference(reference):
     compilation of ~3 s or a load from its cache), else the Python reference itself."""
     from blocksim.compile.backends import numba_available
     if numba_available():
-        if os.path.dirname(BENCH) not in sys.path:
-            sys.path.insert(0, os.path.dirname(BENCH))    # paper_numba imports paper_monolithic
-        fn = _import(os.path.join(os.path.dirname(BENCH), "paper_numba.py"),
-                     "paper_numba_ref").two_cart
+        from helpers import bench_module
+        fn = bench_module("paper_numba").two_cart
     else:
         fn = reference.simulate_two_cart
     cache = {}
