@@ -31,7 +31,10 @@ def hybrid():
       point back to the driver);
     * a sine into a Saturation: crossings inside steps, located;
     * the Step through a Delay (0.0375): its jump is stored in the delay's
-      history and replayed 0.0375 s later, and every hit upstream too.
+      history and replayed 0.0375 s later, and every hit upstream too;
+    * the other blocks whose modes follow their witnesses on sines, into a
+      second plant: a DeadZone, a Relay with hysteresis and a Switch of each
+      criterion (in1, control and in2 of different widths).
     """
     d = blocksim.Diagram("hybrid")
     d.add("step", "Step", time=0.2505, final=1.0)
@@ -62,7 +65,41 @@ def hybrid():
                              "zoh.out"), start=1):
         d.connect(src, f"mix.in{k}")
     d.connect("mix.out", "plant.in")
+    d.add("slow", "Sine", amplitude=1.0, frequency=7.0, phase=0.4)
+    d.add("dz", "DeadZone", start=-0.4, end=0.7)
+    d.add("relay", "Relay", on_point=0.5, off_point=-0.3, on_value=2.0, off_value=-1.0)
+    d.add("sw_ge", "Switch", criteria=">=", threshold=0.2)
+    d.add("sw_gt", "Switch", criteria=">", threshold=-0.3)
+    d.add("sw_nz", "Switch", criteria="!=0")
+    d.add("pair", "Mux", inputs=2)
+    d.add("both", "Gain", K=[[1.0, 1.0]])
+    d.add("mix2", "Sum", signs="++++")
+    d.add("plant2", "TransferFunction", num=[1.0], den=[0.3, 1.0])
+    d.connect("wave.out", "dz.in")
+    d.connect("slow.out", "relay.in")
+    d.connect("dz.out", "pair.in1")
+    d.connect("relay.out", "pair.in2")
+    d.connect("pair.out", "sw_ge.in1")          # width 2, control and in2 width 1
+    d.connect("slow.out", "sw_ge.control")
+    d.connect("relay.out", "sw_ge.in2")
+    d.connect("dz.out", "sw_gt.in1")
+    d.connect("wave.out", "sw_gt.control")
+    d.connect("relay.out", "sw_gt.in2")
+    d.connect("slow.out", "sw_nz.in1")
+    d.connect("delay.out", "sw_nz.control")     # 0, then 1 from the replayed step on
+    d.connect("relay.out", "sw_nz.in2")
+    d.connect("sw_ge.out", "both.in")
+    d.connect("both.out", "mix2.in1")
+    d.connect("sw_gt.out", "mix2.in2")
+    d.connect("sw_nz.out", "mix2.in3")
+    d.connect("dz.out", "mix2.in4")
+    d.connect("mix2.out", "plant2.in")
     d.name_signal("y", "plant.out")
+    d.name_signal("y2", "plant2.out")
+    d.name_signal("switched", "sw_ge.out")
+    d.name_signal("nz", "sw_nz.out")
+    d.name_signal("relay", "relay.out")
+    d.name_signal("slow", "slow.out")
     d.name_signal("held", "sat1.out")
     d.name_signal("delayed", "delay.out")
     d.name_signal("noise", "noise.out")
@@ -91,6 +128,17 @@ def test_python_loop_equals_interpreted(reference):
     assert res.stats["backend"] == "python"
     assert len(reference.events) >= 8      # located switches of sat2
     assert_same(reference, res, tol=1e-11)
+
+
+def test_python_loop_with_location_off_equals_interpreted():
+    """The unlocked kernels (branches chosen at every evaluation, the relay's at
+    accepted points) and the switches counted where they were not located."""
+    opts = dict(OPTS, zero_crossings=False)
+    ref = blocksim.simulate(hybrid(), backend="interpreted", **opts)
+    res = blocksim.simulate(hybrid(), backend="python", **opts)
+    assert res.stats["backend"] == "python"
+    assert {e[1] for e in ref.events} >= {"dz", "relay", "sat2", "sw_ge", "sw_gt"}
+    assert_same(ref, res, tol=1e-11)
 
 
 @pytest.mark.parametrize("method", ["euler", "heun"])
@@ -128,7 +176,19 @@ def test_the_truth_of_the_pieces(reference):
     np.testing.assert_allclose(held, expect, rtol=0, atol=1e-12)
     delayed = reference["delayed"]
     assert np.all(delayed[t < 0.2505 + 0.0375 - 1e-9] == 0.0)
-    np.testing.assert_allclose(delayed[t > 0.2505 + 0.0375 + 1e-9], 1.0, rtol=0, atol=1e-14)
+    # (the interpolation's weights sum to 1 within round-off: 1.4e-14 reached where
+    # located crossings make the history's spacing uneven)
+    np.testing.assert_allclose(delayed[t > 0.2505 + 0.0375 + 1e-9], 1.0, rtol=0, atol=1e-13)
+    # the "!=0" switch passes in2 (the relay) until the delayed step makes its
+    # control nonzero, in1 (a sine) from then on
+    before, after = t < 0.2505 + 0.0375 - 1e-9, t > 0.2505 + 0.0375 + 1e-9
+    assert np.array_equal(reference["nz"][before], reference["relay"][before])
+    assert np.array_equal(reference["nz"][after], reference["slow"][after])
+    # the relay keeps its hysteresis: on from u >= 0.5 until u <= -0.3
+    u, on = reference["slow"], reference["relay"] > 0
+    assert np.all(u[1:][on[1:] & ~on[:-1]] >= 0.5 - 1e-9)
+    assert np.all(u[1:][~on[1:] & on[:-1]] <= -0.3 + 1e-9)
+    assert on.any() and (~on).any()
     g = np.random.default_rng(7).standard_normal(int(1.5 / 0.01) + 2)
     j = np.floor(t / 0.01 + 1e-9).astype(int)
     np.testing.assert_allclose(reference["noise"], np.sqrt(0.01 / 0.01) * g[j], rtol=0,

@@ -34,8 +34,10 @@ CASES = [("rohrs", "simulate_rohrs", {}),
          ("two_cart", "simulate_two_cart", {"case": 3, "noise": False})]
 
 
-# one xdist worker for the whole file: each design is compiled (or loaded) once
-@pytest.mark.xdist_group("bench_numba")
+# one xdist worker for the whole file, the one of the paper's two-cart tests, whose
+# full-horizon noisy references are this module's two_cart (tests/test_paper.py): each
+# design is compiled (or loaded) once
+@pytest.mark.xdist_group("paper:two_cart")
 @pytest.mark.parametrize("nb_name,py_name,kw", CASES,
                          ids=["-".join([c[0]] + ["%s=%s" % i for i in c[2].items()])
                               for c in CASES])

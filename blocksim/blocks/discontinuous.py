@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import DiagramError
 from .base import Block, Param, register
 from .checks import as_float, as_vector
-from .modes import Modes, at_least, check_width
+from .modes import Modes, at_least, at_least_line, check_width
 
 __all__ = ["Saturation", "DeadZone", "RateLimiter", "Relay", "Switch"]
 
@@ -260,6 +260,26 @@ class DeadZone(Block):
         v, m = u[0], work.m
         y[0][:] = np.where(m > 0, v - self.upper, np.where(m < 0, v - self.lower, 0.0))
 
+    def kernel(self, k):
+        w = self.inputs["in"]
+        los = k.param(np.broadcast_to(self.lower, (w,)))
+        his = k.param(np.broadcast_to(self.upper, (w,)))
+        for i in range(w):
+            u, lo, hi = k.u("in", i), los[i], his[i]
+            if k.what == "witness":
+                k.line(f"{k.w(i)} = {u} - {hi}")
+                k.line(f"{k.w(w + i)} = {lo} - {u}")
+            elif k.what != "output":
+                return False
+            elif k.locked:
+                m = k.mode(i)
+                k.line(f"{k.y('out', i)} = ({u} - {hi}) if {m} > 0 else "
+                       f"(({u} - {lo}) if {m} < 0 else 0.0)")
+            else:       # the branch update_mode would choose from u
+                k.line(f"{k.y('out', i)} = ({u} - {hi}) if {u} > {hi} else "
+                       f"(({u} - {lo}) if {u} < {lo} else 0.0)")
+        return True
+
 
 class _Memory:
     """Per-run memory of a block updated at accepted steps."""
@@ -446,6 +466,20 @@ class Relay(Block):
     def output(self, t, x, u, y, work):
         y[0][:] = np.where(work.m > 0, self.on_value, self.off_value)
 
+    def kernel(self, k):
+        w = self.outputs["out"]
+        ons, offs, hi, lo = (k.param(np.broadcast_to(v, (w,))) for v in
+                             (self.on_point, self.off_point, self.on_value, self.off_value))
+        for i in range(w):
+            u, m = k.u("in", i), k.mode(i)
+            if k.what == "witness":
+                at_least_line(k, k.w(i), f"({offs[i]} - {u}) if {m} > 0 else ({u} - {ons[i]})")
+            elif k.what == "output":     # the relay's memory is its mode, locked or not
+                k.line(f"{k.y('out', i)} = {hi[i]} if {m} > 0 else {lo[i]}")
+            else:
+                return False
+        return True
+
 
 _CRITERIA = (">=", ">", "!=0")
 
@@ -529,16 +563,57 @@ class Switch(Block):
         else:
             w[:] = np.where(take, at_least(0.0, np.abs(c)), np.abs(c))
 
-    def update_mode(self, t, x, u, work):
-        c = u[1]
+    def _take(self, c):
         if self.criteria == ">=":
-            take = c >= self.threshold
-        elif self.criteria == ">":
-            take = c > self.threshold
-        else:
-            take = c != 0
-        work.m[:] = take
+            return c >= self.threshold
+        if self.criteria == ">":
+            return c > self.threshold
+        return c != 0
+
+    def update_mode(self, t, x, u, work):
+        work.m[:] = self._take(u[1])
         return False
 
     def output(self, t, x, u, y, work):
         y[0][:] = np.where(work.m > 0, u[0], u[2])
+
+    def output_unlocked(self, t, x, u, y, work):
+        # the input chosen from the control at this evaluation; the mode (and
+        # with it the witnesses, which depend on it) stays that of the last
+        # accepted point, so a switch inside a step is seen and counted there
+        y[0][:] = np.where(self._take(u[1]), u[0], u[2])
+
+    def kernel(self, k):
+        w = self.outputs["out"]
+        wc = self.inputs["control"]
+        th = k.param(self.threshold)
+        crit = self.criteria
+        if k.what == "witness":
+            for i in range(wc):
+                c, m, target = k.u("control", i), k.mode(i), k.w(i)
+                if crit == ">=":
+                    a = k.local("a")
+                    at_least_line(k, a, f"{c} - {th}")
+                    k.line(f"{target} = ({th} - {c}) if {m} > 0 else {a}")
+                elif crit == ">":
+                    a = k.local("a")
+                    at_least_line(k, a, f"{th} - {c}")
+                    k.line(f"{target} = {a} if {m} > 0 else ({c} - {th})")
+                else:
+                    a = k.local("a")
+                    at_least_line(k, a, f"0.0 - abs({c})")
+                    k.line(f"{target} = {a} if {m} > 0 else abs({c})")
+            return True
+        if k.what != "output":
+            return False
+        for i in range(w):
+            j = i if wc == w else 0
+            a = k.u("in1", i if self.inputs["in1"] == w else 0)
+            b = k.u("in2", i if self.inputs["in2"] == w else 0)
+            if k.locked:
+                take = f"{k.mode(j)} > 0"
+            else:       # the input update_mode would choose from the control
+                c = k.u("control", j)
+                take = {">=": f"{c} >= {th}", ">": f"{c} > {th}", "!=0": f"{c} != 0.0"}[crit]
+            k.line(f"{k.y('out', i)} = {a} if {take} else {b}")
+        return True

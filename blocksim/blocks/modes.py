@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import DiagramError
 
-__all__ = ["Modes", "at_least", "check_width"]
+__all__ = ["Modes", "at_least", "at_least_line", "check_width"]
 
 
 class Modes:
@@ -26,13 +26,21 @@ class Modes:
         self.m = np.zeros(width, dtype=np.int8)
 
 
-_TINY = np.finfo(float).tiny
+_TINY = float(np.finfo(float).tiny)
 
 
 def at_least(a, b):
     """``a - b``, made positive where ``a >= b``: a witness active at equality too."""
     d = np.subtract(a, b)
     return np.where(d >= 0, np.maximum(d, _TINY), d)
+
+
+def at_least_line(k, target, diff):
+    """Kernel code (see ``Block.kernel``) of :func:`at_least`: ``target`` gets the
+    source ``diff`` (``a - b``), made positive where it is ``>= 0`` (NaN stays NaN)."""
+    d = k.local("d")
+    k.line(f"{d} = {diff}")
+    k.line(f"{target} = ({d} if {d} > {_TINY!r} else {_TINY!r}) if {d} >= 0.0 else {d}")
 
 
 def check_width(port, width, params):
