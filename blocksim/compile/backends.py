@@ -202,6 +202,7 @@ class GeneratedContext(Context):
         self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
         self._rhs_tail = (self._TK, self._HZ)
         self._BT = np.empty(0)
+        self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
 
     def _bind_globals(self, ns, zero_crossings):
         """Bind what the python module's calls of block methods name: for block
@@ -270,7 +271,7 @@ class GeneratedContext(Context):
                 float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
                 times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
-                self._HF, BP, self._BT)
+                self._HF, BP, self._BT, self._WK, self._HZ)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:

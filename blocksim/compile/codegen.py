@@ -714,9 +714,11 @@ class _Generator:
             else self._hook_lines()
         r = range(ns)
         if numba:
-            load = ["x = y_arr.copy()", "k1 = k1_arr.copy()", "xn = np.empty(x.size)",
-                    "k1n = np.empty(x.size)", "xs = np.empty(x.size)", "k2 = np.empty(x.size)",
-                    "k3 = np.empty(x.size)", "k4 = np.empty(x.size)", "HZ = np.zeros_like(HF)"]
+            # the stage arrays are the rows of the context's WK (allocating them
+            # here would cost numba's array-allocation code in every plan's compile)
+            load = ["x = WK[0]", "k1 = WK[1]", "xn = WK[2]", "k1n = WK[3]", "xs = WK[4]",
+                    "k2 = WK[5]", "k3 = WK[6]", "k4 = WK[7]",
+                    "for i in range(x.size):", "    x[i] = y_arr[i]", "    k1[i] = k1_arr[i]"]
             ev = "P, M, A, buf, TK, {flags}, k1n"
             accept = ["x, xn = xn, x"]
             take_k1 = ["k1, k1n = k1n, k1"]
@@ -728,7 +730,6 @@ class _Generator:
         else:
             load = ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())",
                     "M = M.tolist()",      # (modes change only between calls: Python ints)
-                    "HZ = np.zeros_like(HF)",
                     # Python floats throughout (numpy scalars are several times slower)
                     "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
                     "float(grid0), float(snap)"]
@@ -815,7 +816,7 @@ class _Generator:
                 + store
                 + ["return t, n, steps, row, k_out, status, nb"])
         sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
-               "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT)")
+               "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ)")
         return self._def(sig, body)
 
     def locate(self, method):
