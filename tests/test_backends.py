@@ -81,12 +81,14 @@ def test_generated_rk4_loop_equals_interpreted(path):
     assert_same(ref, gen, tol=1e-11)
 
 
-#: One of each kind of kernel under numba (compiling takes seconds): saturation and sines,
-#: the delay and the expression blocks, the sampled noise, a NonlinearSystem. The paper's
-#: three share the xdist worker of tests/test_paper.py's full runs of the same plans
-#: (its groups), so each plan is compiled once in the suite.
+#: One of each kind of kernel under numba (compiling takes seconds): saturation and sines
+#: (Rohrs), the delay, Function, NonlinearSystem, Observer and ASDSplit (Example 6), the
+#: sampled noise (two-cart); the blocks none of them has are in :func:`kernel_blocks` and
+#: tests/test_backends_crossing.py. The paper's three share the xdist worker of
+#: tests/test_paper.py's full runs of the same plans (its groups), so each plan is
+#: compiled once in the suite.
 NUMBA_DIAGRAMS = {"rohrs.yaml": "paper:rohrs", "nonlinear.yaml": "paper:nonlinear",
-                  "two_cart.yaml": "paper:two_cart", "van_der_pol.yaml": None}
+                  "two_cart.yaml": "paper:two_cart"}
 
 
 def _numba_params():
@@ -108,6 +110,52 @@ def test_numba_backend_equals_interpreted(path):
     gen = blocksim.simulate(d, backend="numba", **opts)
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]
     assert_same(ref, gen, tol=1e-11)
+
+
+def kernel_blocks():
+    """The kernels no shipped numba diagram above has, in one plan: a FromExpression
+    source with a kink (the cruise control's hill), an Integrator with limits under
+    it, a thermostat (a Relay with hysteresis around a lag) and a bouncing ball (an
+    Integrator reset by its position's crossing, to the input ``-0.8 v``)."""
+    d = blocksim.Diagram("kernels")
+    d.add("hill", "FromExpression", expression="2.0*clip(t - 0.3, 0, 1) - 1.0",
+          breakpoints=[0.3, 1.3])
+    d.add("windup", "Integrator", lower=-0.2, upper=0.25)
+    d.connect("hill.out", "windup.in")
+    d.add("room", "TransferFunction", num=[1.0], den=[0.2, 1.0])
+    # the relay is "on" (heater off) from T >= 0.7 until T <= 0.3
+    d.add("heater", "Relay", on_point=0.7, off_point=0.3, on_value=0.0, off_value=1.0)
+    d.add("amb", "Sum", signs="+-")
+    d.connect("room.out", "heater.in")
+    d.connect("heater.out", "amb.in1")
+    d.connect("windup.out", "amb.in2")
+    d.connect("amb.out", "room.in")
+    d.add("g", "Constant", value=-9.81)
+    d.add("vel", "Integrator", x0=0.0, reset="falling", reset_to="input")
+    d.add("pos", "Integrator", x0=1.0)
+    d.add("bounce", "Gain", K=-0.8)
+    d.connect("g.out", "vel.in")
+    d.connect("vel.out", "pos.in")
+    d.connect("pos.out", "vel.reset")
+    d.connect("vel.out", "bounce.in")
+    d.connect("bounce.out", "vel.x_reset")
+    for name in ("hill", "windup", "room", "heater", "vel", "pos"):
+        d.name_signal(name, f"{name}.out")
+    return d
+
+
+@pytest.mark.parametrize("backend", ["python"] + (["numba"] if HAS_NUMBA else []))
+def test_kernel_blocks_equal_interpreted(backend):
+    d = kernel_blocks()
+    rep = backends.report(blocksim.compile_diagram(d), method="rk4")
+    assert rep[backend]["ok"] and rep[backend]["fallbacks"] == {}
+    opts = dict(solver="rk4", dt=1e-3, t_final=2.0)
+    ref = blocksim.simulate(d, backend="interpreted", **opts)
+    kinds = {e[1] for e in ref.events}
+    assert {"windup", "heater", "vel"} <= kinds, kinds     # limits, switches, bounces
+    res = blocksim.simulate(d, backend=backend, **opts)
+    assert res.stats["backend"] == backend
+    assert_same(ref, res, tol=1e-11)
 
 
 def test_source_depends_on_structure_not_values():

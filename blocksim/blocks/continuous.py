@@ -331,6 +331,38 @@ class Integrator(LinearBlock):
         else:
             np.copyto(dx, np.where(work.m == 0, u[0], 0.0))
 
+    def kernel(self, k):
+        n = self.outputs["out"]
+        moded = self.limited or self.resets
+        if k.what == "output":
+            if self.limited:
+                los, his = k.param(self.lower), k.param(self.upper)
+            for i in range(n):
+                x = k.x(i)
+                k.line(f"{k.y('out', i)} = ({los[i]} if {x} < {los[i]} else ({his[i]} if "
+                       f"{x} > {his[i]} else {x}))" if self.limited else f"{k.y('out', i)} = {x}")
+            return True
+        if k.what == "derivative":
+            for i in range(n):
+                u = k.u("in", i)
+                k.line(f"{k.dx(i)} = ({u} if {k.mode(i)} == 0 else 0.0)" if moded
+                       else f"{k.dx(i)} = {u}")
+            return True
+        if k.what != "witness":
+            return False
+        j = 0
+        if self.limited:          # as witness(): the limit reached, or the input turning inwards
+            los, his = k.param(self.lower), k.param(self.upper)
+            for i in range(n):
+                x, v, m = k.x(i), k.u("in", i), k.mode(i)
+                k.line(f"{k.w(i)} = ({x} - {his[i]}) if {m} == 0 else "
+                       f"((-{v}) if {m} > 0 else {v})")
+                k.line(f"{k.w(n + i)} = ({los[i]} - {x}) if {m} == 0 else -1.0")
+            j = 2 * n
+        for i in range(self.n_triggers):
+            k.line(f"{k.w(j + i)} = {k.u('reset', i)}")
+        return True
+
 
 class _IntegratorModes:
     """Per-run modes of a limited or resettable Integrator.

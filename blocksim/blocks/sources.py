@@ -398,6 +398,18 @@ class FromExpression(Block):
             value = as_output(value, self.width)
         y[0][:] = value
 
+    def kernel(self, k):
+        from .kernel_expr import scalar
+
+        if k.what != "output":
+            return False
+        if self.defs.items:
+            k.fail("local definitions (let)")
+        if self.width != 1:
+            k.fail("a vector expression")
+        k.line(f"{k.y('out', 0)} = {scalar(k, self.expr, {'t': k.t}, self.constants)}")
+        return True
+
 
 _EXTRAPOLATIONS = ("hold", "linear", "zero")
 
