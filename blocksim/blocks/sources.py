@@ -147,7 +147,9 @@ class Sine(Block):
             return False
         cols = [k.param(v) for v in (self.amplitude, self.frequency, self.phase, self.bias)]
         for i, (a, w, p, b) in enumerate(zip(*cols)):
-            k.line(f"{k.y('out', i)} = {a} * math.sin({w} * {k.t} + {p}) + {b}")
+            # (a zero amplitude is data, not structure: the same source, no sine)
+            k.line(f"{k.y('out', i)} = {b} if {a} == 0.0 else "
+                   f"{a} * math.sin({w} * {k.t} + {p}) + {b}")
         return True
 
 
