@@ -15,6 +15,7 @@ block keeps its Python methods.
 from __future__ import annotations
 
 import ast
+import functools
 
 import numpy as np
 
@@ -36,9 +37,16 @@ def linear_terms(k, matrix, sources):
 
 
 def _compile(expr, names):
+    return _compiled(expr.source, tuple(names))
+
+
+@functools.lru_cache(maxsize=1024)
+def _compiled(source, names):
+    """The expression compiled with the constants as variables (an Expr is immutable;
+    each generated module of a plan compiles the same ones again otherwise)."""
     from ..expr import compile_expr
 
-    return compile_expr(expr.source, names=list(names))
+    return compile_expr(source, names=list(names))
 
 
 def scalar(k, expr, variables, constants, numpy_names=()):

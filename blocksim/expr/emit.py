@@ -122,6 +122,7 @@ output nested beyond Python's parser limits.
 from __future__ import annotations
 
 import ast
+import functools
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping
@@ -282,9 +283,16 @@ def _power_of_ten(n):
     return r
 
 
+@functools.lru_cache(maxsize=1024)
+def _parsed(source):
+    """:func:`~blocksim.expr.validate.parse`, once per source (the emitter only reads
+    the tree; every generated module of a plan emits the same expressions)."""
+    return parse(source)
+
+
 class _Emitter:
     def __init__(self, expr, bind, widths, numpy_names):
-        tree, self.src = parse(expr.source)   # the evaluator's parser and whitelist
+        tree, self.src = _parsed(expr.source)   # the evaluator's parser and whitelist
         self.tree = tree
         self.names = frozenset(expr.names)
         bound = getattr(expr, "bound", None)
