@@ -17,7 +17,7 @@ def bench_module(name):
     imports them through here, so a cache written by one worker loads in another.
     """
     if BENCH not in sys.path:
-        sys.path.insert(0, BENCH)      # paper_numba imports paper_monolithic
+        sys.path.append(BENCH)         # (last: bench's run.py, backends.py shadow nothing)
     return importlib.import_module(name)
 
 

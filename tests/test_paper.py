@@ -418,7 +418,7 @@ def test_noisy_two_cart_is_bounded_but_does_not_track(run, full_reference, case)
     ref = full_reference(case)
     mr = metrics(ref["t"], ref["y"], ref["r"], ref["u"], ref["v"], 1.0)
     # blocksim locates the saturation's corners, the reference clips at every stage:
-    # that moves these metrics by at most 9.6e-5 relative (measured over the 8 noisy
+    # that moves these metrics by at most 9.6e-5 relative (measured over the 6 noisy
     # cases; with location off they agree to 1e-6, see test_agrees_with_reference)
     for k in ("max_err", "rms_err", "mean_err", "peak_u"):
         assert m[k] == pytest.approx(mr[k], rel=3e-4, abs=1e-7), k

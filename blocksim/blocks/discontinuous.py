@@ -468,14 +468,16 @@ class Relay(Block):
 
     def kernel(self, k):
         w = self.outputs["out"]
-        ons, offs, hi, lo = (k.param(np.broadcast_to(v, (w,))) for v in
-                             (self.on_point, self.off_point, self.on_value, self.off_value))
+        on_pt, off_pt, on_val, off_val = (
+            k.param(np.broadcast_to(v, (w,))) for v in
+            (self.on_point, self.off_point, self.on_value, self.off_value))
         for i in range(w):
             u, m = k.u("in", i), k.mode(i)
-            if k.what == "witness":
-                at_least_line(k, k.w(i), f"({offs[i]} - {u}) if {m} > 0 else ({u} - {ons[i]})")
+            if k.what == "witness":     # as witness(): a switch is due
+                at_least_line(k, k.w(i),
+                              f"({off_pt[i]} - {u}) if {m} > 0 else ({u} - {on_pt[i]})")
             elif k.what == "output":     # the relay's memory is its mode, locked or not
-                k.line(f"{k.y('out', i)} = {hi[i]} if {m} > 0 else {lo[i]}")
+                k.line(f"{k.y('out', i)} = {on_val[i]} if {m} > 0 else {off_val[i]}")
             else:
                 return False
         return True

@@ -602,7 +602,7 @@ class _Generator:
         ns = self.ns
         r = range(ns)
         if ns == 0 or method == "euler":
-            # no states: no stage has anything to integrate
+            # (euler has no stages; without states no stage would integrate anything)
             return ([f"for i in range({ns}):", "    xn[i] = k1[i] * h + x[i]"]
                     if self.dialect == "numba" else
                     [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"])
