@@ -115,8 +115,9 @@ def test_numba_backend_equals_interpreted(path):
 def kernel_blocks():
     """The kernels no shipped numba diagram above has, in one plan: a FromExpression
     source with a kink (the cruise control's hill), an Integrator with limits under
-    it, a thermostat (a Relay with hysteresis around a lag) and a bouncing ball (an
-    Integrator reset by its position's crossing, to the input ``-0.8 v``)."""
+    it, a thermostat (a Relay with hysteresis around a lag), a bouncing ball (an
+    Integrator reset by its position's crossing, to the input ``-0.8 v``), and a Ramp,
+    a Clock, an Abs and a Sign (their kink and jump at the ramp's and the hill's zero)."""
     d = blocksim.Diagram("kernels")
     d.add("hill", "FromExpression", expression="2.0*clip(t - 0.3, 0, 1) - 1.0",
           breakpoints=[0.3, 1.3])
@@ -139,7 +140,19 @@ def kernel_blocks():
     d.connect("pos.out", "vel.reset")
     d.connect("vel.out", "bounce.in")
     d.connect("bounce.out", "vel.x_reset")
-    for name in ("hill", "windup", "room", "heater", "vel", "pos"):
+    d.add("ramp", "Ramp", slope=2.0, start=0.4, initial=-0.5)
+    d.add("clock", "Clock")
+    d.add("abs", "Abs")
+    d.add("sign", "Sign")
+    d.add("mix", "Sum", signs="+++")
+    d.add("lag", "TransferFunction", num=[1.0], den=[0.1, 1.0])
+    d.connect("ramp.out", "abs.in")
+    d.connect("hill.out", "sign.in")
+    d.connect("abs.out", "mix.in1")
+    d.connect("sign.out", "mix.in2")
+    d.connect("clock.out", "mix.in3")
+    d.connect("mix.out", "lag.in")
+    for name in ("hill", "windup", "room", "heater", "vel", "pos", "abs", "sign", "lag"):
         d.name_signal(name, f"{name}.out")
     return d
 
@@ -152,7 +165,8 @@ def test_kernel_blocks_equal_interpreted(backend):
     opts = dict(solver="rk4", dt=1e-3, t_final=2.0)
     ref = blocksim.simulate(d, backend="interpreted", **opts)
     kinds = {e[1] for e in ref.events}
-    assert {"windup", "heater", "vel"} <= kinds, kinds     # limits, switches, bounces
+    # limits, switches, bounces, the kink and the jump
+    assert {"windup", "heater", "vel", "abs", "sign"} <= kinds, kinds
     res = blocksim.simulate(d, backend=backend, **opts)
     assert res.stats["backend"] == backend
     assert_same(ref, res, tol=1e-11)

@@ -33,8 +33,8 @@ def hybrid():
     * the Step through a Delay (0.0375): its jump is stored in the delay's
       history and replayed 0.0375 s later, and every hit upstream too;
     * the other blocks whose modes follow their witnesses on sines, into a
-      second plant: a DeadZone, a Relay with hysteresis and a Switch of each
-      criterion (in1, control and in2 of different widths).
+      second plant: a DeadZone, a Relay with hysteresis, a Switch of each
+      criterion (in1, control and in2 of different widths), an Abs and a Sign.
     """
     d = blocksim.Diagram("hybrid")
     d.add("step", "Step", time=0.2505, final=1.0)
@@ -73,7 +73,9 @@ def hybrid():
     d.add("sw_nz", "Switch", criteria="!=0")
     d.add("pair", "Mux", inputs=2)
     d.add("both", "Gain", K=[[1.0, 1.0]])
-    d.add("mix2", "Sum", signs="++++")
+    d.add("abs", "Abs")
+    d.add("sign", "Sign")
+    d.add("mix2", "Sum", signs="++++++")
     d.add("plant2", "TransferFunction", num=[1.0], den=[0.3, 1.0])
     d.connect("wave.out", "dz.in")
     d.connect("slow.out", "relay.in")
@@ -93,6 +95,10 @@ def hybrid():
     d.connect("sw_gt.out", "mix2.in2")
     d.connect("sw_nz.out", "mix2.in3")
     d.connect("dz.out", "mix2.in4")
+    d.connect("slow.out", "abs.in")
+    d.connect("wave.out", "sign.in")
+    d.connect("abs.out", "mix2.in5")
+    d.connect("sign.out", "mix2.in6")
     d.connect("mix2.out", "plant2.in")
     d.name_signal("y", "plant.out")
     d.name_signal("y2", "plant2.out")
@@ -126,7 +132,8 @@ def test_the_loop_passes_every_kind_of_point_itself():
 def test_python_loop_equals_interpreted(reference):
     res = blocksim.simulate(hybrid(), backend="python", **OPTS)
     assert res.stats["backend"] == "python"
-    assert len(reference.events) >= 8      # located switches of sat2
+    assert len(reference.events) >= 8      # located switches of sat2, ...
+    assert {e[1] for e in reference.events} >= {"sat2", "dz", "relay", "abs", "sign"}
     assert_same(reference, res, tol=1e-11)
 
 
@@ -137,7 +144,8 @@ def test_python_loop_with_location_off_equals_interpreted():
     ref = blocksim.simulate(hybrid(), backend="interpreted", **opts)
     res = blocksim.simulate(hybrid(), backend="python", **opts)
     assert res.stats["backend"] == "python"
-    assert {e[1] for e in ref.events} >= {"dz", "relay", "sat2", "sw_ge", "sw_gt"}
+    assert {e[1] for e in ref.events} >= {"dz", "relay", "sat2", "sw_ge", "sw_gt", "abs",
+                                          "sign"}
     assert_same(ref, res, tol=1e-11)
 
 

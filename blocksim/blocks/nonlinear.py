@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import DiagramError
 from .base import Block, Param, register
 from .checks import as_port_count, as_vector
-from .modes import Modes, at_least, check_width
+from .modes import Modes, at_least, at_least_line, check_width
 
 __all__ = ["Abs", "Sign", "MinMax", "Quantizer", "Backlash"]
 
@@ -45,6 +45,8 @@ class Abs(Block):
 
     memoryless_modes = True
 
+    modes_follow_witnesses = True      # the mode is 1 exactly where the witness is active
+
     def setup(self):
         self.declare_ports(inputs=["in"], outputs=["out"])
 
@@ -64,6 +66,19 @@ class Abs(Block):
 
     def output(self, t, x, u, y, work):
         np.multiply(work.m, u[0], out=y[0])
+
+    def kernel(self, k):
+        for i in range(self.inputs["in"]):
+            u = k.u("in", i)
+            if k.what == "witness":
+                at_least_line(k, k.w(i), u)
+            elif k.what != "output":
+                return False
+            elif k.locked:
+                k.line(f"{k.y('out', i)} = {k.mode(i)} * {u}")
+            else:       # the mode update_mode would choose from u
+                k.line(f"{k.y('out', i)} = (1.0 if {u} >= 0.0 else -1.0) * {u}")
+        return True
 
 
 @register
@@ -92,6 +107,8 @@ class Sign(Block):
 
     memoryless_modes = True
 
+    modes_follow_witnesses = True      # +1, -1: the first or second witness active; 0: neither
+
     def setup(self):
         self.declare_ports(inputs=["in"], outputs=["out"])
 
@@ -113,6 +130,21 @@ class Sign(Block):
 
     def output(self, t, x, u, y, work):
         y[0][:] = work.m
+
+    def kernel(self, k):
+        n = self.inputs["in"]
+        for i in range(n):
+            u = k.u("in", i)
+            if k.what == "witness":
+                k.line(f"{k.w(i)} = {u}")
+                k.line(f"{k.w(n + i)} = -{u}")
+            elif k.what != "output":
+                return False
+            elif k.locked:
+                k.line(f"{k.y('out', i)} = float({k.mode(i)})")
+            else:       # np.sign (NaN: no branch, 0)
+                k.line(f"{k.y('out', i)} = 1.0 if {u} > 0.0 else (-1.0 if {u} < 0.0 else 0.0)")
+        return True
 
 
 _FUNCTIONS = ("min", "max")

@@ -199,6 +199,15 @@ class Ramp(Block):
         else:
             y[0][:] = self.initial
 
+    def kernel(self, k):
+        if k.what != "output":
+            return False
+        start = k.param(self.start_time)
+        for i, (c, s) in enumerate(zip(k.param(self.initial), k.param(self.slope))):
+            k.line(f"{k.y('out', i)} = ({c} + {s} * ({k.t} - {start})) if {k.t} >= {start} "
+                   f"else {c}")
+        return True
+
 
 @register
 class Pulse(Block):
@@ -306,6 +315,12 @@ class Clock(Block):
 
     def output(self, t, x, u, y, work):
         y[0][0] = t
+
+    def kernel(self, k):
+        if k.what != "output":
+            return False
+        k.line(f"{k.y('out', 0)} = {k.t}")
+        return True
 
 
 def _breakpoint_list(block, name, value):
