@@ -117,7 +117,9 @@ def kernel_blocks():
     source with a kink (the cruise control's hill), an Integrator with limits under
     it, a thermostat (a Relay with hysteresis around a lag), a bouncing ball (an
     Integrator reset by its position's crossing, to the input ``-0.8 v``), and a Ramp,
-    a Clock, an Abs and a Sign (their kink and jump at the ramp's and the hill's zero)."""
+    a Clock, an Abs and a Sign (their kink and jump at the ramp's and the hill's zero),
+    and two limited PIDs around a lag (filtered derivative with back-calculation, and PI
+    without anti-windup)."""
     d = blocksim.Diagram("kernels")
     d.add("hill", "FromExpression", expression="2.0*clip(t - 0.3, 0, 1) - 1.0",
           breakpoints=[0.3, 1.3])
@@ -152,8 +154,21 @@ def kernel_blocks():
     d.connect("sign.out", "mix.in2")
     d.connect("clock.out", "mix.in3")
     d.connect("mix.out", "lag.in")
+    d.add("pid", "PID", Kp=4.0, Ki=6.0, Kd=0.3, N=20.0, lower=-1.0, upper=1.5,
+          anti_windup="back_calculation", Kb=2.0, b=0.8)
+    d.add("pi", "PID", Kp=2.0, Ki=3.0, lower=-0.5, upper=0.5)
+    d.add("plant", "TransferFunction", num=[1.0], den=[0.5, 1.0, 1.0])
+    d.add("plant2", "TransferFunction", num=[1.0], den=[0.3, 1.0])
+    d.connect("hill.out", "pid.r")
+    d.connect("plant.out", "pid.y")
+    d.connect("pid.u", "plant.in")
+    d.connect("hill.out", "pi.r")
+    d.connect("plant2.out", "pi.y")
+    d.connect("pi.u", "plant2.in")
     for name in ("hill", "windup", "room", "heater", "vel", "pos", "abs", "sign", "lag"):
         d.name_signal(name, f"{name}.out")
+    d.name_signal("pid", "pid.u")
+    d.name_signal("pi", "pi.u")
     return d
 
 
@@ -166,9 +181,19 @@ def test_kernel_blocks_equal_interpreted(backend):
     ref = blocksim.simulate(d, backend="interpreted", **opts)
     kinds = {e[1] for e in ref.events}
     # limits, switches, bounces, the kink and the jump
-    assert {"windup", "heater", "vel", "abs", "sign"} <= kinds, kinds
+    assert {"windup", "heater", "vel", "abs", "sign", "pid", "pi"} <= kinds, kinds
     res = blocksim.simulate(d, backend=backend, **opts)
     assert res.stats["backend"] == backend
+    assert_same(ref, res, tol=1e-11)
+
+
+def test_kernel_blocks_with_location_off_on_python():
+    """The unlocked kernels: the branches chosen at every evaluation (Abs, Sign, the
+    PIDs' limits), the relay's and the limited integrator's at accepted points."""
+    opts = dict(solver="rk4", dt=1e-3, t_final=2.0, zero_crossings=False)
+    ref = blocksim.simulate(kernel_blocks(), backend="interpreted", **opts)
+    res = blocksim.simulate(kernel_blocks(), backend="python", **opts)
+    assert res.stats["backend"] == "python" and ref.warnings == res.warnings
     assert_same(ref, res, tol=1e-11)
 
 

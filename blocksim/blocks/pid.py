@@ -128,6 +128,10 @@ class PID(LinearBlock):
 
     memoryless_modes = True
 
+    #: The saturation mode is +1 (-1) exactly where the upper (lower) witness is
+    #: active, and the clamp flag where the third one is.
+    modes_follow_witnesses = True
+
     parameters = (
         Param("form", "parallel", "parallel (Kp + Ki/s + Kd D) or ideal (Kp (1 + Ki/s + Kd D))",
               "str"),
@@ -293,6 +297,43 @@ class PID(LinearBlock):
         dx[:n] = di
         if self.has_filter:
             dx[n:] = self.N * (self.c * r - y - x[n:])
+
+    def kernel(self, k):
+        """The continuous PID with limits (anti-windup none or back-calculation)."""
+        if self.discrete or self._model is not None or k.what not in (
+                "output", "derivative", "witness"):
+            return False
+        if self.anti_windup == "clamping":
+            k.fail("clamping anti-windup (its clamp flags are not modes)")
+        n = self.width
+        P, b, I = k.param(self.P), k.param(self.b), k.param(self.I)
+        lo, hi = k.param(self.lower), k.param(self.upper)
+        if self.has_filter:
+            D, N, c = k.param(self.D), k.param(self.N), k.param(self.c)
+        for i in range(n):
+            r = k.u("r", i if self.inputs["r"] == n else 0)
+            y = k.u("y", i if self.inputs["y"] == n else 0)
+            v = k.local("v")          # as _unsaturated(), the same order of operations
+            k.line(f"{v} = {P} * ({b} * {r} - {y}) + {k.x(i)}")
+            if self.has_filter:
+                k.line(f"{v} = {v} + {D} * {N} * ({c} * {r} - {y} - {k.x(n + i)})")
+            if k.what == "witness":
+                k.line(f"{k.w(i)} = {v} - {hi}")
+                k.line(f"{k.w(n + i)} = {lo} - {v}")
+                continue
+            m = k.mode(i)
+            sat = (f"({hi} if {m} > 0 else ({lo} if {m} < 0 else {v}))" if k.locked else
+                   f"({hi} if {v} > {hi} else ({lo} if {v} < {lo} else {v}))")
+            if k.what == "output":
+                k.line(f"{k.y('u', i)} = {sat}")
+                continue
+            di = f"{I} * ({r} - {y})"
+            if self.anti_windup == "back_calculation":
+                di = f"{di} + {k.param(self.Kb)} * ({sat} - {v})"
+            k.line(f"{k.dx(i)} = {di}")
+            if self.has_filter:
+                k.line(f"{k.dx(n + i)} = {N} * ({c} * {r} - {y} - {k.x(n + i)})")
+        return True
 
     # -- discrete ------------------------------------------------------------------
     def on_sample(self, t, tick, u, work):
