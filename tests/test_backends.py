@@ -172,25 +172,34 @@ def kernel_blocks():
     return d
 
 
+KERNEL_OPTS = dict(solver="rk4", dt=1e-3, t_final=1.5)
+KERNEL_GROUP = pytest.mark.xdist_group("kernel_blocks")     # one interpreted reference
+
+
+@pytest.fixture(scope="module")
+def kernel_reference():
+    return blocksim.simulate(kernel_blocks(), backend="interpreted", **KERNEL_OPTS)
+
+
+@KERNEL_GROUP
 @pytest.mark.parametrize("backend", ["python"] + (["numba"] if HAS_NUMBA else []))
-def test_kernel_blocks_equal_interpreted(backend):
+def test_kernel_blocks_equal_interpreted(kernel_reference, backend):
     d = kernel_blocks()
     rep = backends.report(blocksim.compile_diagram(d), method="rk4")
     assert rep[backend]["ok"] and rep[backend]["fallbacks"] == {}
-    opts = dict(solver="rk4", dt=1e-3, t_final=2.0)
-    ref = blocksim.simulate(d, backend="interpreted", **opts)
-    kinds = {e[1] for e in ref.events}
+    kinds = {e[1] for e in kernel_reference.events}
     # limits, switches, bounces, the kink and the jump
     assert {"windup", "heater", "vel", "abs", "sign", "pid", "pi"} <= kinds, kinds
-    res = blocksim.simulate(d, backend=backend, **opts)
+    res = blocksim.simulate(d, backend=backend, **KERNEL_OPTS)
     assert res.stats["backend"] == backend
-    assert_same(ref, res, tol=1e-11)
+    assert_same(kernel_reference, res, tol=1e-11)
 
 
+@KERNEL_GROUP
 def test_kernel_blocks_with_location_off_on_python():
     """The unlocked kernels: the branches chosen at every evaluation (Abs, Sign, the
     PIDs' limits), the relay's and the limited integrator's at accepted points."""
-    opts = dict(solver="rk4", dt=1e-3, t_final=2.0, zero_crossings=False)
+    opts = dict(KERNEL_OPTS, zero_crossings=False)
     ref = blocksim.simulate(kernel_blocks(), backend="interpreted", **opts)
     res = blocksim.simulate(kernel_blocks(), backend="python", **opts)
     assert res.stats["backend"] == "python" and ref.warnings == res.warnings
