@@ -118,8 +118,8 @@ def kernel_blocks():
     it, a thermostat (a Relay with hysteresis around a lag), a bouncing ball (an
     Integrator reset by its position's crossing, to the input ``-0.8 v``), and a Ramp,
     a Clock, an Abs and a Sign (their kink and jump at the ramp's and the hill's zero),
-    and two limited PIDs around a lag (filtered derivative with back-calculation, and PI
-    without anti-windup)."""
+    two limited PIDs around a lag (filtered derivative with back-calculation, and PI
+    without anti-windup), and a MinMax of three of these signals."""
     d = blocksim.Diagram("kernels")
     d.add("hill", "FromExpression", expression="2.0*clip(t - 0.3, 0, 1) - 1.0",
           breakpoints=[0.3, 1.3])
@@ -165,7 +165,12 @@ def kernel_blocks():
     d.connect("hill.out", "pi.r")
     d.connect("plant2.out", "pi.y")
     d.connect("pi.u", "plant2.in")
-    for name in ("hill", "windup", "room", "heater", "vel", "pos", "abs", "sign", "lag"):
+    d.add("mm", "MinMax", function="max", inputs=3)
+    d.connect("hill.out", "mm.in1")
+    d.connect("ramp.out", "mm.in2")
+    d.connect("windup.out", "mm.in3")
+    for name in ("hill", "windup", "room", "heater", "vel", "pos", "abs", "sign", "lag",
+                 "mm"):
         d.name_signal(name, f"{name}.out")
     d.name_signal("pid", "pid.u")
     d.name_signal("pi", "pi.u")
@@ -189,7 +194,7 @@ def test_kernel_blocks_equal_interpreted(kernel_reference, backend):
     assert rep[backend]["ok"] and rep[backend]["fallbacks"] == {}
     kinds = {e[1] for e in kernel_reference.events}
     # limits, switches, bounces, the kink and the jump
-    assert {"windup", "heater", "vel", "abs", "sign", "pid", "pi"} <= kinds, kinds
+    assert {"windup", "heater", "vel", "abs", "sign", "pid", "pi", "mm"} <= kinds, kinds
     res = blocksim.simulate(d, backend=backend, **KERNEL_OPTS)
     assert res.stats["backend"] == backend
     assert_same(kernel_reference, res, tol=1e-11)

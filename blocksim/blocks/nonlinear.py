@@ -247,6 +247,34 @@ class MinMax(Block):
     def output(self, t, x, u, y, work):
         y[0][:] = self.sign * self._candidates(u)[work.m, self._cols]
 
+    def kernel(self, k):
+        if k.what not in ("output", "witness"):
+            return False
+        if not k.locked:
+            k.fail("location off (numpy's argmax, NaN first, at every evaluation)")
+        if self.n_candidates >= 128:
+            k.fail("128 candidates or more")
+        w, n = self.outputs["out"], self.n_candidates
+        neg = "" if self.sign > 0 else "-"
+        for col in range(w):
+            if self.n_inputs == 1:
+                cands = [f"{neg}{k.u('in', j)}" for j in range(n)]
+            else:
+                cands = [f"{neg}{k.u(f'in{j + 1}', col if self.inputs[f'in{j + 1}'] == w else 0)}"
+                         for j in range(n)]
+            m = k.mode(col)
+            chosen = k.local("c")
+            expr = cands[-1]
+            for j in range(n - 2, -1, -1):
+                expr = f"({cands[j]} if {m} == {j} else {expr})"
+            k.line(f"{chosen} = {expr}")
+            if k.what == "output":        # sign * (sign * u): u itself
+                k.line(f"{k.y('out', col)} = {neg}{chosen}")
+                continue
+            for j in range(n):            # another candidate overtaking the chosen one
+                k.line(f"{k.w(j * w + col)} = -1.0 if {m} == {j} else ({cands[j]} - {chosen})")
+        return True
+
 
 class _WideModes:
     """Modes of a MinMax with many candidates (indices beyond int8)."""
