@@ -92,14 +92,9 @@ NUMBA_DIAGRAMS = {"rohrs.yaml": "paper:rohrs", "nonlinear.yaml": "paper:nonlinea
 
 
 def _numba_params():
-    out = []
-    for p in DIAGRAMS:
-        name = os.path.basename(p)
-        if name in NUMBA_DIAGRAMS:
-            group = NUMBA_DIAGRAMS[name]
-            marks = [pytest.mark.xdist_group(group)] if group else []
-            out.append(pytest.param(p, id=name, marks=marks))
-    return out
+    return [pytest.param(p, id=os.path.basename(p),
+                         marks=[pytest.mark.xdist_group(NUMBA_DIAGRAMS[os.path.basename(p)])])
+            for p in DIAGRAMS if os.path.basename(p) in NUMBA_DIAGRAMS]
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
