@@ -140,13 +140,11 @@ def load(case, **kw):
     return blocksim.load(os.path.join(DIAGRAMS, f"{name}.yaml"), variants=list(variants), **kw)
 
 
-def _import(path, name, source=None):
+def _import(path, name, source):
+    """A module named ``name`` made from ``source`` (a patched copy of ``path``)."""
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
-    if source is None:
-        spec.loader.exec_module(mod)
-    else:
-        exec(compile(source, path, "exec"), mod.__dict__)   # noqa: S102 - our own bench file
+    exec(compile(source, path, "exec"), mod.__dict__)   # noqa: S102 - our own bench file
     return mod
 
 
@@ -170,7 +168,8 @@ _ONE_SIDED = ("            ud2 = 0.0 if k < m else (\n"
 
 @pytest.fixture(scope="module")
 def reference():
-    return _import(BENCH, "paper_monolithic_ref")
+    from helpers import bench_module
+    return bench_module("paper_monolithic")
 
 
 @pytest.fixture(scope="module")

@@ -309,7 +309,9 @@ class Block:
     type_name: ClassVar[str] = "Block"
     parameters: ClassVar[tuple] = ()
     #: Outputs depend on nothing (no inputs, states or time): evaluated once
-    #: per run. A block may set it on the instance from its parameters.
+    #: per run. A block may set it on the instance from its parameters; the
+    #: interpreted context honours that, the generated modules only the type's
+    #: value (their source depends on the plan's structure, never on values).
     constant_output: bool = False
     #: The signals connected to this block's inputs are logged (a scope).
     logs_inputs: ClassVar[bool] = False
