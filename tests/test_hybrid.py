@@ -216,6 +216,58 @@ def test_switch_follows_its_control_at_the_crossing():
         assert res["y"][-1] == pytest.approx(exact, abs=1e-9)
 
 
+# Blocks that choose their branch from the input alone, driven by a sine: with
+# location off each switch must still be seen (and reported) at the first step
+# past it, whether or not the block's witnesses read its mode.
+MEMORYLESS = {
+    "Abs": ("Abs", {}),
+    "Sign": ("Sign", {}),
+    "MinMax": ("MinMax", {"function": "max", "inputs": 2}),
+    "Quantizer": ("Quantizer", {"interval": 1.0}),
+    "Lookup1D": ("Lookup1D", {"x": [-2, -1, 0, 1, 2], "y": [0, 1, 0, 1, 0]}),
+    "Lookup1D-nearest": ("Lookup1D", {"x": [-2, -1, 0, 1, 2], "y": [0, 1, 0, 1, 0],
+                                      "interpolation": "nearest"}),
+    "Lookup2D": ("Lookup2D", {"x": [-2, 0, 2], "y": [-1, 1], "z": [[0, 1], [2, 3], [4, 5]]}),
+    "Saturation": ("Saturation", {"lower": -1.0, "upper": 1.0}),
+    "DeadZone": ("DeadZone", {"start": -1.0, "end": 1.0}),
+    "Switch": ("Switch", {"threshold": 0.5}),
+}
+
+
+def sine_into(block_type, params):
+    d = blocksim.Diagram()
+    d.add("s", "Sine", amplitude=3.0, frequency=3.0)
+    d.add("c", "Constant", value=0.5)
+    d.add("b", block_type, **params)
+    d.add("i", "Integrator")
+    ports = list(d.blocks["b"].inputs)
+    d.connect("s.out", f"b.{'control' if 'control' in ports else ports[0]}")
+    for p in ports:
+        if p != "control" and (p != ports[0] or "control" in ports):
+            d.connect("c.out", f"b.{p}")
+    d.connect("b.out", "i.in")
+    d.name_signal("y", "i.out")
+    return d
+
+
+@pytest.mark.parametrize("key", list(MEMORYLESS))
+def test_switches_without_location_are_seen_at_the_next_step(key):
+    d = sine_into(*MEMORYLESS[key])
+    dt = 1e-2
+    located = blocksim.simulate(d, t_final=5.0, solver="rk4", dt=dt).event_times("b")
+    assert len(located) >= 4
+    # the input is a source: its crossings do not depend on the run, and each
+    # step that holds one ends at the first grid point past it (Sign leaves 0
+    # at t = 0: seen at the end of the first step)
+    expected = np.unique(np.maximum(np.ceil(located / dt - 1e-9), 1)) * dt
+    for backend in ("interpreted", "python"):
+        res = blocksim.simulate(d, t_final=5.0, solver="rk4", dt=dt, zero_crossings=False,
+                                backend=backend)
+        np.testing.assert_allclose(res.event_times("b", kind="unlocated"), expected,
+                                   atol=1e-12)
+        assert len(res.warnings) == 1 and f"{expected.size} switches (b)" in res.warnings[0]
+
+
 # -- saturated loop ------------------------------------------------------------------------
 def saturated_loop():
     """x' = sat(2 (1 - x)), |sat| <= 0.5, x(0) = 0."""

@@ -669,8 +669,12 @@ class Block:
         """Outputs with the branch chosen from the inputs at this evaluation.
 
         Used instead of :meth:`output` for blocks with ``memoryless_modes``
-        when zero-crossing location is off. Default: :meth:`update_mode`,
-        then :meth:`output`; a block may override it with a direct formula.
+        when zero-crossing location is off. The mode the witnesses read stays
+        the one chosen at the last accepted point, so that a switch between
+        two accepted points shows there as a witness changing activity (and
+        is counted and reported). Default: :meth:`update_mode`, then
+        :meth:`output`, then the arrays of :meth:`mode_arrays` put back; a
+        block may override it with a direct formula.
 
         Parameters
         ----------
@@ -685,8 +689,28 @@ class Block:
         work : object
             The block's per-run memory.
         """
+        modes = self.mode_arrays(work)
+        kept = [m.copy() for m in modes]
         self.update_mode(t, x, u, work)
         self.output(t, x, u, y, work)
+        for m, k in zip(modes, kept):
+            m[...] = k
+
+    def mode_arrays(self, work):
+        """The arrays of ``work`` that :meth:`update_mode` writes: the block's mode.
+
+        Parameters
+        ----------
+        work : object
+            The block's per-run memory.
+
+        Returns
+        -------
+        tuple of ndarray
+            Default: ``(work.m,)``, the array of a
+            :class:`~blocksim.blocks.modes.Modes`.
+        """
+        return (work.m,)
 
     def update_mode(self, t, x, u, work):
         """Choose the mode at an accepted point.

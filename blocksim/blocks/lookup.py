@@ -189,6 +189,9 @@ class Lookup1D(Block):
         work.k[:] = self.cells.cell(u[0])
         return False
 
+    def mode_arrays(self, work):
+        return (work.k,)
+
     def output(self, t, x, u, y, work):
         v = u[0]
         if self.extrapolation == "error":
@@ -283,6 +286,9 @@ class Lookup2D(Block):
         for a, (v, (cells, _, _)) in enumerate(zip(self._coords(u), self.axes)):
             work.k[a] = cells.cell(v)
         return False
+
+    def mode_arrays(self, work):
+        return (work.k,)
 
     def output(self, t, x, u, y, work):
         v1, v2 = self._coords(u)

@@ -355,6 +355,9 @@ class Quantizer(Block):
         work.n[:] = n
         return False
 
+    def mode_arrays(self, work):
+        return (work.n,)
+
     def output(self, t, x, u, y, work):
         np.multiply(work.n, self.q, out=y[0])
 

@@ -270,6 +270,16 @@ class PID(LinearBlock):
             work.clamp[:] = (work.m != 0) & (work.m * self.I * (u[0] - u[1]) > 0)
         return False
 
+    def mode_arrays(self, work):
+        return (work.m, work.clamp)
+
+    def output_unlocked(self, t, x, u, y, work):
+        # the branch chosen here is kept: the derivative integrates the branch of
+        # this evaluation (as the generated kernels do), and the saturation
+        # witnesses do not read it (the clamp witness reads it as its mode at t)
+        self.update_mode(t, x, u, work)
+        self.output(t, x, u, y, work)
+
     def output(self, t, x, u, y, work):
         if self.discrete:
             y[0][:] = work.y

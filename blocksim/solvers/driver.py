@@ -403,6 +403,11 @@ class Run:
                     fresh = False
                 hits = ctx.due_hits(t_new, tol) if at_bound else ()
                 real = at_bound and bps.real
+                if self.moded and not self.zc and at_bound:
+                    # the modes are chosen again at a bound: count a switch inside
+                    # the step first (the left limits, against the held modes)
+                    ctx.outputs_left(t_new, solver.y)
+                    self._count_unlocated(t_new, w_prev, ctx.witnesses(t_new))
                 reset = ctx.major(t_new, solver.y, hits, real, modes=at_bound and self.moded,
                                   fresh=fresh)
                 if self.moded and not self.zc and not at_bound:
@@ -670,15 +675,22 @@ class Run:
         the context's ``w``.
         """
         ctx = self.ctx
-        crossed = self._crossed(w_prev, ctx.witnesses(t))
-        if crossed is None:
+        if not self._count_unlocated(t, w_prev, ctx.witnesses(t)):
             return False
         reset = ctx.major(t, ctx.x.copy(), (), False, modes=True)
-        for name in sorted(set(ctx.witness_owner[self._wanted(w_prev, crossed)])):
-            self.unlocated[name] = self.unlocated.get(name, 0) + 1
-            self.events.append((float(t), name, "unlocated"))
         ctx.witnesses(t)               # with the new modes
         return reset
+
+    def _count_unlocated(self, t, w_prev, w):
+        """Record the switches of witnesses ``w`` at ``t`` against ``w_prev``
+        (location off); returns whether any witness changed activity."""
+        crossed = self._crossed(w_prev, w)
+        if crossed is None:
+            return False
+        for name in sorted(set(self.ctx.witness_owner[self._wanted(w_prev, crossed)])):
+            self.unlocated[name] = self.unlocated.get(name, 0) + 1
+            self.events.append((float(t), name, "unlocated"))
+        return True
 
     def _record_event(self, t, name, kind, logged=True, resolution=0.0):
         """Log an event and stop the run when events of one block pile up (Zeno).
