@@ -144,6 +144,40 @@ def test_failed_run_is_marked_and_the_others_complete(path):
     assert np.isnan(ens.metrics()["final:y"][1])
 
 
+@pytest.mark.parametrize("backend", ["python"])
+def test_each_run_alone_on_a_generated_back_end_equals_its_single_run(path, backend):
+    # location on, crossings at other times in every run, two structures and a
+    # failing run: nothing is shared but the compiled code. (numba runs the same
+    # path with another module: its equality with python is test_backends'; its
+    # compile of two structures would cost this suite ~10 s.)
+    runs = [{"k": 1.0, "a": 0.3}, {"k": 2.0, "a": 0.6, "seed": 7}, {"k": 1e155, "a": 1e150},
+            {"a": 0.4, "order": 2}]
+    ens = blocksim.simulate_ensemble(path, runs, backend=backend)
+    assert ens.stats["mode"] == "each run alone" and ens.stats["batches"] == 0
+    assert ens.ok.tolist() == [True, True, False, True]
+    assert "non-finite" in ens.errors[2]
+    for i in (0, 1, 3):
+        alone = single(path, runs[i], backend=backend)
+        assert max_diff(ens, i, alone) == 0.0
+        assert ens.events[i] == len(alone.events) > 0
+    steps = [single(path, runs[i], backend=backend).stats["steps"] for i in (0, 1, 3)]
+    assert ens.stats["steps"] == sum(steps)
+
+
+@pytest.mark.parametrize("backend", ["auto", "python"])
+def test_switches_not_located_are_counted_per_run_and_reported(path, backend):
+    runs = grid(a=[0.3, 5.0, 0.6])        # a = 5: never saturated
+    ens = blocksim.simulate_ensemble(path, runs, zero_crossings=False, backend=backend)
+    for i, p in enumerate(runs):
+        alone = single(path, p, zero_crossings=False)
+        assert ens.unlocated[i] == len(alone.event_times("sat", kind="unlocated"))
+    assert ens.unlocated[0] > 0 and ens.unlocated[1] == 0 and ens.unlocated[2] > 0
+    warning, = ens.stats["warnings"]
+    assert f"{ens.unlocated.sum()} switches in 2 of 3 runs were not located" in warning
+    located = blocksim.simulate_ensemble(path, runs, backend=backend)
+    assert not located.stats["warnings"] and not located.unlocated.any()
+
+
 def test_runs_of_different_structure_get_their_own_plan(path):
     runs = [{"order": 1}, {"order": 2}, {"order": 1, "k": 3.0}]
     ens = blocksim.simulate_ensemble(path, runs, zero_crossings=False)

@@ -6,6 +6,13 @@ they fit (:func:`~blocksim.compile.batch.configure_like`), runs each group
 as one :class:`~blocksim.compile.batch.BatchContext` and returns every
 run's log in run order. A run that fails (NaN, Zeno, a solver failure)
 is marked, dropped from its batch, and the batch goes on without it.
+
+With a generated back end (``backend`` ``"python"`` or ``"numba"``) every
+run is simulated on its own instead, through the plan's generated module
+(compiled once: its source depends on the structure only, the run's
+parameters enter as its parameter vector): each run takes its own steps
+and locates its own crossings, exactly as :func:`blocksim.simulate` of the
+same parameters does.
 """
 
 from __future__ import annotations
@@ -24,10 +31,19 @@ from ..simulate import simulation_options
 from ..solvers.driver import Run
 from ..solvers.fixed import FIXED_METHODS
 
-__all__ = ["logged_signals", "RunSpec", "BatchOutput", "run_runs", "COMPILE_OPTIONS"]
+__all__ = ["logged_signals", "RunSpec", "BatchOutput", "run_runs", "COMPILE_OPTIONS",
+           "PER_RUN_BACKENDS", "per_run"]
 
 #: The options that belong to compilation rather than to the run.
 COMPILE_OPTIONS = ("fuse", "algebraic_loops", "loop_rtol", "loop_atol", "loop_max_iter")
+
+#: Back ends with which an ensemble simulates each run on its own (generated code).
+PER_RUN_BACKENDS = ("python", "numba")
+
+
+def per_run(options):
+    """Whether the ensemble ``options`` run every run alone on a generated back end."""
+    return options.get("backend") in PER_RUN_BACKENDS
 
 
 @dataclass
@@ -69,18 +85,29 @@ class BatchOutput:
         Per run: ``None`` when it completed, else the error message.
     events : list of int
         Per run: number of events (located crossings, resets).
+    unlocated : list of int
+        Per run: switches not located (zero-crossing location off).
     batches : int
-        Number of batched plans the runs were split into.
+        Number of batched plans the runs were split into (0: every run alone).
     steps : int
-        Accepted steps, summed over the batches.
+        Accepted steps, summed over the batches (or the runs).
+    backends : dict of str to int
+        Who evaluated the runs (``"interpreted"`` for batches, else the back
+        end of each run alone) -> number of runs.
+    notes : list of str
+        Distinct warnings of the runs other than the unlocated switches (a
+        back end that did not apply, ...).
     """
 
     t: np.ndarray
     signals: dict
     errors: list
     events: list
+    unlocated: list = field(default_factory=list)
     batches: int = 0
     steps: int = 0
+    backends: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
 
 
 def load_run(spec, params):
@@ -133,6 +160,10 @@ def run_runs(spec, runs):
     opts = run_options(diagrams[pending[0]], spec.options)
     out = _Collector(len(runs), opts)
     out.errors = errors
+    if per_run(spec.options):
+        for i in pending:
+            _run_alone(diagrams[i], i, comp, opts, spec.signals, out)
+        return out.finish()
     while pending:
         first = pending[0]
         try:
@@ -163,10 +194,13 @@ class _Collector:
         self.t = None
         self.signals = {}
         self.events = [0] * n
+        self.unlocated = [0] * n
         self.errors = [None] * n
         self.batches = self.steps = 0
+        self.backends = {}
+        self.notes = []
 
-    def put(self, index, t, signals, events):
+    def put(self, index, t, signals, events, unlocated):
         if self.t is None:
             self.t = np.array(t)
         for name, vals in signals.items():
@@ -174,13 +208,54 @@ class _Collector:
             if arr is None:
                 arr = self.signals[name] = np.full((self.n,) + vals.shape[1:], np.nan)
             arr[index] = vals
-        for i, e in zip(index, events):
+        for i, e, u in zip(index, events, unlocated):
             self.events[i] = e
+            self.unlocated[i] = u
+
+    def ran(self, backend, n=1):
+        self.backends[backend] = self.backends.get(backend, 0) + n
+
+    def note(self, text):
+        if text not in self.notes:
+            self.notes.append(text)
 
     def finish(self):
         t = self.t if self.t is not None else np.zeros(0)
-        return BatchOutput(t, self.signals, self.errors, self.events, self.batches,
-                           self.steps)
+        return BatchOutput(t, self.signals, self.errors, self.events, self.unlocated,
+                           self.batches, self.steps, self.backends, self.notes)
+
+
+def _counts(events, m, run_of):
+    """Per run of ``m``: located events and unlocated switches of ``events``
+    (``(t, owner, kind)``; ``run_of(owner)`` is the run's index)."""
+    located, unlocated = [0] * m, [0] * m
+    for _, owner, kind in events:
+        (unlocated if kind == "unlocated" else located)[run_of(owner)] += 1
+    return located, unlocated
+
+
+def _run_alone(diagram, i, comp, opts, signals, out):
+    """Run ``i`` alone on its generated back end (see the module docstring)."""
+    try:
+        plan = compile_diagram(diagram, **comp)
+        logged = logged_signals(plan, signals)
+        check_run(plan, opts)
+        run = Run(plan, opts)
+        res = run.execute()
+    except SimulationError as err:
+        out.errors[i] = str(err)
+        return
+    except BlocksimError as err:      # (a diagram of this run's parameters)
+        if out.n == 1:
+            raise
+        out.errors[i] = str(err)
+        return
+    out.steps += run.stats["steps"]
+    out.ran(run.stats["backend"])
+    for text in run.backend_notes:
+        out.note(text)
+    located, unlocated = _counts(run.events, 1, lambda owner: 0)
+    out.put([i], res.t, {name: res[name][None] for name, _ in logged}, located, unlocated)
 
 
 def _run_group(plan, diagrams, index, opts, signals, out):
@@ -226,10 +301,9 @@ def _run_group(plan, diagrams, index, opts, signals, out):
             vals = np.ascontiguousarray(np.moveaxis(per[:, :, k:k + w], 1, 0))  # (M, T, w)
             sig[name] = vals[:, :, 0] if w == 1 else vals
             k += w
-        events = [0] * m
-        for _, owner, _ in run.events:
-            events[owner.run] += 1
-        out.put([index[k] for k in alive], t, sig, events)
+        events, unlocated = _counts(run.events, m, lambda owner: owner.run)
+        out.ran("interpreted", m)
+        out.put([index[k] for k in alive], t, sig, events, unlocated)
         return
 
 

@@ -26,14 +26,19 @@ class EnsembleResult:
     events : sequence of int
         Per run: number of events (located switches and resets).
     stats : dict
-        ``runs``, ``failed``, ``batches``, ``steps`` (summed over batches),
-        ``wall_time`` (s), ``workers``.
+        ``runs``, ``failed``, ``batches`` (0: every run alone), ``steps``
+        (summed over batches or runs), ``wall_time`` (s), ``workers``,
+        ``mode`` (``"batched"`` or ``"each run alone"``), ``backend`` (who
+        evaluated the runs) and ``warnings`` (what the runs could not
+        guarantee, e.g. switches not located).
+    unlocated : sequence of int, optional
+        Per run: switches not located (zero-crossing location off); default 0.
 
     Attributes
     ----------
     t, signals, parameters, errors, stats
         As given.
-    events : ndarray of int, shape (M,)
+    events, unlocated : ndarray of int, shape (M,)
     ok : ndarray of bool, shape (M,)
         Which runs completed.
     status : list of str
@@ -44,12 +49,14 @@ class EnsembleResult:
     ``res["y"]`` is the ``(M, T)`` array of signal ``y``; ``res.t`` its times.
     """
 
-    def __init__(self, t, signals, parameters, errors, events, stats=None):
+    def __init__(self, t, signals, parameters, errors, events, stats=None, unlocated=None):
         self.t = np.asarray(t, dtype=float)
         self.signals = dict(signals)
         self.parameters = [dict(p) for p in parameters]
         self.errors = list(errors)
         self.events = np.asarray(events, dtype=int)
+        self.unlocated = np.zeros(len(self.errors), dtype=int) if unlocated is None else \
+            np.asarray(unlocated, dtype=int)
         self.ok = np.array([e is None for e in self.errors], dtype=bool)
         self.stats = dict(stats or {})
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import OptionError, SimulationError
 from .batches import (COMPILE_OPTIONS, RunSpec, grid_size, load_run, logged_signals,
-                      run_options, run_runs)
+                      per_run, run_options, run_runs)
 from .result import EnsembleResult
 from .runs import MAX_RUNS
 
@@ -27,6 +27,9 @@ LOCATE_COST = 2
 PILOT_SHARE = 0.1
 #: Runs per batch otherwise (and the largest batch).
 BATCH_SMOOTH = 1024
+#: Runs per task when every run runs alone (a generated back end): the most, and
+#: on a cluster about a quarter of the runs over the workers.
+PER_RUN_TASK = 64
 
 
 def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=None,
@@ -56,7 +59,7 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         run switches over the first tenth of the horizon (a crossing of any
         run is a step of its whole batch); on a cluster, at most the runs
         over the workers. A local run with the batch size of a cluster run gives
-        the same result.
+        the same result. With a generated ``backend``: runs per task.
     workers : int, optional
         Run the batches on a local Dask cluster of this many worker
         processes (needs ``blocksim[cluster]``).
@@ -69,9 +72,12 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
     **options
         Simulation options as for :func:`blocksim.simulate` (``t_final``,
         ``solver``, ``dt``, ``output_interval``, ``zero_crossings``,
-        ``fuse``, ...). The runs are logged on one grid: ``output_interval``
-        (or ``output_times``) comes from the options or the file; without
-        either, 1000 intervals over the horizon.
+        ``fuse``, ``backend``, ...). The runs are logged on one grid:
+        ``output_interval`` (or ``output_times``) comes from the options or
+        the file; without either, 1000 intervals over the horizon.
+        ``backend`` ``"auto"`` (default) or ``"interpreted"`` runs batches
+        (below); ``"python"`` or ``"numba"`` runs every run alone through
+        the plan's generated module, compiled once for all runs.
 
     Returns
     -------
@@ -95,6 +101,11 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
     method's own accuracy otherwise. An adaptive batch controls one step
     for all its runs with the tolerances divided by ``sqrt(M)``, so that
     every run meets the error norm of ``rtol``/``atol`` on its own.
+
+    With ``backend="python"`` or ``"numba"`` nothing is shared but the
+    compiled code: each run takes its own steps and locates its own
+    crossings, and equals :func:`blocksim.simulate` of the same parameters
+    and back end exactly, for every solver, location on or off.
     """
     from ..model import Diagram
 
@@ -136,22 +147,25 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
     # PILOT_SHARE of the horizon measures how often a run switches; the batches are
     # sized from it (_batch_for). A result depends on the batches only (the runs of a
     # batch share their steps), not on where they ran.
-    size = int(batch_size) if batch_size is not None else BATCH_SMOOTH
-    if batch_size is None and moded and len(runs) > 2:
+    alone = per_run(spec.options)
+    if alone:
+        from ..compile.backends import choose
+        choose(opts.backend, 0)        # (numba missing: the message names the pip command)
+    size = int(batch_size) if batch_size is not None else \
+        PER_RUN_TASK if alone else BATCH_SMOOTH
+    if batch_size is None and moded and len(runs) > 2 and not alone:
         size = _batch_for(_pilot(spec, runs[0], opts))
     runner = _Local(spec, runs, progress) if workers is None and scheduler is None else \
         _Dask(spec, runs, workers, scheduler, progress)
     with runner:
         spread = batch_size is None and runner.n_workers > 1
+        if alone and spread:
+            size = max(1, min(size, math.ceil(len(runs) / (4 * runner.n_workers))))
+            spread = False
         chunks = _chunks(0, len(runs), _spread(size, len(runs), runner, spread))
         outputs = runner.map(chunks)
         n_workers = runner.n_workers
-    res = _assemble(outputs, chunks, runs, t_start, n_workers)
-    if opts.backend not in ("auto", "interpreted"):
-        res.stats["warnings"].append(f"backend {opts.backend} does not apply to an ensemble "
-                                     "(its batches run the blocks' batched methods): ran "
-                                     "interpreted")
-    return res
+    return _assemble(outputs, chunks, runs, t_start, n_workers, alone)
 
 
 def _pilot(spec, params, opts):
@@ -332,16 +346,21 @@ class _Dask(_Local):
         return out
 
 
-def _assemble(outputs, chunks, runs, t_start, n_workers):
+def _assemble(outputs, chunks, runs, t_start, n_workers, alone):
     n = len(runs)
     t = next((o.t for o in outputs if o.t.size), np.zeros(0))
-    signals, errors, events = {}, [None] * n, [0] * n
+    signals, errors, events, unlocated = {}, [None] * n, [0] * n, [0] * n
     batches = steps = 0
+    backends, notes = {}, []
     for (a, b), o in zip(chunks, outputs):
         batches += o.batches
         steps += o.steps
         errors[a:b] = o.errors
         events[a:b] = o.events
+        unlocated[a:b] = o.unlocated
+        for name, k in o.backends.items():
+            backends[name] = backends.get(name, 0) + k
+        notes += [text for text in o.notes if text not in notes]
         if o.t.size and (o.t.size != t.size or not np.allclose(o.t, t, rtol=0, atol=1e-9)):
             raise SimulationError("the batches of the ensemble logged different times")
         for name, v in o.signals.items():
@@ -349,7 +368,18 @@ def _assemble(outputs, chunks, runs, t_start, n_workers):
             if arr is None:
                 arr = signals[name] = np.full((n,) + v.shape[1:], np.nan)
             arr[a:b] = v
+    warnings = list(notes)
+    missed = [u for u in unlocated if u]
+    if missed:
+        warnings.append(f"zero-crossing location is off: {sum(missed)} switches in "
+                        f"{len(missed)} of {n} runs were not located (a block changed branch "
+                        "inside a step, or acted at the first accepted step past its "
+                        "threshold): accuracy there is first order in the step "
+                        "(EnsembleResult.unlocated: per run)")
+    ran = ", ".join(f"{name} ({k})" if len(backends) > 1 else name
+                    for name, k in sorted(backends.items())) or "none"
     stats = {"runs": n, "failed": sum(e is not None for e in errors), "batches": batches,
              "steps": steps, "wall_time": time.perf_counter() - t_start, "workers": n_workers,
-             "backend": "interpreted", "warnings": []}
-    return EnsembleResult(t, signals, runs, errors, events, stats)
+             "mode": "each run alone" if alone else "batched", "backend": ran,
+             "warnings": warnings}
+    return EnsembleResult(t, signals, runs, errors, events, stats, unlocated=unlocated)
