@@ -13,6 +13,10 @@ cart   1000 runs of diagrams/two_cart.yaml with noise seeds 1..1000 (same solver
        logging at 0.1 s) against one run. Target: <= 20x one run. Measured with
        zero-crossing location on (the file's default: every crossing of any run of a
        batch is a step of all its runs) and off.
+alone  the cart sweep with location on, every run alone on the numba back end
+       (backend="numba": each run its own steps and crossings), in this process and
+       on 2 Dask workers, against one run interpreted and one run on numba (cached).
+       --alone-runs (default 200: the time per run does not depend on M here).
 dask   the cart sweep (location off) on a local Dask cluster of 1 and of 2 worker
        processes, with the same two batches, then with the default batches (one per
        worker). Target: 2 workers >= 1.6x faster than 1.
@@ -99,6 +103,29 @@ def section_cart(args):
             f"{re_.stats['steps']} steps; run 0 vs alone {dev:.1e})")
 
 
+def section_alone(args):
+    path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
+    runs = blocksim.grid(seed=list(range(1, args.alone_runs + 1)))
+    opts = dict(t_final=args.t_final, output_interval=0.1, signals=["r", "y"])
+    single = {k: v for k, v in opts.items() if k != "signals"}
+    blocksim.simulate(blocksim.load(path), backend="numba", t_final=1.0)   # compiled, cached
+    t_int, _ = one_run(path, runs[0], repeat=1, backend="interpreted", **single)
+    t_nb, r_nb = one_run(path, runs[0], backend="numba", **single)
+    for workers in (None, 2):
+        te, re_ = ensemble(path, runs, backend="numba", workers=workers, **opts)
+        dev = float(np.max(np.abs(re_["y"][0] - r_nb["y"])))
+        where = "this process" if workers is None else f"{workers} Dask workers"
+        per = te / len(runs)
+        scaled = per * 1000
+        row("MET" if scaled <= 20 * t_int else "NOT MET",
+            f"two-cart {len(runs)} seeds, location on, each alone on numba, {where}",
+            "<= 20x one run (1000)",
+            f"{per * 1e3:.0f} ms per run: 1000 runs {scaled:.0f} s = {scaled / t_int:.1f}x one "
+            f"interpreted run ({t_int:.2f} s), {scaled / t_nb:.0f}x one numba run "
+            f"({t_nb:.2f} s); run 0 vs alone {dev:.1e}; {int(re_.events.mean())} events "
+            "per run")
+
+
 def section_dask(args):
     path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
     runs = cart_runs(args)
@@ -144,8 +171,8 @@ def section_peers(args):
         f"{ps / te:.1f}x ({ps:.0f} s, from {kp} runs, vs {te:.1f} s)")
 
 
-SECTIONS = {"rohrs": section_rohrs, "cart": section_cart, "dask": section_dask,
-            "peers": section_peers}
+SECTIONS = {"rohrs": section_rohrs, "cart": section_cart, "alone": section_alone,
+            "dask": section_dask, "peers": section_peers}
 
 
 def main():
@@ -155,6 +182,7 @@ def main():
     ap.add_argument("--rohrs-runs", type=int, default=101)
     ap.add_argument("--cart-runs", type=int, default=1000)
     ap.add_argument("--loop-runs", type=int, default=5)
+    ap.add_argument("--alone-runs", type=int, default=200)
     ap.add_argument("--cart-runs-located", type=int,
                     help="runs of the location-on cart sweep (default --cart-runs)")
     ap.add_argument("--t-final-located", type=float,

@@ -41,7 +41,8 @@ def add_parser(sub, parents):
     p = sub.add_parser(
         "sweep", parents=parents, help="run a diagram over many parameter values",
         description="Simulate a diagram file for every combination of parameter values "
-                    "(a grid) or for random draws, batched through one compiled plan; write "
+                    "(a grid) or for random draws, batched through one compiled plan (or "
+                    "each run alone on a generated --backend, python or numba); write "
                     "the signals (.npz) or one summary row per run (.csv).",
         epilog=EPILOG, formatter_class=RawDescriptionHelpFormatter)
     p.add_argument("file", metavar="FILE", help="diagram file (YAML)")
@@ -182,8 +183,10 @@ def _params(p):
 
 def _summary(args, res, written):
     st = res.stats
-    say(f"{args.file}: {plural(len(res), 'run')} ({int(res.ok.sum())} ok) in "
-        f"{plural(st['batches'], 'batch', 'batches')}, {plural(st['steps'], 'step')}, "
+    how = f"each alone ({st['backend']} back end)" if st.get("mode") == "each run alone" \
+        else f"in {plural(st['batches'], 'batch', 'batches')}"
+    say(f"{args.file}: {plural(len(res), 'run')} ({int(res.ok.sum())} ok) {how}, "
+        f"{plural(st['steps'], 'step')}, "
         f"{st['wall_time']:.3g} s wall" + (f" on {st['workers']} workers"
                                           if st.get("workers", 1) > 1 else ""))
     m = res.metrics()

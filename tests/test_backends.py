@@ -306,12 +306,14 @@ def test_cli_backend_option(tmp_path):
     assert out.exists()
 
 
-def test_an_ensemble_says_it_runs_interpreted():
+def test_an_ensemble_says_which_back_end_ran():
     path = os.path.join(ROOT, "diagrams", "rohrs.yaml")
-    res = blocksim.simulate_ensemble(path, [{"theta": -2}, {"theta": -1}], backend="python",
-                                     t_final=0.2)
-    assert res.stats["backend"] == "interpreted"
-    assert any("does not apply to an ensemble" in w for w in res.stats["warnings"])
+    runs = [{"theta": -2}, {"theta": -1}]
+    res = blocksim.simulate_ensemble(path, runs, backend="python", t_final=0.2)
+    assert res.stats["backend"] == "python" and res.stats["mode"] == "each run alone"
+    assert not res.stats["warnings"]
+    res = blocksim.simulate_ensemble(path, runs, t_final=0.2)
+    assert res.stats["backend"] == "interpreted" and res.stats["mode"] == "batched"
 
 
 def test_expression_constants_are_parameters_not_source():

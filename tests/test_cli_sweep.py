@@ -153,3 +153,17 @@ def test_dask_spreads_the_runs_over_the_workers(path, scheduler):
                                        batch_size=4)
     for n in local.signals:
         assert np.array_equal(local[n], remote[n])
+
+
+def test_sweep_each_run_alone_on_a_scheduler(path, tmp_path, scheduler):
+    # a generated back end: every run alone, the same on the cluster as here
+    out = tmp_path / "s.npz"
+    proc = cli("sweep", path, "--vary", "a=0.3,0.6,5", "--t-final", "1", "--backend", "python",
+               "--no-zero-crossings", "--scheduler", scheduler, "-o", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "3 runs (3 ok) each alone (python back end)" in proc.stdout
+    assert "switches in 2 of 3 runs were not located" in proc.stderr
+    local = blocksim.simulate_ensemble(path, blocksim.grid(a=[0.3, 0.6, 5.0]), t_final=1,
+                                       backend="python", zero_crossings=False)
+    with np.load(out) as z:
+        assert np.array_equal(z["y"], local["y"])

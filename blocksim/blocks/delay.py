@@ -305,7 +305,7 @@ class Delay(Block):
         # Future queries are >= t - tau; the stencil reaches `_below` points lower.
         keep = max(0, int(np.searchsorted(T[:n], t - self.tau, side="right"))
                    - self._below - 2)
-        if keep >= n // 2:
+        if keep > 0 and keep >= n // 2:      # (dropping nothing would not make room)
             m = n - keep
             T[:m] = T[keep:n]
             work.v[:m] = work.v[keep:n]

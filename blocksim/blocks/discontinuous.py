@@ -170,6 +170,8 @@ class Saturation(Block):
             if k.what == "witness":
                 k.line(f"{k.w(i)} = {u} - {his[i]}")
                 k.line(f"{k.w(w + i)} = {los[i]} - {u}")
+            elif k.what == "mode":      # as update_mode (NaN: 0)
+                k.line(f"{k.mode(i)} = 1 if {u} > {his[i]} else (-1 if {u} < {los[i]} else 0)")
             elif k.what != "output":
                 return False
             elif k.locked:

@@ -27,6 +27,7 @@ same driver; only the passes differ.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import sys
 import weakref
@@ -54,7 +55,8 @@ expected steps (loading numba and its cache takes about a second in a new proces
 
 PY_LOCATE_CROSSINGS = 64
 """A numba run locates its first crossings with the python module's ``locate``
-(compiling numba's takes seconds; it serves from this many crossings on)."""
+(compiling numba's takes seconds; it serves from this many crossings on, or from the
+first once this process has it compiled, e.g. for the next run of an ensemble)."""
 
 PYTHON_MIN_STEPS = 1000
 """``auto`` picks the python back end for runs of at least this many expected steps
@@ -203,6 +205,11 @@ class GeneratedContext(Context):
         self._rhs_tail = (self._TK, self._HZ)
         self._BT = np.empty(0)
         self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
+        #: The loop schedules the replays through the delays itself / handles its
+        #: own crossings (see codegen.Source).
+        self.loop_replays = src.loop_replays
+        self.loop_events = src.loop_events
+        self._loop_arrays = None
 
     def _bind_globals(self, ns, zero_crossings):
         """Bind what the python module's calls of block methods name: for block
@@ -233,23 +240,38 @@ class GeneratedContext(Context):
         """Whether :meth:`advance` passes sample hits and breakpoints itself."""
         return self._g_advance is not None and self.source.no_crossing is None
 
-    def advance(self, solver, rec, out_times, k_out, w_prev, max_n, t_stop, pending=()):
+    def advance(self, solver, rec, out_times, k_out, w_prev, max_n, t_stop, pending=(),
+                t_final=math.inf, max_events=0):
         """Take fixed steps of ``solver`` (a FixedStepSolver) in generated code.
 
         Stops before the step onto ``t_stop``, before a step with an output
-        time inside it, a witness change or a non-finite value (the driver
-        takes those), or after ``max_n`` steps. Where :attr:`crosses`, the
-        sample hits and the breakpoints ``pending`` (sorted times) before
-        ``t_stop`` are passed on the way (see ``codegen.advance``); else
-        ``t_stop`` must be the segment's end. Accepted points are logged into
-        ``rec``; ``w_prev`` is updated in place.
+        time inside it, a witness change (unless the loop handles it) or a
+        non-finite value (the driver takes those), or after ``max_n`` steps.
+        Where :attr:`crosses`, the sample hits and the breakpoints
+        ``pending`` before ``t_stop`` are passed on the way (see
+        ``codegen.advance``); else ``t_stop`` must be the segment's end.
+        Accepted points are logged into ``rec``; ``w_prev`` is updated in
+        place.
+
+        Parameters
+        ----------
+        pending : sequence
+            Sorted times; where :attr:`loop_replays`, ``(time, taus)`` pairs
+            instead: each breakpoint with the delays' ``tau`` (s) its replays
+            come out after (scheduled up to ``t_final``, s).
+        max_events : int
+            Most crossings the loop handles itself (where :attr:`loop_events`).
 
         Returns
         -------
-        (steps, k_out, status, passed)
+        (steps, k_out, status, passed, events)
             Steps accepted, the next output-time index, the loop's status (5:
             the driver finishes the point reached, whose hits are
-            :meth:`flagged_hits`) and the times of the breakpoints passed.
+            :meth:`flagged_hits`; 6: a non-finite value at a crossing the
+            loop handled; 7: no room for a replay, an internal error), the
+            times of the breakpoints passed and the crossings handled:
+            ``[(t, before, after)]``, the witnesses' activity (bool arrays)
+            before and at each.
         """
         every = out_times is None
         times = _EMPTY if every else out_times
@@ -261,17 +283,18 @@ class GeneratedContext(Context):
         TK = self._TK
         for j, name in enumerate(self.plan.sampled):
             TK[j] = self.ticks[name]
-        BP = np.asarray(pending, dtype=float)
         if self._BT.size < max_n + 1:
             self._BT = np.empty(max_n + 1)
+        BP, BR, RW, RS, EVT, EW, EM, XB, BB, WB = self._loop_args(pending, max_n, max_events)
         try:
             # (every scalar of one type: numba compiles once per combination)
-            t, n, steps, row, k_out, status, nb = self._g_advance(
+            t, n, steps, row, k_out, status, nb, nev = self._g_advance(
                 float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
                 float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
                 times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
-                self._HF, BP, self._BT, self._WK, self._HZ)
+                self._HF, BP, self._BT, self._WK, self._HZ, int(len(pending)),
+                float(t_final), BR, RW, RS, EVT, EW, EM, XB, BB, WB)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:
@@ -283,7 +306,43 @@ class GeneratedContext(Context):
             solver.t, solver.n = t, n
             rec.n = row
             self.n_rhs += steps * self._STAGES[self.method]
-        return steps, k_out, status, self._BT[:nb]
+        nw = self.n_witnesses
+        events = [(float(EVT[e]), EW[e, :nw] > 0, EW[e, nw:] > 0) for e in range(nev)]
+        return steps, k_out, status, self._BT[:nb], events
+
+    def _loop_args(self, pending, max_n, max_events):
+        """The arrays of the loop's breakpoints, replays and own crossings."""
+        nw, nx = self.n_witnesses, self.x.size
+        if self._loop_arrays is None:
+            reach = self.plan.delay_reach
+            owners = [reach.get(str(o), ()) for o in self.witness_owner] if nw else []
+            hits = [reach.get(name, ()) for name in self.plan.sampled]
+            r = max([len(v) for v in owners + hits] + [1])
+
+            def table(rows):
+                out = np.full((max(len(rows), 1), r), np.nan)
+                for i, lst in enumerate(rows):
+                    out[i, :len(lst)] = [tau for _, tau in lst]
+                return out
+            self._loop_arrays = (
+                r, table(owners), table(hits),
+                np.zeros(max(max_events, 1)), np.zeros((max(max_events, 1), 2 * nw), np.int8),
+                np.zeros(nw, dtype=np.bool_), np.empty(nx), np.empty(self.buf.size),
+                np.empty((2, max(nw, nx, 1))))
+        r, RW, RS, EVT, EW, EM, XB, BB, WB = self._loop_arrays
+        if EVT.size < max_events:
+            EVT, EW = np.zeros(max_events), np.zeros((max_events, 2 * nw), np.int8)
+            self._loop_arrays = (r, RW, RS, EVT, EW, EM, XB, BB, WB)
+        if not self.loop_replays:
+            return (np.asarray(pending, dtype=float), np.zeros((0, 1)), RW, RS, EVT, EW, EM,
+                    XB, BB, WB)
+        # room for every replay the loop can schedule: r per point it passes or crossing
+        cap = len(pending) + r * (max_n + max_events + 1) + 1
+        BP, BR = np.empty(cap), np.full((cap, r), np.nan)
+        for i, (tb, taus) in enumerate(pending):
+            BP[i] = tb
+            BR[i, :len(taus)] = taus
+        return BP, BR, RW, RS, EVT, EW, EM, XB, BB, WB
 
     @property
     def can_locate(self):
@@ -302,7 +361,8 @@ class GeneratedContext(Context):
         xb = np.empty(self.x.size)
         self._n_located += 1
         if self._py_locate is not None and (self._nb_locate is None
-                                            or self._n_located <= PY_LOCATE_CROSSINGS):
+                                            or (self._n_located <= PY_LOCATE_CROSSINGS
+                                                and not self._nb_locate.signatures)):
             # the python module's (numba's locate compiles in seconds: worth it
             # only for runs with many crossings)
             fn, P, packs = self._py_locate, self.P, []

@@ -64,10 +64,11 @@ class KernelWriter:
 
     Attributes
     ----------
-    what : {"output", "derivative", "witness", "step", "sample", "update"}
-        The pass being written (numba loop only: ``"step"``, what ``on_step``
-        does at an accepted point; ``"sample"`` and ``"update"``, what
-        ``on_sample`` and ``on_update`` do at a sample hit).
+    what : {"output", "derivative", "witness", "mode", "step", "sample", "update"}
+        The pass being written (``"mode"``: what ``update_mode`` does, assigning
+        ``mode(i)``, for the loop's own crossings; numba loop only: ``"step"``,
+        what ``on_step`` does at an accepted point; ``"sample"`` and
+        ``"update"``, what ``on_sample`` and ``on_update`` do at a sample hit).
     dialect : {"python", "numba"}
     t0 : float
         Start time of the run, s.
@@ -120,7 +121,8 @@ class KernelWriter:
         return f"w[{self._gen.witness_start[self._name] + i}]"
 
     def mode(self, i=0):
-        """Source of the block's locked mode ``i`` (an int: -1, 0, +1)."""
+        """Source of the block's locked mode ``i`` (an int: -1, 0, +1; assign it
+        in the ``"mode"`` pass)."""
         return f"M[{self._gen.mode_start[self._name] + i}]"
 
     def param(self, value):
@@ -205,7 +207,18 @@ class Source:
     no_crossing : str or None
         Why ``advance`` stops at every sample hit and breakpoint (None: it
         passes them itself).
+    loop_replays : bool
+        ``advance`` schedules the replays of the points it passes through the
+        transport delays itself (no delay reaches another one), so it runs to
+        ``t_final`` instead of in windows of the shortest delay.
+    loop_events : bool
+        ``advance`` handles its located crossings itself (``no_loop_events``:
+        why not).
     """
+
+    loop_replays = False
+    loop_events = False
+    no_loop_events = "no fixed-step loop"
 
     def __init__(self, text, params, fallbacks, dialect, n_modes, mode_start,
                  no_advance=None, packers=(), no_crossing=None):
@@ -308,6 +321,8 @@ class _Generator:
                     break
         self.params = saved
         self.no_crossing = self._crossing_problem()
+        self.loop_replays = self.no_crossing is None and self._replays_in_loop()
+        self.no_loop_events = self._loop_events_problem()
         self.params = saved
         if self.dialect == "numba" and not self.ns:
             raise Unsupported("no continuous states (nothing worth compiling)")
@@ -337,6 +352,59 @@ class _Generator:
                     except Unsupported as exc:
                         return f"no numba {what} kernel for {name!r} ({exc})"
         return None
+
+    def _replays_in_loop(self):
+        """Whether the loop can schedule the replays of the points it passes itself:
+        no transport delay's output reaches another delay (every replay is the last)."""
+        reach = self.plan.delay_reach
+        delays = {d for lst in reach.values() for d, _ in lst}
+        return not any(reach.get(d) for d in delays)
+
+    def _loop_events_problem(self):
+        """Why the loop cannot handle a located crossing itself (None: it can).
+
+        It can where it schedules the replays itself, the modes are locked and
+        every block with modes has a ``"mode"`` kernel (what ``update_mode``
+        does, writing ``M``); then at a crossing the loop locates it, switches
+        the modes and goes on, as the driver's ``Run._event`` does.
+        """
+        if not self.ctx.n_witnesses:
+            return "no witnesses"
+        if not self.locked:
+            return "zero-crossing location is off"
+        if not self.loop_replays:
+            return "the loop does not schedule the replays through the delays"
+        saved = list(self.params)
+        try:
+            self._mode_function()
+        except Unsupported as exc:
+            return str(exc)
+        finally:
+            self.params = saved
+        return None
+
+    def _mode_function(self):
+        """``_mode(t, buf, P, M, A)``: every block with modes chooses its mode from
+        its inputs, current in ``buf`` (the ``"mode"`` kernels, what ``update_mode``
+        does), in the context's order."""
+        fn = _Function(self)
+        body = []
+        for name in self.ctx.witness_slices:        # (every block with modes, in order)
+            if name in self.fallbacks or name not in self.mode_start:
+                raise Unsupported(f"block {name!r} has no mode kernel")
+            block = self.blocks[name]
+            k = KernelWriter(self, fn, name, "mode")
+            mark = len(self.params)
+            try:
+                ok = block.kernel(k)
+            except Unsupported:
+                ok = False
+            if not ok:
+                del self.params[mark:]
+                raise Unsupported(f"block {name!r} has no mode kernel")
+            body += k.lines
+        return self._def("_mode(t, buf, P, M, A)", self._load(fn) + body + ["return 0"],
+                         internal=True)
 
     def _hit_lines(self, fn, name, what):
         """Lines of block ``name``'s sample hit (``what``: "sample" or "update").
@@ -710,6 +778,7 @@ class _Generator:
         nw = self.ctx.n_witnesses
         numba = self.dialect == "numba"
         cross = self.no_crossing is None
+        events = self.no_loop_events is None
         hooks = ["_step(t, buf, P, M, A)"] if numba and self.ctx.on_step_blocks \
             else self._hook_lines()
         r = range(ns)
@@ -729,14 +798,17 @@ class _Generator:
             log_row = ["    for j in range(LI.size):", "        LD[row, j] = buf[LI[j]]"]
         else:
             load = ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())",
-                    "M = M.tolist()",      # (modes change only between calls: Python ints)
+                    # (modes change only at the loop's own crossings: Python ints, and
+                    # the array MA the mode kernels write)
+                    "MA = M", "M = M.tolist()",
                     # Python floats throughout (numpy scalars are several times slower)
                     "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
                     "float(grid0), float(snap)"]
             ev = "P, M, A, buf, True, TK, {flags}"
             accept = ["x = xn"]
             take_k1 = ["k1 = k1n"]
-            store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r])
+            store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
+                     + (["MA[:] = M"] if events else []))
             finite = ["tot = _sum(buf)"]
             log_row = ["    LD[row] = buf[LI]"]
 
@@ -752,6 +824,40 @@ class _Generator:
         log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
                 "    LT[row] = t if every else out_t[k_out]"] + log_row
                + ["    row += 1", "    if not every:", "        k_out += 1"])
+        replays = self.loop_replays
+
+        def insert(tn):
+            # a replay at tn into the pending breakpoints BP[ib:nbp] (sorted), as
+            # _Breakpoints.discontinuity schedules it (up to t_final)
+            return ([f"tn = {tn}",
+                     "if tn <= tfin:",
+                     "    if nbp < BP.size:",
+                     "        p = nbp",
+                     "        while p > ib and BP[p - 1] > tn:",
+                     "            BP[p] = BP[p - 1]",
+                     "            for r2 in range(BR.shape[1]):",
+                     "                BR[p, r2] = BR[p - 1, r2]",
+                     "            p -= 1",
+                     "        BP[p] = tn",
+                     "        for r2 in range(BR.shape[1]):",
+                     "            BR[p, r2] = math.nan",
+                     "        nbp += 1",
+                     "    else:",
+                     "        status = 7"])
+
+        def replay(table, row):
+            # the replays of one origin: its delays' taus in table[row] (NaN: none)
+            return ([f"for r in range({table}.shape[1]):",
+                     f"    tau = {table}[{row}, r]",
+                     "    if tau == tau:"] + ["        " + ln for ln in insert("t + tau")])
+
+        passing = (["while ib < nbp and BP[ib] <= t + snap:"]
+                   + (["    " + ln for ln in replay("BR", "ib")] if replays else [])
+                   + ["    ib += 1"])
+        hit_replays = []
+        if replays:
+            for j in self.sample_index.values():
+                hit_replays += [f"if HF[{j}]:"] + ["    " + ln for ln in replay("RS", j)]
         # te is a breakpoint: after the left limits (as the driver's
         # outputs_left), what Context.major does there
         boundary = (hooks
@@ -765,16 +871,21 @@ class _Generator:
                        "    break"]
                     + hooks
                     + (["_upd(t, buf, P, M, A, TK, HF)"] if self.sample_index else [])
+                    + hit_replays
                     + ["BT[nb] = t",
-                       "nb += 1",
-                       "while ib < nbp and BP[ib] <= t + snap:",
-                       "    ib += 1",
-                       "n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
+                       "nb += 1"]
+                    + passing
+                    + ["n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
                     + self._next_boundary()) if cross else ["pass"]
+        crossing = (self._event_lines(hooks, log, replay) if events
+                    else ["    " + ln for ln in changed(3)]
+                    + (["    if status == 3:", "        break"] if nw else []))
         body = (load + ["steps = 0", "status = 0", "n_out = out_t.size", "nb = 0", "ib = 0",
-                        "nbp = BP.size"]
+                        "nbp = nbp0", "nev = 0"]
                 + self._next_boundary()
                 + ["while steps < max_n:",
+                   "    if status == 7:",
+                   "        break",
                    "    tg = grid0 + n * dt",
                    "    bound = False",
                    "    if tg >= se - snap:",
@@ -796,8 +907,7 @@ class _Generator:
                 + ["    " + ln for ln in self._step_lines(method)]
                 + ["    " + call_f("sm if bound else te", "HZ")]
                 + (["    witness(te, buf, w, P, M, A)"] if nw else [])
-                + ["    " + ln for ln in changed(3)]
-                + (["    if status == 3:", "        break"] if nw else [])
+                + crossing
                 + ["    " + ln for ln in finite]
                 + ["    if not math.isfinite(tot):",
                    "        status = 4",
@@ -814,10 +924,103 @@ class _Generator:
                 + ([f"    for i in range({nw}):", "        wp[i] = w[i]"] if nw else [])
                 + ["    " + ln for ln in take_k1]
                 + store
-                + ["return t, n, steps, row, k_out, status, nb"])
+                + ["return t, n, steps, row, k_out, status, nb, nev"])
         sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
-               "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ)")
+               "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
+               "BR, RW, RS, EVT, EW, EM, XB, BB, WB)")
         return self._def(sig, body)
+
+    def _event_lines(self, hooks, log, replay):
+        """The loop's own crossing (inside the while loop, after the step's witnesses).
+
+        As the driver's ``Run._event``: the crossing located in the step
+        (``locate``), the state there accepted, then what ``Context.major``
+        does at it (the left limits and ``on_step``, the outputs, the modes
+        chosen until the signals settle, ``on_step`` again), the point
+        logged, its replays through the delays scheduled, and the fixed steps
+        restarted from it. ``EVT[e]`` gets the time and ``EW[e]`` the
+        witnesses' activity before (``[:nw]``) and at it (``[nw:]``); the driver
+        records the events after the loop. Hands the step back (status 3) when
+        it ends on a breakpoint, the crossing is on one, or ``EVT`` is full.
+        """
+        nw = self.ctx.n_witnesses
+        numba = self.dialect == "numba"
+        n_moded = len(self.ctx.witness_slices)
+        if numba:
+            f_at = "_f({t}, x, P, M, A, buf, TK, HZ, {out})"
+            take_x = ["for i in range(x.size):", "    x[i] = XB[i]"]
+            find = ("tc = locate(t, x, k1, te, wp, WB[0], EM, snap, se, sm, buf, w, XB, "
+                    "P, M, A, TK, HZ)")
+            left = "np.nextafter(t, -math.inf)"
+            settle = ([f"for _it in range({n_moded + 1}):",
+                       "    for i in range(buf.size):",
+                       "        BB[i] = buf[i]",
+                       "    _mode(t, buf, P, M, A)",
+                       "    " + f_at.format(t="t", out="WB[1]"),
+                       "    same = True",
+                       "    for i in range(buf.size):",
+                       "        if buf[i] != BB[i] and (buf[i] == buf[i] or BB[i] == BB[i]):",
+                       "            same = False",
+                       "    if same:",
+                       "        break"])
+            restart = [f_at.format(t="t", out="k1")]
+            finite = ["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"]
+        else:
+            f_at = "{out}_f({t}, x, P, M, A, buf, True, TK, HZ)"
+            take_x = ["x = tuple(XB.tolist())"]
+            find = ("tc = locate(t, np.array(x), np.array(k1), te, wp, WB[0], EM, snap, se, "
+                    "sm, buf, w, XB, P, M, A, TK, HZ)")
+            left = "math.nextafter(t, -math.inf)"
+            settle = ([f"for _it in range({n_moded + 1}):",
+                       "    BB[:] = buf",
+                       "    _mode(t, buf, P, M, A)",      # (the list M, in place)
+                       "    " + f_at.format(t="t", out=""),
+                       "    eq = buf == BB",
+                       "    if eq.all() or bool(np.all(eq | (np.isnan(buf) & np.isnan(BB)))):",
+                       "        break"])
+            restart = [f_at.format(t="t", out="k1 = ")]
+            finite = ["tot = _sum(buf)"]
+        on_step = [f_at.format(t=left, out="WB[1]" if numba else "")] + hooks \
+            if hooks else []
+        lines = ([f"crossed = False",
+                  f"for i in range({nw}):",
+                  "    if (w[i] > 0.0) != (wp[i] > 0.0):",
+                  "        crossed = True",
+                  "if crossed:",
+                  "    if bound or nev >= EVT.size:",
+                  "        status = 3",
+                  "        break",
+                  f"    for i in range({nw}):",
+                  "        WB[0, i] = w[i]",
+                  "        EM[i] = (w[i] > 0.0) != (wp[i] > 0.0)",
+                  "    " + find,
+                  "    if tc >= se - snap:",
+                  "        status = 3",
+                  "        break",
+                  f"    for i in range({nw}):",
+                  "        EW[nev, i] = 1 if wp[i] > 0.0 else 0",
+                  f"        EW[nev, {nw} + i] = 1 if w[i] > 0.0 else 0",
+                  "    EVT[nev] = tc",
+                  "    nev += 1",
+                  "    steps += 1",
+                  "    t = tc"]
+                 + ["    " + ln for ln in take_x + on_step]
+                 + ["    " + f_at.format(t="t", out="WB[1]" if numba else "")]
+                 + ["    " + ln for ln in settle + hooks + finite]
+                 + ["    if not math.isfinite(tot):",
+                    "        status = 6",
+                    "        break"]
+                 + ["    " + ln for ln in log]
+                 + ["    witness(t, buf, w, P, M, A)",
+                    f"    for i in range({nw}):",
+                    "        wp[i] = w[i]",
+                    f"    for i in range({nw}):",
+                    f"        if EW[nev - 1, i] != EW[nev - 1, {nw} + i]:"]
+                 + ["            " + ln for ln in replay("RW", "i")]
+                 + ["    n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
+                 + ["    " + ln for ln in restart + self._next_boundary()]
+                 + ["    continue"])
+        return ["    " + ln for ln in lines]
 
     def locate(self, method):
         """``locate``: the driver's location of a crossing (``Run._locate``) in
@@ -861,7 +1064,8 @@ class _Generator:
                     "k4 = np.empty(xa.size)", "dd = np.empty(xa.size)",
                     "xc = np.empty(xa.size)", "xbt = xb", f"sg = np.empty({nw})"]
         else:
-            head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())", "M = M.tolist()",
+            head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())",
+                    "M = M.tolist() if hasattr(M, 'tolist') else M",   # (the loop's list)
                     "ta, tb, tol, se, sm = float(ta), float(tb), float(tol), float(se), "
                     "float(sm)", "mask = mask.tolist()", "wa = wa.tolist()",
                     "wb = wb.tolist()", f"sg = [0.0] * {nw}"]
@@ -944,7 +1148,8 @@ class _Generator:
                 try:
                     if self.ctx.on_step_blocks:
                         parts += self._step_function() + [""]
-                    parts += self._update_functions() + self.advance(method) + [""]
+                    parts += self._update_functions() + self._mode_functions() \
+                        + self.advance(method) + [""]
                     self.has_advance = True
                     if self.ctx.n_witnesses:
                         parts += self.locate(method) + [""]
@@ -956,7 +1161,7 @@ class _Generator:
             if method is not None and self.ns:
                 try:
                     loop = [self._state_function(), self._update_functions(),
-                            self.advance(method)]
+                            self._mode_functions(), self.advance(method)]
                 except Unsupported as exc:
                     self.no_advance = str(exc)
                 else:
@@ -970,10 +1175,19 @@ class _Generator:
         # array argument in well under a microsecond, a tuple of them in tens.
         args = "P, M" + "".join(f", A{j}" for j in range(self.n_memory))
         text = "\n".join(parts).replace("P, M, A)", args + ")").replace("P, M, A,", args + ",")
-        return Source(text + "\n", np.array(self.params, dtype=float),
-                      dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
-                      no_advance, self.packers,
-                      self.no_crossing if self.has_advance else no_advance)
+        src = Source(text + "\n", np.array(self.params, dtype=float),
+                     dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
+                     no_advance, self.packers,
+                     self.no_crossing if self.has_advance else no_advance)
+        src.loop_replays = self.has_advance and self.loop_replays
+        src.loop_events = self.has_advance and self.no_loop_events is None
+        src.no_loop_events = None if src.loop_events else (
+            no_advance or self.no_loop_events)
+        return src
+
+    def _mode_functions(self):
+        """``_mode`` where the loop handles its own crossings."""
+        return self._mode_function() + [""] if self.no_loop_events is None else []
 
     def _update_functions(self):
         """``_upd`` where the loop passes sample hits."""

@@ -160,16 +160,17 @@ class EnsembleResult:
 
     # -- export ----------------------------------------------------------------------
     def summary_table(self):
-        """``(header, rows)``: one row per run, the parameters then the metrics and status."""
+        """``(header, rows)``: one row per run, the parameters, the metrics, the events,
+        the switches not located and the status."""
         params = self.parameter_table()
         metrics = self.metrics()
-        header = ["run"] + list(params) + list(metrics) + ["events", "status"]
+        header = ["run"] + list(params) + list(metrics) + ["events", "unlocated", "status"]
         rows = []
         for i in range(len(self)):
             row = [str(i)]
             row += [_cell(params[n][i]) for n in params]
             row += [_cell(metrics[n][i]) for n in metrics]
-            row += [str(int(self.events[i])), self.status[i]]
+            row += [str(int(self.events[i])), str(int(self.unlocated[i])), self.status[i]]
             rows.append(row)
         return header, rows
 
@@ -194,7 +195,8 @@ class EnsembleResult:
     def to_npz(self, path):
         """Write ``t``, every signal ``(M, T)`` and every varied parameter ``(M,)`` atomically.
 
-        Also ``ok`` (bool per run) and ``status`` (strings). Non-numeric
+        Also ``ok`` (bool per run), ``status`` (strings), ``events`` and
+        ``unlocated`` (ints per run). Non-numeric
         parameters are stored as strings.
 
         Parameters
@@ -203,7 +205,8 @@ class EnsembleResult:
             Replaced atomically: never half-written.
         """
         arrays = {"t": self.t, "ok": self.ok,
-                  "status": np.array(self.status, dtype=str), "events": self.events}
+                  "status": np.array(self.status, dtype=str), "events": self.events,
+                  "unlocated": self.unlocated}
         for name, v in self.signals.items():
             arrays[name] = v
         for name, v in self.parameter_table().items():
@@ -223,6 +226,7 @@ class EnsembleResult:
         data = dict(self.parameter_table())
         data.update(self.metrics())
         data["events"] = self.events
+        data["unlocated"] = self.unlocated
         data["status"] = self.status
         return pd.DataFrame(data, index=pd.RangeIndex(len(self), name="run"))
 

@@ -460,8 +460,18 @@ class Run:
         chunk = 256 if opts.progress is not None else \
             4096 if getattr(ctx, "packs_memory", False) else 1 << 30
         crosses = ctx.crosses
+        replays = crosses and getattr(ctx, "loop_replays", False)
+        max_events = ZENO_EVENTS if getattr(ctx, "loop_events", False) else 0
         while True:
-            if crosses:
+            if replays:
+                # the loop schedules the replays itself: one run to t_final
+                t_stop = opts.t_final
+                entries = sorted(e for e in bps.heap if e[0] < t_stop)
+                pending = [(e[0], self._taus(e[1], e[2])) for e in entries]
+                span = t_stop - solver.t
+                grid = int(span / opts.dt) + 2
+                extra = min(len(pending) + sum(int(span / p) + 1 for p in self._periods), grid)
+            elif crosses:
                 t_stop = min(solver.t_bound + self._shortest_delay, opts.t_final)
                 pending = sorted(e[0] for e in bps.heap if e[0] < t_stop)
                 span = t_stop - solver.t
@@ -475,11 +485,19 @@ class Run:
             if n <= 0:
                 return False
             ticks = dict(ctx.ticks)
-            steps, self.k_out, status, passed = ctx.advance(
-                solver, self.rec, self.out_times, self.k_out, w_prev, n, t_stop, pending)
+            steps, self.k_out, status, passed, events = ctx.advance(
+                solver, self.rec, self.out_times, self.k_out, w_prev, n, t_stop, pending,
+                t_final=opts.t_final + self.tol, max_events=max_events)
             self.stats["steps"] += steps
-            if passed.size:
+            if events:
+                self._replay_with_events(passed, ticks, events)
+            elif passed.size:
                 self._replay(passed, ticks)
+            if status == 7:
+                raise RuntimeError("internal error: the generated loop ran out of room for "
+                                   "the replays through the delays")
+            if status == 6:       # a NaN/Inf at a crossing the loop handled
+                ctx.check_finite(solver.t)
             if status == 5:
                 self._finish_point(solver.t, w_prev)
                 return True
@@ -493,6 +511,35 @@ class Run:
                           or status == 1 and crosses and t_stop < opts.t_final - self.tol):
                 continue          # a full chunk, or the end of a window: go on
             return False
+
+    def _taus(self, name, depth):
+        """The delays' ``tau`` (s) after which a breakpoint of ``name`` at ``depth``
+        comes out again (as ``_Breakpoints.discontinuity`` schedules it)."""
+        if depth >= DELAY_DEPTH:
+            return ()
+        return tuple(tau for _, tau in self.bps.reach.get(getattr(name, "block", name), ()))
+
+    def _replay_with_events(self, passed, ticks, events):
+        """``_replay`` of the points passed and the crossings the generated loop
+        handled itself (``[(t, before, after)]`` witness activities), in time
+        order: each crossing recorded (Zeno included) as ``_event`` records it,
+        then replayed through the delays."""
+        ctx, bps = self.ctx, self.bps
+        times = passed.tolist()
+        k = 0
+        for t_c, before, after in events:
+            while k < len(times) and times[k] < t_c:
+                self._replay(passed[k:k + 1], ticks)
+                k += 1
+            which = np.flatnonzero(before != after)
+            wanted = set(ctx.witness_owner[self._wanted(before.astype(float), which)])
+            owners = sorted(set(ctx.witness_owner[which]))
+            for name in owners:
+                self._record_event(t_c, name, "switch", logged=name in wanted,
+                                   resolution=self.opts.dt)
+            bps.discontinuity(t_c, [(name, 0) for name in owners])
+        if k < len(times):
+            self._replay(passed[k:], ticks)
 
     def _replay(self, passed, ticks):
         """The breakpoints the generated loop passed (times ``passed``, in order):
