@@ -58,6 +58,12 @@ PY_LOCATE_CROSSINGS = 64
 (compiling numba's takes seconds; it serves from this many crossings on, or from the
 first once this process has it compiled, e.g. for the next run of an ensemble)."""
 
+LOOP_EVENTS_AFTER = 32
+"""A numba run hands its first crossings to the driver; from this many on (or from the
+first, once the loop that handles them is compiled: in this process or in the cache)
+the loop ``advance_ev`` handles them itself (its compilation takes seconds: worth it
+only for runs with many crossings). The python back end's loop handles them all."""
+
 PYTHON_MIN_STEPS = 1000
 """``auto`` picks the python back end for runs of at least this many expected steps
 (generating the module costs about as much as a few hundred interpreted steps)."""
@@ -183,6 +189,10 @@ class GeneratedContext(Context):
             else:
                 self._P_rhs = self.P
         self._g_advance = mod.get("advance") if src.has_advance else None
+        self._g_advance_ev = mod.get("advance_ev") if src.has_advance else None
+        self._ev_ready = self._g_advance_ev is not None and (
+            dialect == "python" or bool(self._g_advance_ev.signatures)
+            or _in_cache(src, "advance_ev"))
         self._nb_locate = mod.get("locate") if dialect == "numba" and src.has_advance \
             else None
         self._n_located = 0
@@ -285,16 +295,20 @@ class GeneratedContext(Context):
             TK[j] = self.ticks[name]
         if self._BT.size < max_n + 1:
             self._BT = np.empty(max_n + 1)
-        BP, BR, RW, RS, EVT, EW, EM, XB, BB, WB = self._loop_args(pending, max_n, max_events)
+        BP, BR, RW, RS, EVT, EW, EM, BB, WB = self._loop_args(pending, max_n, max_events)
+        if not self._ev_ready and self._g_advance_ev is not None \
+                and self._n_located >= LOOP_EVENTS_AFTER:
+            self._ev_ready = True
+        loop = self._g_advance_ev if self._ev_ready else self._g_advance
         try:
             # (every scalar of one type: numba compiles once per combination)
-            t, n, steps, row, k_out, status, nb, nev = self._g_advance(
+            t, n, steps, row, k_out, status, nb, nev = loop(
                 float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
                 float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
                 times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
                 self._HF, BP, self._BT, self._WK, self._HZ, int(len(pending)),
-                float(t_final), BR, RW, RS, EVT, EW, EM, XB, BB, WB)
+                float(t_final), BR, RW, RS, EVT, EW, EM, BB, WB)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:
@@ -327,22 +341,22 @@ class GeneratedContext(Context):
             self._loop_arrays = (
                 r, table(owners), table(hits),
                 np.zeros(max(max_events, 1)), np.zeros((max(max_events, 1), 2 * nw), np.int8),
-                np.zeros(nw, dtype=np.bool_), np.empty(nx), np.empty(self.buf.size),
+                np.zeros(nw, dtype=np.bool_), np.empty(self.buf.size),
                 np.empty((2, max(nw, nx, 1))))
-        r, RW, RS, EVT, EW, EM, XB, BB, WB = self._loop_arrays
+        r, RW, RS, EVT, EW, EM, BB, WB = self._loop_arrays
         if EVT.size < max_events:
             EVT, EW = np.zeros(max_events), np.zeros((max_events, 2 * nw), np.int8)
-            self._loop_arrays = (r, RW, RS, EVT, EW, EM, XB, BB, WB)
+            self._loop_arrays = (r, RW, RS, EVT, EW, EM, BB, WB)
         if not self.loop_replays:
             return (np.asarray(pending, dtype=float), np.zeros((0, 1)), RW, RS, EVT, EW, EM,
-                    XB, BB, WB)
+                    BB, WB)
         # room for every replay the loop can schedule: r per point it passes or crossing
         cap = len(pending) + r * (max_n + max_events + 1) + 1
         BP, BR = np.empty(cap), np.full((cap, r), np.nan)
         for i, (tb, taus) in enumerate(pending):
             BP[i] = tb
             BR[i, :len(taus)] = taus
-        return BP, BR, RW, RS, EVT, EW, EM, XB, BB, WB
+        return BP, BR, RW, RS, EVT, EW, EM, BB, WB
 
     @property
     def can_locate(self):
@@ -468,13 +482,19 @@ def _key(text):
 
 def is_cached(src):
     """Whether numba's compilation of the module ``src`` is in the disk cache."""
+    folder = cache_dir()
+    return os.path.exists(os.path.join(folder, f"plan_{_key(src.text)}.py")) and (
+        _in_cache(src, "advance") or _in_cache(src, "rhs"))
+
+
+def _in_cache(src, function):
+    """Whether numba's compilation of ``function`` of the module ``src`` is on disk."""
     import glob
 
-    folder = cache_dir()
-    key = _key(src.text)
-    return os.path.exists(os.path.join(folder, f"plan_{key}.py")) and bool(
-        glob.glob(os.path.join(folder, "__pycache__", f"plan_{key}.advance-*.nbi"))
-        or glob.glob(os.path.join(folder, "__pycache__", f"plan_{key}.rhs-*.nbi")))
+    if src.dialect != "numba":
+        return False
+    return bool(glob.glob(os.path.join(cache_dir(), "__pycache__",
+                                       f"plan_{_key(src.text)}.{function}-*.nbi")))
 
 
 _EMPTY = np.zeros(0)

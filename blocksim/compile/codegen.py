@@ -376,17 +376,18 @@ class _Generator:
             return "the loop does not schedule the replays through the delays"
         saved = list(self.params)
         try:
-            self._mode_function()
+            self._mode_lines()
         except Unsupported as exc:
             return str(exc)
         finally:
             self.params = saved
         return None
 
-    def _mode_function(self):
-        """``_mode(t, buf, P, M, A)``: every block with modes chooses its mode from
-        its inputs, current in ``buf`` (the ``"mode"`` kernels, what ``update_mode``
-        does), in the context's order."""
+    def _mode_lines(self):
+        """Lines where every block with modes chooses its mode from its inputs,
+        current in ``buf`` (the ``"mode"`` kernels, what ``update_mode`` does), in
+        the context's order: written into the loop itself (numba compiles each
+        function called from it once more)."""
         fn = _Function(self)
         body = []
         for name in self.ctx.witness_slices:        # (every block with modes, in order)
@@ -403,8 +404,7 @@ class _Generator:
                 del self.params[mark:]
                 raise Unsupported(f"block {name!r} has no mode kernel")
             body += k.lines
-        return self._def("_mode(t, buf, P, M, A)", self._load(fn) + body + ["return 0"],
-                         internal=True)
+        return self._load(fn) + body
 
     def _hit_lines(self, fn, name, what):
         """Lines of block ``name``'s sample hit (``what``: "sample" or "update").
@@ -752,8 +752,12 @@ class _Generator:
                                            f"{self.param(float(period))}")
         return got
 
-    def advance(self, method):
+    def advance(self, method, events=False):
         """``advance``: plain fixed steps of ``method``, through sample hits and breakpoints.
+
+        With ``events``, ``advance_ev``: the same loop handling its located
+        crossings itself (:meth:`_event_lines`; numba compiles it on its first
+        call, which the context makes only for runs with many crossings).
 
         Steps land on the grid and on every sample hit and pending breakpoint
         ``BP`` before ``t_stop``. At such a point the loop does what the
@@ -778,7 +782,7 @@ class _Generator:
         nw = self.ctx.n_witnesses
         numba = self.dialect == "numba"
         cross = self.no_crossing is None
-        events = self.no_loop_events is None
+        events = events and self.no_loop_events is None
         hooks = ["_step(t, buf, P, M, A)"] if numba and self.ctx.on_step_blocks \
             else self._hook_lines()
         r = range(ns)
@@ -882,24 +886,28 @@ class _Generator:
                     + (["    if status == 3:", "        break"] if nw else []))
         body = (load + ["steps = 0", "status = 0", "n_out = out_t.size", "nb = 0", "ib = 0",
                         "nbp = nbp0", "nev = 0"]
+                + (["loc = 0", "la = lb = fa = fb = width = 0.0", "side = since = lit = 0",
+                    "sg = WB[0]"] if events else [])
                 + self._next_boundary()
                 + ["while steps < max_n:",
                    "    if status == 7:",
-                   "        break",
-                   "    tg = grid0 + n * dt",
-                   "    bound = False",
-                   "    if tg >= se - snap:",
-                   "        if se >= t_stop - snap:",
-                   "            status = 1",
-                   "            break",
-                   "        te = se",
-                   "        bound = True",
-                   "    else:",
-                   "        te = tg",
-                   "    if not every and k_out < n_out and out_t[k_out] < te - snap:",
-                   "        status = 2",
-                   "        break",
-                   "    h = te - t",
+                   "        break"]
+                + (["    if loc == 0:"] if events else ["    if True:"])
+                + ["        tg = grid0 + n * dt",
+                   "        bound = False",
+                   "        if tg >= se - snap:",
+                   "            if se >= t_stop - snap:",
+                   "                status = 1",
+                   "                break",
+                   "            te = se",
+                   "            bound = True",
+                   "        else:",
+                   "            te = tg",
+                   "        if not every and k_out < n_out and out_t[k_out] < te - snap:",
+                   "            status = 2",
+                   "            break"]
+                + (self._query_lines() if events else [])
+                + ["    h = te - t",
                    "    hh = 0.5 * h",
                    "    tl = t + h",
                    "    if bound and tl >= se:",
@@ -925,64 +933,139 @@ class _Generator:
                 + ["    " + ln for ln in take_k1]
                 + store
                 + ["return t, n, steps, row, k_out, status, nb, nev"])
-        sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
+        sig = (("advance_ev" if events else "advance")
+               + "(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
                "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
-               "BR, RW, RS, EVT, EW, EM, XB, BB, WB)")
+               "BR, RW, RS, EVT, EW, EM, BB, WB)")
         return self._def(sig, body)
 
-    def _event_lines(self, hooks, log, replay):
-        """The loop's own crossing (inside the while loop, after the step's witnesses).
+    def _query_lines(self):
+        """The head of a pass of the loop that locates a crossing (``loc`` 1: the
+        next Illinois point of the bracket ``(la, lb]``, as ``locate`` takes it;
+        ``loc`` 2: the bracket's end ``lb``, where the crossing is taken)."""
+        return ["    else:",
+                "        bound = False",
+                "        if loc == 1:",
+                "            if since >= 3 or not fb > fa:",
+                "                te = 0.5 * (la + lb)",
+                "                since = 0",
+                "                width = 0.5 * (lb - la)",
+                "            else:",
+                "                te = lb - fb * (lb - la) / (fb - fa)",
+                "            te = min(max(te, la + 0.5 * snap), lb - 0.5 * snap)",
+                "        else:",
+                "            te = lb"]
 
-        As the driver's ``Run._event``: the crossing located in the step
-        (``locate``), the state there accepted, then what ``Context.major``
-        does at it (the left limits and ``on_step``, the outputs, the modes
-        chosen until the signals settle, ``on_step`` again), the point
-        logged, its replays through the delays scheduled, and the fixed steps
-        restarted from it. ``EVT[e]`` gets the time and ``EW[e]`` the
-        witnesses' activity before (``[:nw]``) and at it (``[nw:]``); the driver
-        records the events after the loop. Hands the step back (status 3) when
-        it ends on a breakpoint, the crossing is on one, or ``EVT`` is full.
+    def _event_lines(self, hooks, log, replay):
+        """The loop's own crossings (inside the while loop, after a pass's witnesses).
+
+        As the driver's ``Run._event`` with the generated ``locate``: a witness
+        changing activity in a step starts a location (``loc`` 1): each later
+        pass takes the step from the accepted point again to the next point of
+        the bracket, with the same arithmetic as ``locate`` (no second copy of
+        the stages: numba compiles the loop once); at the bracket's end
+        (``loc`` 2) the point is accepted and the loop does what
+        ``Context.major`` does there (the left limits and ``on_step``, the
+        outputs, the modes chosen until the signals settle, ``on_step``
+        again), logs it, schedules its replays through the delays and
+        restarts the fixed steps from it. ``EVT[e]`` gets the time and
+        ``EW[e]`` the witnesses' activity before (``[:nw]``) and at it
+        (``[nw:]``); the driver records the events after the loop. The step
+        is handed back (status 3) when it ends on a breakpoint, the crossing
+        falls on one, or ``EVT`` is full.
         """
         nw = self.ctx.n_witnesses
         numba = self.dialect == "numba"
         n_moded = len(self.ctx.witness_slices)
         if numba:
             f_at = "_f({t}, x, P, M, A, buf, TK, HZ, {out})"
-            take_x = ["for i in range(x.size):", "    x[i] = XB[i]"]
-            find = ("tc = locate(t, x, k1, te, wp, WB[0], EM, snap, se, sm, buf, w, XB, "
-                    "P, M, A, TK, HZ)")
-            left = "np.nextafter(t, -math.inf)"
-            settle = ([f"for _it in range({n_moded + 1}):",
-                       "    for i in range(buf.size):",
-                       "        BB[i] = buf[i]",
-                       "    _mode(t, buf, P, M, A)",
-                       "    " + f_at.format(t="t", out="WB[1]"),
-                       "    same = True",
-                       "    for i in range(buf.size):",
-                       "        if buf[i] != BB[i] and (buf[i] == buf[i] or BB[i] == BB[i]):",
-                       "            same = False",
-                       "    if same:",
-                       "        break"])
-            restart = [f_at.format(t="t", out="k1")]
+            same = ["same = True",
+                    "for i in range(buf.size):",
+                    "    if buf[i] != BB[i] and (buf[i] == buf[i] or BB[i] == BB[i]):",
+                    "        same = False"]
+            keep = ["for i in range(buf.size):", "    BB[i] = buf[i]"]
+            settle_f = f_at.format(t="t", out="k1")
+            accept = ["x, xn = xn, x"]
             finite = ["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"]
         else:
-            f_at = "{out}_f({t}, x, P, M, A, buf, True, TK, HZ)"
-            take_x = ["x = tuple(XB.tolist())"]
-            find = ("tc = locate(t, np.array(x), np.array(k1), te, wp, WB[0], EM, snap, se, "
-                    "sm, buf, w, XB, P, M, A, TK, HZ)")
-            left = "math.nextafter(t, -math.inf)"
-            settle = ([f"for _it in range({n_moded + 1}):",
-                       "    BB[:] = buf",
-                       "    _mode(t, buf, P, M, A)",      # (the list M, in place)
-                       "    " + f_at.format(t="t", out=""),
-                       "    eq = buf == BB",
-                       "    if eq.all() or bool(np.all(eq | (np.isnan(buf) & np.isnan(BB)))):",
-                       "        break"])
-            restart = [f_at.format(t="t", out="k1 = ")]
+            same = ["eq = buf == BB",
+                    "same = bool(eq.all()) or bool(np.all(eq | (np.isnan(buf) & "
+                    "np.isnan(BB))))"]
+            keep = ["BB[:] = buf"]
+            settle_f = "k1 = _f(t, x, P, M, A, buf, True, TK, HZ)"
+            accept = ["x = xn"]
             finite = ["tot = _sum(buf)"]
-        on_step = [f_at.format(t=left, out="WB[1]" if numba else "")] + hooks \
-            if hooks else []
-        lines = ([f"crossed = False",
+
+        def g_of(target):
+            return ([f"{target} = -math.inf", f"for i in range({nw}):", "    if EM[i]:",
+                     "        v = sg[i] * w[i]", f"        if v > {target}:",
+                     f"            {target} = v"])
+
+        # modes and outputs until the signals settle (Context._settle_modes), one
+        # call site of _f; the last gives k1. (The pass onto the point computed its
+        # outputs with the old modes: they stand for the left limits there, which
+        # differ from them by the time's last bit only.)
+        settle = (["it = 0", "while True:"]
+                  + ["    " + ln for ln in keep]
+                  + ["    " + ln for ln in self._mode_lines()]
+                  + ["    " + settle_f, "    it += 1"]
+                  + ["    " + ln for ln in same]
+                  + ["    if same or it == " + str(n_moded + 1) + ":", "        break"])
+        on_step = hooks
+        locating = (["if loc == 1:"]
+                    + ["    " + ln for ln in g_of("g")]
+                    + ["    hit = False",
+                       f"    for i in range({nw}):",
+                       "        if EM[i] and (w[i] > 0.0) != (wp[i] > 0.0):",
+                       "            hit = True",
+                       "    if hit:",
+                       "        lb = te",
+                       "        fb = max(g, 0.0)",
+                       "        if side == 1:",
+                       "            fa *= 0.5",
+                       "        side = 1",
+                       "    else:",
+                       "        la = te",
+                       "        fa = min(g, -1e-300)",
+                       "        if side == -1:",
+                       "            fb *= 0.5",
+                       "        side = -1",
+                       "    if lb - la <= 0.5 * width:",
+                       "        since = 0",
+                       "        width = lb - la",
+                       "    else:",
+                       "        since += 1",
+                       "    lit += 1",
+                       "    if lb - la <= snap or lit >= 200:",
+                       "        loc = 2",
+                       "    continue"])
+        taking = (["if loc == 2:",
+                   "    loc = 0",
+                   "    if lb >= se - snap:",
+                   "        status = 3",
+                   "        break",
+                   f"    for i in range({nw}):",
+                   "        EW[nev, i] = 1 if wp[i] > 0.0 else 0",
+                   f"        EW[nev, {nw} + i] = 1 if w[i] > 0.0 else 0",
+                   "    EVT[nev] = te",
+                   "    nev += 1",
+                   "    steps += 1",
+                   "    t = te"]
+                  + ["    " + ln for ln in accept + on_step + settle + hooks + finite]
+                  + ["    if not math.isfinite(tot):",
+                     "        status = 6",
+                     "        break"]
+                  + ["    " + ln for ln in log]
+                  + ["    witness(t, buf, w, P, M, A)",
+                     f"    for i in range({nw}):",
+                     "        wp[i] = w[i]",
+                     f"    for i in range({nw}):",
+                     f"        if EW[nev - 1, i] != EW[nev - 1, {nw} + i]:"]
+                  + ["            " + ln for ln in replay("RW", "i")]
+                  + ["    n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
+                  + ["    " + ln for ln in self._next_boundary()]
+                  + ["    continue"])
+        start = ([f"crossed = False",
                   f"for i in range({nw}):",
                   "    if (w[i] > 0.0) != (wp[i] > 0.0):",
                   "        crossed = True",
@@ -991,36 +1074,24 @@ class _Generator:
                   "        status = 3",
                   "        break",
                   f"    for i in range({nw}):",
-                  "        WB[0, i] = w[i]",
                   "        EM[i] = (w[i] > 0.0) != (wp[i] > 0.0)",
-                  "    " + find,
-                  "    if tc >= se - snap:",
-                  "        status = 3",
-                  "        break",
-                  f"    for i in range({nw}):",
-                  "        EW[nev, i] = 1 if wp[i] > 0.0 else 0",
-                  f"        EW[nev, {nw} + i] = 1 if w[i] > 0.0 else 0",
-                  "    EVT[nev] = tc",
-                  "    nev += 1",
-                  "    steps += 1",
-                  "    t = tc"]
-                 + ["    " + ln for ln in take_x + on_step]
-                 + ["    " + f_at.format(t="t", out="WB[1]" if numba else "")]
-                 + ["    " + ln for ln in settle + hooks + finite]
-                 + ["    if not math.isfinite(tot):",
-                    "        status = 6",
-                    "        break"]
-                 + ["    " + ln for ln in log]
-                 + ["    witness(t, buf, w, P, M, A)",
+                  "        sg[i] = -1.0 if wp[i] > 0.0 else 1.0",
+                  "    la = t",
+                  "    lb = te"]
+                 + ["    " + ln for ln in g_of("fb")]
+                 + [f"    fa = -math.inf",
                     f"    for i in range({nw}):",
-                    "        wp[i] = w[i]",
-                    f"    for i in range({nw}):",
-                    f"        if EW[nev - 1, i] != EW[nev - 1, {nw} + i]:"]
-                 + ["            " + ln for ln in replay("RW", "i")]
-                 + ["    n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
-                 + ["    " + ln for ln in restart + self._next_boundary()]
-                 + ["    continue"])
-        return ["    " + ln for ln in lines]
+                    "        if EM[i]:",
+                    "            v = sg[i] * wp[i]",
+                    "            if v > fa:",
+                    "                fa = v",
+                    "    side = 0",
+                    "    since = 0",
+                    "    lit = 0",
+                    "    width = lb - la",
+                    "    loc = 2 if lb - la <= snap else 1",
+                    "    continue"])
+        return ["    " + ln for ln in locating + taking + start]
 
     def locate(self, method):
         """``locate``: the driver's location of a crossing (``Run._locate``) in
@@ -1148,8 +1219,8 @@ class _Generator:
                 try:
                     if self.ctx.on_step_blocks:
                         parts += self._step_function() + [""]
-                    parts += self._update_functions() + self._mode_functions() \
-                        + self.advance(method) + [""]
+                    parts += self._update_functions() + self.advance(method) + [""] \
+                        + self._advance_ev(method)
                     self.has_advance = True
                     if self.ctx.n_witnesses:
                         parts += self.locate(method) + [""]
@@ -1161,7 +1232,7 @@ class _Generator:
             if method is not None and self.ns:
                 try:
                     loop = [self._state_function(), self._update_functions(),
-                            self._mode_functions(), self.advance(method)]
+                            self.advance(method), self._advance_ev(method)]
                 except Unsupported as exc:
                     self.no_advance = str(exc)
                 else:
@@ -1185,9 +1256,11 @@ class _Generator:
             no_advance or self.no_loop_events)
         return src
 
-    def _mode_functions(self):
-        """``_mode`` where the loop handles its own crossings."""
-        return self._mode_function() + [""] if self.no_loop_events is None else []
+    def _advance_ev(self, method):
+        """``advance_ev`` where the loop can handle its own crossings."""
+        if self.no_loop_events is not None:
+            return []
+        return self.advance(method, events=True) + [""]
 
     def _update_functions(self):
         """``_upd`` where the loop passes sample hits."""
