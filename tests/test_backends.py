@@ -107,6 +107,23 @@ def test_numba_backend_equals_interpreted(path):
     assert_same(ref, gen, tol=1e-11)
 
 
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.xdist_group("paper:two_cart")
+def test_numba_loop_handles_its_crossings_as_the_driver_does(monkeypatch):
+    """advance_ev (compiled from the first crossing here): the same run as the
+    interpreted one, its crossings located, switched and replayed in the loop."""
+    d, opts = _short(os.path.join(ROOT, "diagrams", "two_cart.yaml"), solver="rk4", dt=1e-3)
+    opts["t_final"] = 5.0
+    monkeypatch.setattr(backends, "LOOP_EVENTS_AFTER", 0)
+    ref = blocksim.simulate(d, backend="interpreted", **opts)
+    gen = blocksim.simulate(d, backend="numba", **opts)
+    assert gen.stats["loop_events"] >= 20 and len(gen.events) == len(ref.events)
+    assert_same(ref, gen, tol=1e-11)
+    py = blocksim.simulate(d, backend="python", **opts)      # (the python loop: always)
+    assert py.stats["loop_events"] == gen.stats["loop_events"]
+    assert_same(ref, py, tol=1e-11)
+
+
 def kernel_blocks():
     """The kernels no shipped numba diagram above has, in one plan: a FromExpression
     source with a kink (the cruise control's hill), an Integrator with limits under

@@ -971,8 +971,10 @@ class _Generator:
         restarts the fixed steps from it. ``EVT[e]`` gets the time and
         ``EW[e]`` the witnesses' activity before (``[:nw]``) and at it
         (``[nw:]``); the driver records the events after the loop. The step
-        is handed back (status 3) when it ends on a breakpoint, the crossing
-        falls on one, or ``EVT`` is full.
+        is handed back (status 3) when the crossing falls on the next
+        breakpoint (within ``snap``) or ``EVT`` is full; a step onto a
+        breakpoint with a crossing inside is cut at the crossing, and the
+        breakpoint stays pending.
         """
         nw = self.ctx.n_witnesses
         numba = self.dialect == "numba"
@@ -1070,7 +1072,7 @@ class _Generator:
                   "    if (w[i] > 0.0) != (wp[i] > 0.0):",
                   "        crossed = True",
                   "if crossed:",
-                  "    if bound or nev >= EVT.size:",
+                  "    if nev >= EVT.size:",
                   "        status = 3",
                   "        break",
                   f"    for i in range({nw}):",

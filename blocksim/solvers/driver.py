@@ -21,6 +21,7 @@ the requested output times are logged.
 
 from __future__ import annotations
 
+import bisect
 import heapq
 import math
 import time
@@ -44,6 +45,9 @@ DELAY_DEPTH = 4
 #: Zeno: this many events of one block within ``ZENO_WINDOW * max(1, |t|)`` s.
 ZENO_EVENTS = 20
 ZENO_WINDOW = 1e-6
+#: Most crossings a generated loop handles before the driver records them (and
+#: checks them for Zeno behaviour).
+LOOP_EVENTS = 4 * ZENO_EVENTS
 #: Zeno: this many successive intervals between one block's events shrinking by a
 #: steady ratio (within 20 %), the next one below what the solver resolves.
 ZENO_GEOMETRIC = 5
@@ -461,7 +465,7 @@ class Run:
             4096 if getattr(ctx, "packs_memory", False) else 1 << 30
         crosses = ctx.crosses
         replays = crosses and getattr(ctx, "loop_replays", False)
-        max_events = ZENO_EVENTS if getattr(ctx, "loop_events", False) else 0
+        max_events = LOOP_EVENTS if getattr(ctx, "loop_events", False) else 0
         while True:
             if replays:
                 # the loop schedules the replays itself: one run to t_final
@@ -490,6 +494,7 @@ class Run:
                 t_final=opts.t_final + self.tol, max_events=max_events)
             self.stats["steps"] += steps
             if events:
+                self.stats["loop_events"] = self.stats.get("loop_events", 0) + len(events)
                 self._replay_with_events(passed, ticks, events)
             elif passed.size:
                 self._replay(passed, ticks)
@@ -528,9 +533,10 @@ class Run:
         times = passed.tolist()
         k = 0
         for t_c, before, after in events:
-            while k < len(times) and times[k] < t_c:
-                self._replay(passed[k:k + 1], ticks)
-                k += 1
+            j = bisect.bisect_left(times, t_c, k)
+            if j > k:
+                self._replay(passed[k:j], ticks)
+                k = j
             which = np.flatnonzero(before != after)
             wanted = set(ctx.witness_owner[self._wanted(before.astype(float), which)])
             owners = sorted(set(ctx.witness_owner[which]))
