@@ -952,7 +952,9 @@ class _Generator:
                 "                width = 0.5 * (lb - la)",
                 "            else:",
                 "                te = lb - fb * (lb - la) / (fb - fa)",
-                "            te = min(max(te, la + 0.5 * snap), lb - 0.5 * snap)",
+                # (a float: the witnesses are numpy's, and a numpy time would make
+                # every later step of the python loop numpy scalar arithmetic)
+                "            te = float(min(max(te, la + 0.5 * snap), lb - 0.5 * snap))",
                 "        else:",
                 "            te = lb"]
 
