@@ -161,6 +161,8 @@ def _backend_lines(plan):
                 text += f"; {method} loop generated" + (
                     ", through sample hits and breakpoints" if r["crossing"] is None
                     else f", stopping at each sample hit and breakpoint ({r['crossing']})")
+                if r["events"] is None:
+                    text += ", switching at its located crossings itself"
         lines += textwrap.wrap(text, WIDTH, initial_indent="  ", subsequent_indent="    ",
                                break_on_hyphens=False)
         if r["ok"] and r["fallbacks"]:

@@ -99,29 +99,24 @@ def _numba_params():
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
 @pytest.mark.parametrize("path", _numba_params())
-def test_numba_backend_equals_interpreted(path):
+def test_numba_backend_equals_interpreted(path, monkeypatch):
     d, opts = _short(path, solver="rk4", dt=1e-3)
+    many = os.path.basename(path) == "two_cart.yaml"
+    if many:
+        # its corners switched in the loop itself (advance_ev) from the first one
+        # (the rest of the suite then loads that loop: its full runs switch hundreds)
+        opts["t_final"] = 5.0
+        monkeypatch.setattr(backends, "LOOP_EVENTS_AFTER", 0)
     ref = blocksim.simulate(d, backend="interpreted", **opts)
     gen = blocksim.simulate(d, backend="numba", **opts)
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]
     assert_same(ref, gen, tol=1e-11)
-
-
-@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
-@pytest.mark.xdist_group("paper:two_cart")
-def test_numba_loop_handles_its_crossings_as_the_driver_does(monkeypatch):
-    """advance_ev (compiled from the first crossing here): the same run as the
-    interpreted one, its crossings located, switched and replayed in the loop."""
-    d, opts = _short(os.path.join(ROOT, "diagrams", "two_cart.yaml"), solver="rk4", dt=1e-3)
-    opts["t_final"] = 5.0
-    monkeypatch.setattr(backends, "LOOP_EVENTS_AFTER", 0)
-    ref = blocksim.simulate(d, backend="interpreted", **opts)
-    gen = blocksim.simulate(d, backend="numba", **opts)
-    assert gen.stats["loop_events"] >= 20 and len(gen.events) == len(ref.events)
-    assert_same(ref, gen, tol=1e-11)
-    py = blocksim.simulate(d, backend="python", **opts)      # (the python loop: always)
-    assert py.stats["loop_events"] == gen.stats["loop_events"]
-    assert_same(ref, py, tol=1e-11)
+    assert len(gen.events) == len(ref.events)
+    if many:
+        assert gen.stats["loop_events"] >= 20
+        py = blocksim.simulate(d, backend="python", **opts)      # (the python loop's: always)
+        assert py.stats["loop_events"] == gen.stats["loop_events"]
+        assert_same(ref, py, tol=1e-11)
 
 
 def kernel_blocks():

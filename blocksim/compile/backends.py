@@ -553,9 +553,11 @@ def report(plan, method=None, zero_crossings=True):
     dict
         ``"python"`` and ``"numba"`` -> ``{"ok": bool, "why": str or None,
         "fallbacks": {block: reason}, "loop": str or None, "crossing": str or
-        None}``; ``loop`` is None when the fixed-step loop is generated, else
-        why not; ``crossing`` None when that loop passes sample hits and
-        breakpoints itself, else why it stops at each.
+        None, "events": str or None}``; ``loop`` is None when the fixed-step
+        loop is generated, else why not; ``crossing`` None when that loop
+        passes sample hits and breakpoints itself, else why it stops at each;
+        ``events`` None when it handles its located crossings itself
+        (``advance_ev``), else why not.
     """
     out = {}
     for dialect in ("python", "numba"):
@@ -564,11 +566,11 @@ def report(plan, method=None, zero_crossings=True):
             src = generate(plan, ctx, dialect, locked=zero_crossings, method=method)
         except Unsupported as exc:
             out[dialect] = {"ok": False, "why": str(exc), "fallbacks": {}, "loop": None,
-                            "crossing": None}
+                            "crossing": None, "events": None}
             continue
         out[dialect] = {"ok": True, "why": None, "fallbacks": src.fallbacks,
                         "loop": None if src.has_advance else src.no_advance,
-                        "crossing": src.no_crossing}
+                        "crossing": src.no_crossing, "events": src.no_loop_events}
     if out["numba"]["ok"] and not numba_available():
         out["numba"].update(ok=False, why=f"numba is not installed: {_PIP_FAST}")
     return out
