@@ -220,6 +220,9 @@ class GeneratedContext(Context):
         self.loop_replays = src.loop_replays
         self.loop_events = src.loop_events
         self._loop_arrays = None
+        #: ``[(time, delay)]``: the replays the last :meth:`advance` scheduled and
+        #: did not reach.
+        self.scheduled = []
 
     def _bind_globals(self, ns, zero_crossings):
         """Bind what the python module's calls of block methods name: for block
@@ -266,9 +269,11 @@ class GeneratedContext(Context):
         Parameters
         ----------
         pending : sequence
-            Sorted times; where :attr:`loop_replays`, ``(time, taus)`` pairs
-            instead: each breakpoint with the delays' ``tau`` (s) its replays
-            come out after (scheduled up to ``t_final``, s).
+            Sorted times; where :attr:`loop_replays`, ``(time, reach)`` pairs
+            instead: each breakpoint with the ``(delay, tau)`` (s) its replays
+            come out of (scheduled up to ``t_final``, s). The replays the loop
+            scheduled and did not reach are left in :attr:`scheduled`,
+            ``[(time, delay)]``.
         max_events : int
             Most crossings the loop handles itself (where :attr:`loop_events`).
 
@@ -295,20 +300,20 @@ class GeneratedContext(Context):
             TK[j] = self.ticks[name]
         if self._BT.size < max_n + 1:
             self._BT = np.empty(max_n + 1)
-        BP, BR, RW, RS, EVT, EW, EM, BB, WB = self._loop_args(pending, max_n, max_events)
+        BP, BR, BD, RW, RS, EVT, EW, EM, BB, WB = self._loop_args(pending, max_n, max_events)
         if not self._ev_ready and self._g_advance_ev is not None \
                 and self._n_located >= LOOP_EVENTS_AFTER:
             self._ev_ready = True
         loop = self._g_advance_ev if self._ev_ready else self._g_advance
         try:
             # (every scalar of one type: numba compiles once per combination)
-            t, n, steps, row, k_out, status, nb, nev = loop(
+            t, n, steps, row, k_out, status, nb, nev, ib, nbp = loop(
                 float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
                 float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
                 times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
                 self._HF, BP, self._BT, self._WK, self._HZ, int(len(pending)),
-                float(t_final), BR, RW, RS, EVT, EW, EM, BB, WB)
+                float(t_final), BR, BD, RW, RS, EVT, EW, EM, BB, WB)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:
@@ -322,21 +327,27 @@ class GeneratedContext(Context):
             self.n_rhs += steps * self._STAGES[self.method]
         nw = self.n_witnesses
         events = [(float(EVT[e]), EW[e, :nw] > 0, EW[e, nw:] > 0) for e in range(nev)]
+        self.scheduled = [(t_new, self._delays[d]) for t_new, d in
+                          zip(BP[ib:nbp].tolist(), BD[ib:nbp].tolist()) if d >= 0]
         return steps, k_out, status, self._BT[:nb], events
 
     def _loop_args(self, pending, max_n, max_events):
         """The arrays of the loop's breakpoints, replays and own crossings."""
         nw, nx = self.n_witnesses, self.x.size
+        reach = self.plan.delay_reach
         if self._loop_arrays is None:
-            reach = self.plan.delay_reach
             owners = [reach.get(str(o), ()) for o in self.witness_owner] if nw else []
             hits = [reach.get(name, ()) for name in self.plan.sampled]
             r = max([len(v) for v in owners + hits] + [1])
+            self._delays = sorted({d for lst in reach.values() for d, _ in lst})
+            self._delay_index = {d: i for i, d in enumerate(self._delays)}
 
             def table(rows):
-                out = np.full((max(len(rows), 1), r), np.nan)
+                # per origin: the delays' taus, then their numbers (NaN: none)
+                out = np.full((max(len(rows), 1), 2 * r), np.nan)
                 for i, lst in enumerate(rows):
                     out[i, :len(lst)] = [tau for _, tau in lst]
+                    out[i, r:r + len(lst)] = [self._delay_index[d] for d, _ in lst]
                 return out
             self._loop_arrays = (
                 r, table(owners), table(hits),
@@ -348,15 +359,18 @@ class GeneratedContext(Context):
             EVT, EW = np.zeros(max_events), np.zeros((max_events, 2 * nw), np.int8)
             self._loop_arrays = (r, RW, RS, EVT, EW, EM, BB, WB)
         if not self.loop_replays:
-            return (np.asarray(pending, dtype=float), np.zeros((0, 1)), RW, RS, EVT, EW, EM,
-                    BB, WB)
+            bp = np.asarray(pending, dtype=float)
+            return (bp, np.zeros((0, 2)), np.full(bp.size, -1, dtype=np.int64), RW, RS, EVT,
+                    EW, EM, BB, WB)
         # room for every replay the loop can schedule: r per point it passes or crossing
         cap = len(pending) + r * (max_n + max_events + 1) + 1
-        BP, BR = np.empty(cap), np.full((cap, r), np.nan)
+        BP, BR = np.empty(cap), np.full((cap, 2 * r), np.nan)
+        BD = np.full(cap, -1, dtype=np.int64)
         for i, (tb, taus) in enumerate(pending):
             BP[i] = tb
-            BR[i, :len(taus)] = taus
-        return BP, BR, RW, RS, EVT, EW, EM, BB, WB
+            BR[i, :len(taus)] = [tau for _, tau in taus]
+            BR[i, r:r + len(taus)] = [self._delay_index[d] for d, _ in taus]
+        return BP, BR, BD, RW, RS, EVT, EW, EM, BB, WB
 
     @property
     def can_locate(self):

@@ -830,8 +830,9 @@ class _Generator:
                + ["    row += 1", "    if not every:", "        k_out += 1"])
         replays = self.loop_replays
 
-        def insert(tn):
-            # a replay at tn into the pending breakpoints BP[ib:nbp] (sorted), as
+        def insert(tn, delay):
+            # a replay at tn out of delay number `delay` into the pending breakpoints
+            # BP[ib:nbp] (sorted; BD: the delay, -1 for the driver's own), as
             # _Breakpoints.discontinuity schedules it (up to t_final)
             return ([f"tn = {tn}",
                      "if tn <= tfin:",
@@ -839,10 +840,12 @@ class _Generator:
                      "        p = nbp",
                      "        while p > ib and BP[p - 1] > tn:",
                      "            BP[p] = BP[p - 1]",
+                     "            BD[p] = BD[p - 1]",
                      "            for r2 in range(BR.shape[1]):",
                      "                BR[p, r2] = BR[p - 1, r2]",
                      "            p -= 1",
                      "        BP[p] = tn",
+                     f"        BD[p] = int({delay})",
                      "        for r2 in range(BR.shape[1]):",
                      "            BR[p, r2] = math.nan",
                      "        nbp += 1",
@@ -850,10 +853,13 @@ class _Generator:
                      "        status = 7"])
 
         def replay(table, row):
-            # the replays of one origin: its delays' taus in table[row] (NaN: none)
-            return ([f"for r in range({table}.shape[1]):",
+            # the replays of one origin: in table[row], its delays' taus (NaN: none)
+            # then their numbers
+            return ([f"for r in range({table}.shape[1] // 2):",
                      f"    tau = {table}[{row}, r]",
-                     "    if tau == tau:"] + ["        " + ln for ln in insert("t + tau")])
+                     "    if tau == tau:"]
+                    + ["        " + ln for ln in insert(
+                        "t + tau", f"{table}[{row}, {table}.shape[1] // 2 + r]")])
 
         passing = (["while ib < nbp and BP[ib] <= t + snap:"]
                    + (["    " + ln for ln in replay("BR", "ib")] if replays else [])
@@ -932,11 +938,11 @@ class _Generator:
                 + ([f"    for i in range({nw}):", "        wp[i] = w[i]"] if nw else [])
                 + ["    " + ln for ln in take_k1]
                 + store
-                + ["return t, n, steps, row, k_out, status, nb, nev"])
+                + ["return t, n, steps, row, k_out, status, nb, nev, ib, nbp"])
         sig = (("advance_ev" if events else "advance")
                + "(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
                "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
-               "BR, RW, RS, EVT, EW, EM, BB, WB)")
+               "BR, BD, RW, RS, EVT, EW, EM, BB, WB)")
         return self._def(sig, body)
 
     def _query_lines(self):

@@ -21,7 +21,6 @@ the requested output times are logged.
 
 from __future__ import annotations
 
-import bisect
 import heapq
 import math
 import time
@@ -471,7 +470,7 @@ class Run:
                 # the loop schedules the replays itself: one run to t_final
                 t_stop = opts.t_final
                 entries = sorted(e for e in bps.heap if e[0] < t_stop)
-                pending = [(e[0], self._taus(e[1], e[2])) for e in entries]
+                pending = [(e[0], self._reach(e[1], e[2])) for e in entries]
                 span = t_stop - solver.t
                 grid = int(span / opts.dt) + 2
                 extra = min(len(pending) + sum(int(span / p) + 1 for p in self._periods), grid)
@@ -493,9 +492,8 @@ class Run:
                 solver, self.rec, self.out_times, self.k_out, w_prev, n, t_stop, pending,
                 t_final=opts.t_final + self.tol, max_events=max_events)
             self.stats["steps"] += steps
-            if events:
-                self.stats["loop_events"] = self.stats.get("loop_events", 0) + len(events)
-                self._replay_with_events(passed, ticks, events)
+            if replays:
+                self._after_loop(passed, events)
             elif passed.size:
                 self._replay(passed, ticks)
             if status == 7:
@@ -517,35 +515,38 @@ class Run:
                 continue          # a full chunk, or the end of a window: go on
             return False
 
-    def _taus(self, name, depth):
-        """The delays' ``tau`` (s) after which a breakpoint of ``name`` at ``depth``
-        comes out again (as ``_Breakpoints.discontinuity`` schedules it)."""
+    def _reach(self, name, depth):
+        """``[(delay, tau)]``: the delays a breakpoint of ``name`` at ``depth`` comes
+        out of again (as ``_Breakpoints.discontinuity`` schedules it)."""
         if depth >= DELAY_DEPTH:
-            return ()
-        return tuple(tau for _, tau in self.bps.reach.get(getattr(name, "block", name), ()))
+            return []
+        return list(self.bps.reach.get(getattr(name, "block", name), ()))
 
-    def _replay_with_events(self, passed, ticks, events):
-        """``_replay`` of the points passed and the crossings the generated loop
-        handled itself (``[(t, before, after)]`` witness activities), in time
-        order: each crossing recorded (Zeno included) as ``_event`` records it,
-        then replayed through the delays."""
+    def _after_loop(self, passed, events):
+        """The breakpoints and crossings of a generated loop that scheduled the
+        replays through the delays itself: the points it passed leave the heap,
+        the replays it scheduled and did not reach enter it, and each crossing it
+        handled is recorded (Zeno included) as ``_event`` records it."""
         ctx, bps = self.ctx, self.bps
-        times = passed.tolist()
-        k = 0
+        heap = bps.heap
+        if passed.size:
+            last = float(passed[-1]) + self.tol
+            while heap and heap[0][0] <= last:
+                heapq.heappop(heap)
+        for t_new, delay in ctx.scheduled:
+            key = (t_new, delay)
+            if key not in bps.scheduled:
+                bps.scheduled.add(key)
+                heapq.heappush(heap, (t_new, delay, 1))
+        if not events:
+            return
+        self.stats["loop_events"] = self.stats.get("loop_events", 0) + len(events)
         for t_c, before, after in events:
-            j = bisect.bisect_left(times, t_c, k)
-            if j > k:
-                self._replay(passed[k:j], ticks)
-                k = j
             which = np.flatnonzero(before != after)
             wanted = set(ctx.witness_owner[self._wanted(before.astype(float), which)])
-            owners = sorted(set(ctx.witness_owner[which]))
-            for name in owners:
+            for name in sorted(set(ctx.witness_owner[which])):
                 self._record_event(t_c, name, "switch", logged=name in wanted,
                                    resolution=self.opts.dt)
-            bps.discontinuity(t_c, [(name, 0) for name in owners])
-        if k < len(times):
-            self._replay(passed[k:], ticks)
 
     def _replay(self, passed, ticks):
         """The breakpoints the generated loop passed (times ``passed``, in order):
