@@ -409,3 +409,19 @@ def test_same_params_compares_by_value_all_the_way_down():
     assert not same_params({"f": len}, {"f": abs}) and same_params({"f": len}, {"f": len})
     assert same_params({"k": 1, "seed": 1}, {"k": 1, "seed": 2}, skip=("seed",))
     assert not same_params({"x": [[1, 2], [3]]}, {"x": [[1, 2], [4]]})
+
+
+def test_auto_runs_each_run_alone_on_numba_where_it_pays(path, monkeypatch):
+    from blocksim.compile import backends
+    from blocksim.ensemble import simulate as ens_sim
+    from blocksim.simulate import simulation_options
+
+    plan = blocksim.compile_diagram(blocksim.load(path))
+    opts = simulation_options(plan.diagram, t_final=2.0, output_interval=0.05)
+    monkeypatch.setattr(backends, "numba_available", lambda: True)
+    assert ens_sim._numba_pays(plan, opts, 2000)          # 400 000 steps
+    assert not ens_sim._numba_pays(plan, opts, 4)         # 800 steps: batches
+    adaptive = simulation_options(plan.diagram, solver="RK45", t_final=2.0)
+    assert not ens_sim._numba_pays(plan, adaptive, 2000)
+    monkeypatch.setattr(backends, "numba_available", lambda: False)
+    assert not ens_sim._numba_pays(plan, opts, 2000)

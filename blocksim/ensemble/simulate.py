@@ -75,9 +75,12 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         ``fuse``, ``backend``, ...). The runs are logged on one grid:
         ``output_interval`` (or ``output_times``) comes from the options or
         the file; without either, 1000 intervals over the horizon.
-        ``backend`` ``"auto"`` (default) or ``"interpreted"`` runs batches
-        (below); ``"python"`` or ``"numba"`` runs every run alone through
-        the plan's generated module, compiled once for all runs.
+        ``backend`` ``"interpreted"`` runs batches (below); ``"python"`` or
+        ``"numba"`` runs every run alone through the plan's generated module,
+        compiled once for all runs; ``"auto"`` (default) is numba when it is
+        installed, the plan's fixed-step loop compiles there and the
+        ensemble is long enough to pay for compiling (the runs' steps
+        together, as for one run), else batches.
 
     Returns
     -------
@@ -147,6 +150,8 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
     # PILOT_SHARE of the horizon measures how often a run switches; the batches are
     # sized from it (_batch_for). A result depends on the batches only (the runs of a
     # batch share their steps), not on where they ran.
+    if opts.backend == "auto" and _numba_pays(plan, opts, len(runs)):
+        spec.options["backend"] = "numba"
     alone = per_run(spec.options)
     if alone:
         from ..compile.backends import choose
@@ -166,6 +171,23 @@ def simulate_ensemble(diagram, runs, *, variants=(), overrides=None, signals=Non
         outputs = runner.map(chunks)
         n_workers = runner.n_workers
     return _assemble(outputs, chunks, runs, t_start, n_workers, alone)
+
+
+def _numba_pays(plan, opts, n_runs):
+    """Whether ``backend="auto"`` runs each run alone on numba: numba is installed,
+    the plan's fixed-step loop compiles there (every block has a kernel) and the
+    ensemble's steps, over all runs, pay for compiling it (``NUMBA_MIN_STEPS``, as
+    for one long run). Measured on the noisy two-cart, location on: 0.12 s a run
+    against 2 s a run in batches (docs/ensembles.md)."""
+    from ..compile import backends
+
+    if opts.solver not in ("euler", "heun", "rk4") or not backends.numba_available():
+        return False
+    steps = n_runs * (opts.t_final - opts.t0) / opts.dt
+    if steps < backends.NUMBA_MIN_STEPS:
+        return False
+    rep = backends.report(plan, method=opts.solver, zero_crossings=opts.zero_crossings)
+    return rep["numba"]["ok"] and rep["numba"]["loop"] is None
 
 
 def _pilot(spec, params, opts):
