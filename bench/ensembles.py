@@ -70,12 +70,21 @@ def section_rohrs(args):
     path = os.path.join(ROOT, "diagrams", "rohrs.yaml")
     opts = dict(t_final=args.t_final, output_interval=0.1)
     runs = blocksim.grid(theta=np.linspace(-3.0, 0.0, args.rohrs_runs))
-    t1, r1 = one_run(path, runs[0], **opts)
-    te, re_ = ensemble(path, runs, **opts)
+    # one run on the reference engine (numba's one run, cached, takes milliseconds:
+    # the ratio would then count numba's speed-up of one run against the ensemble)
+    t1, r1 = one_run(path, runs[0], backend="interpreted", **opts)
+    for backend in ("interpreted", "auto"):
+        te, re_ = ensemble(path, runs, backend=backend, **opts)
+        _rohrs_row(runs, te, t1, re_, r1)
+
+
+def _rohrs_row(runs, te, t1, re_, r1):
     dev = float(np.max(np.abs(re_["y"][0] - r1["y"])))
     ratio = te / t1
-    row("MET" if ratio <= 5 else "NOT MET", f"Rohrs {len(runs)} runs over theta vs one run",
-        "<= 5x", f"{ratio:.2f}x ({te:.2f} s vs {t1:.2f} s; {re_.stats['batches']} batches, "
+    row("MET" if ratio <= 5 else "NOT MET",
+        f"Rohrs {len(runs)} runs over theta vs one interpreted run",
+        "<= 5x", f"{ratio:.2f}x ({te:.2f} s vs {t1:.2f} s; {re_.stats['mode']}, "
+        f"{re_.stats['backend']}, {re_.stats['batches']} batches, "
         f"{re_.stats['steps']} steps; run 0 vs alone {dev:.1e})")
 
 
@@ -99,7 +108,8 @@ def section_cart(args):
         label = "location on" if zc else "location off"
         row("MET" if ratio <= 20 else "NOT MET",
             f"two-cart {len(runs)} seeds, {tf:g} s, vs one run ({label})", "<= 20x",
-            f"{ratio:.2f}x ({te:.1f} s vs {t1:.2f} s; {re_.stats['batches']} batches, "
+            f"{ratio:.2f}x ({te:.1f} s vs {t1:.2f} s; {re_.stats['mode']}, "
+            f"{re_.stats['backend']}, {re_.stats['batches']} batches, "
             f"{re_.stats['steps']} steps; run 0 vs alone {dev:.1e})")
 
 
