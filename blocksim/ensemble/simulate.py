@@ -177,8 +177,9 @@ def _numba_pays(plan, opts, n_runs):
     """Whether ``backend="auto"`` runs each run alone on numba: numba is installed,
     the plan's fixed-step loop compiles there (every block has a kernel) and the
     ensemble's steps, over all runs, pay for compiling it (``NUMBA_MIN_STEPS``, as
-    for one long run). Measured on the noisy two-cart, location on: 0.12 s a run
-    against 2 s a run in batches (docs/ensembles.md)."""
+    for one long run), and the loop switches at its crossings itself where blocks
+    switch. Measured on the noisy two-cart, location on: 0.12 s a run against 2 s a
+    run in batches (docs/ensembles.md)."""
     from ..compile import backends
 
     if opts.solver not in ("euler", "heun", "rk4") or not backends.numba_available():
@@ -186,8 +187,14 @@ def _numba_pays(plan, opts, n_runs):
     steps = n_runs * (opts.t_final - opts.t0) / opts.dt
     if steps < backends.NUMBA_MIN_STEPS:
         return False
-    rep = backends.report(plan, method=opts.solver, zero_crossings=opts.zero_crossings)
-    return rep["numba"]["ok"] and rep["numba"]["loop"] is None
+    rep = backends.report(plan, method=opts.solver, zero_crossings=opts.zero_crossings)["numba"]
+    if not rep["ok"] or rep["loop"] is not None:
+        return False
+    # where the blocks switch, only if the loop switches them itself (with location
+    # off, each switch returns to the driver: batches are faster, 0.14 s a run of
+    # the noisy two-cart against 0.3 s)
+    moded = any(plan.diagram.blocks[n].n_witnesses for n in plan.called)
+    return not moded or rep["events"] is None
 
 
 def _pilot(spec, params, opts):
