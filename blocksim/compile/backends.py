@@ -220,9 +220,6 @@ class GeneratedContext(Context):
         self.loop_replays = src.loop_replays
         self.loop_events = src.loop_events
         self._loop_arrays = None
-        #: ``[(time, delay)]``: the replays the last :meth:`advance` scheduled and
-        #: did not reach.
-        self.scheduled = []
 
     def _bind_globals(self, ns, zero_crossings):
         """Bind what the python module's calls of block methods name: for block
@@ -271,22 +268,21 @@ class GeneratedContext(Context):
         pending : sequence
             Sorted times; where :attr:`loop_replays`, ``(time, reach)`` pairs
             instead: each breakpoint with the ``(delay, tau)`` (s) its replays
-            come out of (scheduled up to ``t_final``, s). The replays the loop
-            scheduled and did not reach are left in :attr:`scheduled`,
-            ``[(time, delay)]``.
+            come out of (scheduled up to ``t_final``, s).
         max_events : int
             Most crossings the loop handles itself (where :attr:`loop_events`).
 
         Returns
         -------
-        (steps, k_out, status, passed, events)
+        (steps, k_out, status, passed, events, scheduled)
             Steps accepted, the next output-time index, the loop's status (5:
             the driver finishes the point reached, whose hits are
             :meth:`flagged_hits`; 6: a non-finite value at a crossing the
             loop handled; 7: no room for a replay, an internal error), the
             times of the breakpoints passed and the crossings handled:
             ``[(t, before, after)]``, the witnesses' activity (bool arrays)
-            before and at each.
+            before and at each, and the replays the loop scheduled and did not
+            reach, ``[(time, delay)]``.
         """
         every = out_times is None
         times = _EMPTY if every else out_times
@@ -327,15 +323,15 @@ class GeneratedContext(Context):
             self.n_rhs += steps * self._STAGES[self.method]
         nw = self.n_witnesses
         events = [(float(EVT[e]), EW[e, :nw] > 0, EW[e, nw:] > 0) for e in range(nev)]
-        self.scheduled = [(t_new, self._delays[d]) for t_new, d in
-                          zip(BP[ib:nbp].tolist(), BD[ib:nbp].tolist()) if d >= 0]
-        return steps, k_out, status, self._BT[:nb], events
+        scheduled = [(t_new, self._delays[d]) for t_new, d in
+                     zip(BP[ib:nbp].tolist(), BD[ib:nbp].tolist()) if d >= 0]
+        return steps, k_out, status, self._BT[:nb], events, scheduled
 
     def _loop_args(self, pending, max_n, max_events):
         """The arrays of the loop's breakpoints, replays and own crossings."""
         nw, nx = self.n_witnesses, self.x.size
-        reach = self.plan.delay_reach
         if self._loop_arrays is None:
+            reach = self.plan.delay_reach
             owners = [reach.get(str(o), ()) for o in self.witness_owner] if nw else []
             hits = [reach.get(name, ()) for name in self.plan.sampled]
             r = max([len(v) for v in owners + hits] + [1])

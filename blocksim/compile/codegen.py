@@ -216,18 +216,19 @@ class Source:
         why not).
     """
 
-    loop_replays = False
-    loop_events = False
-    no_loop_events = "no fixed-step loop"
 
     def __init__(self, text, params, fallbacks, dialect, n_modes, mode_start,
-                 no_advance=None, packers=(), no_crossing=None):
+                 no_advance=None, packers=(), no_crossing=None, loop_replays=False,
+                 no_loop_events="no fixed-step loop"):
         self.text, self.params, self.fallbacks = text, params, fallbacks
         self.dialect, self.n_modes, self.mode_start = dialect, n_modes, mode_start
         self.no_advance = no_advance
         self.has_advance = no_advance is None
         self.packers = list(packers)
         self.no_crossing = no_crossing
+        self.loop_replays = self.has_advance and loop_replays
+        self.no_loop_events = no_loop_events if self.has_advance else no_advance
+        self.loop_events = self.no_loop_events is None
 
 
 class _Generator:
@@ -801,13 +802,14 @@ class _Generator:
             finite = ["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"]
             log_row = ["    for j in range(LI.size):", "        LD[row, j] = buf[LI[j]]"]
         else:
-            load = ["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())",
-                    # (modes change only at the loop's own crossings: Python ints, and
-                    # the array MA the mode kernels write)
-                    "MA = M", "M = M.tolist()",
-                    # Python floats throughout (numpy scalars are several times slower)
-                    "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
-                    "float(grid0), float(snap)"]
+            # (modes change only at the loop's own crossings: Python ints, written
+            # back into the context's array MA at the end)
+            load = (["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())"]
+                    + (["MA = M"] if events else [])
+                    + ["M = M.tolist()",
+                       # Python floats throughout (numpy scalars are several times slower)
+                       "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
+                       "float(grid0), float(snap)"])
             ev = "P, M, A, buf, True, TK, {flags}"
             accept = ["x = xn"]
             take_k1 = ["k1 = k1n"]
@@ -1256,15 +1258,11 @@ class _Generator:
         # array argument in well under a microsecond, a tuple of them in tens.
         args = "P, M" + "".join(f", A{j}" for j in range(self.n_memory))
         text = "\n".join(parts).replace("P, M, A)", args + ")").replace("P, M, A,", args + ",")
-        src = Source(text + "\n", np.array(self.params, dtype=float),
-                     dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
-                     no_advance, self.packers,
-                     self.no_crossing if self.has_advance else no_advance)
-        src.loop_replays = self.has_advance and self.loop_replays
-        src.loop_events = self.has_advance and self.no_loop_events is None
-        src.no_loop_events = None if src.loop_events else (
-            no_advance or self.no_loop_events)
-        return src
+        return Source(text + "\n", np.array(self.params, dtype=float),
+                      dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
+                      no_advance, self.packers,
+                      self.no_crossing if self.has_advance else no_advance,
+                      self.loop_replays, self.no_loop_events)
 
     def _advance_ev(self, method):
         """``advance_ev`` where the loop can handle its own crossings."""

@@ -466,17 +466,15 @@ class Run:
         replays = crosses and getattr(ctx, "loop_replays", False)
         max_events = LOOP_EVENTS if getattr(ctx, "loop_events", False) else 0
         while True:
-            if replays:
-                # the loop schedules the replays itself: one run to t_final
-                t_stop = opts.t_final
-                entries = sorted(e for e in bps.heap if e[0] < t_stop)
-                pending = [(e[0], self._reach(e[1], e[2])) for e in entries]
-                span = t_stop - solver.t
-                grid = int(span / opts.dt) + 2
-                extra = min(len(pending) + sum(int(span / p) + 1 for p in self._periods), grid)
-            elif crosses:
-                t_stop = min(solver.t_bound + self._shortest_delay, opts.t_final)
-                pending = sorted(e[0] for e in bps.heap if e[0] < t_stop)
+            if crosses:
+                if replays:
+                    # the loop schedules the replays itself: one run to t_final
+                    t_stop = opts.t_final
+                    entries = sorted(e for e in bps.heap if e[0] < t_stop)
+                    pending = [(e[0], self._reach(e[1], e[2])) for e in entries]
+                else:
+                    t_stop = min(solver.t_bound + self._shortest_delay, opts.t_final)
+                    pending = sorted(e[0] for e in bps.heap if e[0] < t_stop)
                 span = t_stop - solver.t
                 grid = int(span / opts.dt) + 2
                 extra = min(len(pending) + sum(int(span / p) + 1 for p in self._periods), grid)
@@ -488,12 +486,12 @@ class Run:
             if n <= 0:
                 return False
             ticks = dict(ctx.ticks)
-            steps, self.k_out, status, passed, events = ctx.advance(
+            steps, self.k_out, status, passed, events, scheduled = ctx.advance(
                 solver, self.rec, self.out_times, self.k_out, w_prev, n, t_stop, pending,
                 t_final=opts.t_final + self.tol, max_events=max_events)
             self.stats["steps"] += steps
             if replays:
-                self._after_loop(passed, events)
+                self._after_loop(passed, events, scheduled)
             elif passed.size:
                 self._replay(passed, ticks)
             if status == 7:
@@ -522,18 +520,19 @@ class Run:
             return []
         return list(self.bps.reach.get(getattr(name, "block", name), ()))
 
-    def _after_loop(self, passed, events):
+    def _after_loop(self, passed, events, scheduled):
         """The breakpoints and crossings of a generated loop that scheduled the
         replays through the delays itself: the points it passed leave the heap,
-        the replays it scheduled and did not reach enter it, and each crossing it
-        handled is recorded (Zeno included) as ``_event`` records it."""
+        the replays it scheduled and did not reach (``scheduled``) enter it, and
+        each crossing it handled is recorded (Zeno included) as ``_event``
+        records it."""
         ctx, bps = self.ctx, self.bps
         heap = bps.heap
         if passed.size:
             last = float(passed[-1]) + self.tol
             while heap and heap[0][0] <= last:
                 heapq.heappop(heap)
-        for t_new, delay in ctx.scheduled:
+        for t_new, delay in scheduled:
             key = (t_new, delay)
             if key not in bps.scheduled:
                 bps.scheduled.add(key)
