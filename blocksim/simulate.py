@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from .compile import compile_diagram
 from .errors import OptionError
 from .solvers.driver import Options, run
@@ -20,8 +22,10 @@ def simulate(diagram, *, fuse=True, limits=None, **options):
 
     Parameters
     ----------
-    diagram : Diagram or Plan
-        What to run (a :class:`~blocksim.compile.plan.Plan` skips compiling).
+    diagram : Diagram, Plan, str or os.PathLike
+        What to run: a diagram file (loaded as it is written, without
+        variants; :func:`blocksim.load` takes those), a loaded diagram, or a
+        :class:`~blocksim.compile.plan.Plan` (skips compiling).
     t_final : float
         End time in s (default: the diagram's ``simulation`` section, else 10).
     t0 : float
@@ -108,6 +112,7 @@ def simulate(diagram, *, fuse=True, limits=None, **options):
 
 
 def _simulate(diagram, fuse, options):
+    from .compile.plan import Plan
     from .model import Diagram
 
     known = _OPTION_NAMES + _LOOP_NAMES
@@ -116,6 +121,10 @@ def _simulate(diagram, fuse, options):
             from .errors import did_you_mean
             raise OptionError(f"unknown option {key!r}" + did_you_mean(key, known))
     loop = {k: options.pop(k) for k in _LOOP_NAMES if k in options}
+    if isinstance(diagram, (str, os.PathLike)):
+        from .format.loader import load_file
+
+        diagram = load_file(diagram)
     if isinstance(diagram, Diagram):
         defaults = diagram.simulation
         plan = compile_diagram(diagram, fuse=fuse, **loop)
@@ -124,6 +133,9 @@ def _simulate(diagram, fuse, options):
         if given:
             raise OptionError(f"{given[0]} is a compilation option: pass it to "
                               f"compile_diagram, not with a compiled plan", param=given[0])
+        if not isinstance(diagram, Plan):
+            raise TypeError(f"simulate() takes a diagram file, a Diagram or a Plan, "
+                            f"not {type(diagram).__name__}")
         plan = diagram
         defaults = plan.diagram.simulation
     return run(plan, simulation_options(plan.diagram, defaults, **options))

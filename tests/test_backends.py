@@ -99,14 +99,12 @@ def _numba_params():
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
 @pytest.mark.parametrize("path", _numba_params())
-def test_numba_backend_equals_interpreted(path, monkeypatch):
+def test_numba_backend_equals_interpreted(path):
     d, opts = _short(path, solver="rk4", dt=1e-3)
     many = os.path.basename(path) == "two_cart.yaml"
     if many:
-        # its corners switched in the loop itself (advance_ev) from the first one
-        # (the rest of the suite then loads that loop: its full runs switch hundreds)
+        # its corners switched in the loop itself (its full runs switch hundreds)
         opts["t_final"] = 5.0
-        monkeypatch.setattr(backends, "LOOP_EVENTS_AFTER", 0)
     ref = blocksim.simulate(d, backend="interpreted", **opts)
     gen = blocksim.simulate(d, backend="numba", **opts)
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]

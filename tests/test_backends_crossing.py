@@ -34,7 +34,9 @@ def hybrid():
       history and replayed 0.0375 s later, and every hit upstream too;
     * the other blocks whose modes follow their witnesses on sines, into a
       second plant: a DeadZone, a Relay with hysteresis, a Switch of each
-      criterion (in1, control and in2 of different widths), an Abs and a Sign.
+      criterion (in1, control and in2 of different widths), an Abs and a Sign;
+      two limited PIDs (filtered derivative with back-calculation, and a PI
+      without anti-windup) around lags, tracking the slow sine.
     """
     d = blocksim.Diagram("hybrid")
     d.add("step", "Step", time=0.2505, final=1.0)
@@ -100,6 +102,19 @@ def hybrid():
     d.connect("abs.out", "mix2.in5")
     d.connect("sign.out", "mix2.in6")
     d.connect("mix2.out", "plant2.in")
+    d.add("pid", "PID", Kp=4.0, Ki=6.0, Kd=0.3, N=20.0, lower=-0.6, upper=0.8,
+          anti_windup="back_calculation", Kb=2.0, b=0.8)
+    d.add("pi", "PID", Kp=2.0, Ki=3.0, lower=-0.4, upper=0.4)
+    d.add("pplant", "TransferFunction", num=[1.0], den=[0.5, 1.0, 1.0])
+    d.add("pplant2", "TransferFunction", num=[1.0], den=[0.3, 1.0])
+    d.connect("slow.out", "pid.r")
+    d.connect("pplant.out", "pid.y")
+    d.connect("pid.u", "pplant.in")
+    d.connect("slow.out", "pi.r")
+    d.connect("pplant2.out", "pi.y")
+    d.connect("pi.u", "pplant2.in")
+    d.name_signal("pid", "pid.u")
+    d.name_signal("pi", "pi.u")
     d.name_signal("y", "plant.out")
     d.name_signal("y2", "plant2.out")
     d.name_signal("switched", "sw_ge.out")
@@ -122,18 +137,22 @@ def reference():
 
 def test_the_loop_passes_every_kind_of_point_itself():
     rep = backends.report(blocksim.compile_diagram(hybrid()), method="rk4")
+    # every block with modes has a "mode" kernel: the loop switches them itself
     assert rep["python"]["ok"] and rep["python"]["loop"] is None
-    assert rep["python"]["crossing"] is None
+    assert rep["python"]["crossing"] is None and rep["python"]["events"] is None
     if HAS_NUMBA:
         assert rep["numba"]["ok"] and rep["numba"]["fallbacks"] == {}
-        assert rep["numba"]["crossing"] is None
+        assert rep["numba"]["crossing"] is None and rep["numba"]["events"] is None
 
 
 def test_python_loop_equals_interpreted(reference):
     res = blocksim.simulate(hybrid(), backend="python", **OPTS)
     assert res.stats["backend"] == "python"
     assert len(reference.events) >= 8      # located switches of sat2, ...
-    assert {e[1] for e in reference.events} >= {"sat2", "dz", "relay", "abs", "sign"}
+    assert {e[1] for e in reference.events} >= {"sat2", "dz", "relay", "sw_ge", "sw_gt",
+                                                "abs", "sign", "pid", "pi"}
+    # the loop switched every one itself (sat1's, at the hold's hits, are no crossings)
+    assert res.stats["loop_events"] == len(reference.events)
     assert_same(reference, res, tol=1e-11)
 
 
@@ -170,6 +189,7 @@ NUMBA_GROUP = pytest.mark.xdist_group("crossing:numba")
 def test_numba_loop_equals_interpreted(reference):
     res = blocksim.simulate(hybrid(), backend="numba", **OPTS)
     assert res.stats["backend"] == "numba", res.stats["warnings"]
+    assert res.stats["loop_events"] == len(reference.events)
     assert_same(reference, res, tol=1e-11)
 
 

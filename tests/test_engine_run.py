@@ -181,3 +181,20 @@ def test_a_plan_refuses_blocks_configured_again_since_compiling():
     d.blocks["k"].configure({"in": 3}, {"out": 3})        # as another compile would
     with pytest.raises(blocksim.DiagramError, match="configured again"):
         blocksim.simulate(plan, t_final=1.0)
+
+
+def test_simulate_takes_a_file_path(tmp_path):
+    """A path (str or os.PathLike) is loaded as written; anything else is refused."""
+    import pathlib
+
+    path = pathlib.Path(__file__).parent.parent / "diagrams" / "rohrs.yaml"
+    by_path = blocksim.simulate(path, t_final=0.5)
+    by_str = blocksim.simulate(str(path), t_final=0.5)
+    loaded = blocksim.simulate(blocksim.load(path), t_final=0.5)
+    for res in (by_path, by_str):
+        np.testing.assert_array_equal(res.t, loaded.t)
+        np.testing.assert_array_equal(res["y"], loaded["y"])
+    with pytest.raises(blocksim.DiagramError, match="no such file"):
+        blocksim.simulate(tmp_path / "missing.yaml")
+    with pytest.raises(TypeError, match="a diagram file, a Diagram or a Plan, not int"):
+        blocksim.simulate(3)

@@ -271,6 +271,8 @@ class DeadZone(Block):
             if k.what == "witness":
                 k.line(f"{k.w(i)} = {u} - {hi}")
                 k.line(f"{k.w(w + i)} = {lo} - {u}")
+            elif k.what == "mode":      # as update_mode (NaN: 0)
+                k.line(f"{k.mode(i)} = 1 if {u} > {hi} else (-1 if {u} < {lo} else 0)")
             elif k.what != "output":
                 return False
             elif k.locked:
@@ -480,6 +482,9 @@ class Relay(Block):
                               f"({off_pt[i]} - {u}) if {m} > 0 else ({u} - {on_pt[i]})")
             elif k.what == "output":     # the relay's memory is its mode, locked or not
                 k.line(f"{k.y('out', i)} = {on_val[i]} if {m} > 0 else {off_val[i]}")
+            elif k.what == "mode":       # as update_mode: on, off, or kept between (NaN)
+                k.line(f"{m} = 1 if {u} >= {on_pt[i]} else (0 if {u} <= {off_pt[i]} else "
+                       f"(1 if {m} > 0 else 0))")
             else:
                 return False
         return True
@@ -608,6 +613,12 @@ class Switch(Block):
                     at_least_line(k, a, f"0.0 - abs({c})")
                     k.line(f"{target} = {a} if {m} > 0 else abs({c})")
             return True
+        take_of = {">=": "{c} >= {th}", ">": "{c} > {th}", "!=0": "{c} != 0.0"}[crit]
+        if k.what == "mode":        # as update_mode: the control's test (NaN: only != 0)
+            for i in range(wc):
+                k.line(f"{k.mode(i)} = 1 if " + take_of.format(c=k.u("control", i), th=th)
+                       + " else 0")
+            return True
         if k.what != "output":
             return False
         for i in range(w):
@@ -617,7 +628,6 @@ class Switch(Block):
             if k.locked:
                 take = f"{k.mode(j)} > 0"
             else:       # the input update_mode would choose from the control
-                c = k.u("control", j)
-                take = {">=": f"{c} >= {th}", ">": f"{c} > {th}", "!=0": f"{c} != 0.0"}[crit]
+                take = take_of.format(c=k.u("control", j), th=th)
             k.line(f"{k.y('out', i)} = {a} if {take} else {b}")
         return True

@@ -72,6 +72,8 @@ class Abs(Block):
             u = k.u("in", i)
             if k.what == "witness":
                 at_least_line(k, k.w(i), u)
+            elif k.what == "mode":      # as update_mode (NaN: -1)
+                k.line(f"{k.mode(i)} = 1 if {u} >= 0.0 else -1")
             elif k.what != "output":
                 return False
             elif k.locked:
@@ -138,6 +140,8 @@ class Sign(Block):
             if k.what == "witness":
                 k.line(f"{k.w(i)} = {u}")
                 k.line(f"{k.w(n + i)} = -{u}")
+            elif k.what == "mode":      # as update_mode's np.sign (NaN: 0 in the int mode)
+                k.line(f"{k.mode(i)} = 1 if {u} > 0.0 else (-1 if {u} < 0.0 else 0)")
             elif k.what != "output":
                 return False
             elif k.locked:

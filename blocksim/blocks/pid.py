@@ -311,7 +311,7 @@ class PID(LinearBlock):
     def kernel(self, k):
         """The continuous PID with limits (anti-windup none or back-calculation)."""
         if self.discrete or self._model is not None or k.what not in (
-                "output", "derivative", "witness"):
+                "output", "derivative", "witness", "mode"):
             return False
         if self.anti_windup == "clamping":
             k.fail("clamping anti-windup (its clamp flags are not modes)")
@@ -332,6 +332,9 @@ class PID(LinearBlock):
                 k.line(f"{k.w(n + i)} = {lo} - {v}")
                 continue
             m = k.mode(i)
+            if k.what == "mode":      # as update_mode (NaN: 0)
+                k.line(f"{m} = 1 if {v} > {hi} else (-1 if {v} < {lo} else 0)")
+                continue
             sat = (f"({hi} if {m} > 0 else ({lo} if {m} < 0 else {v}))" if k.locked else
                    f"({hi} if {v} > {hi} else ({lo} if {v} < {lo} else {v}))")
             if k.what == "output":

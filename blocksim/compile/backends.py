@@ -58,12 +58,6 @@ PY_LOCATE_CROSSINGS = 64
 (compiling numba's takes seconds; it serves from this many crossings on, or from the
 first once this process has it compiled, e.g. for the next run of an ensemble)."""
 
-LOOP_EVENTS_AFTER = 32
-"""A numba run hands its first crossings to the driver; from this many on (or from the
-first, once the loop that handles them is compiled: in this process or in the cache)
-the loop ``advance_ev`` handles them itself (its compilation takes seconds: worth it
-only for runs with many crossings). The python back end's loop handles them all."""
-
 PYTHON_MIN_STEPS = 1000
 """``auto`` picks the python back end for runs of at least this many expected steps
 (generating the module costs about as much as a few hundred interpreted steps)."""
@@ -189,10 +183,6 @@ class GeneratedContext(Context):
             else:
                 self._P_rhs = self.P
         self._g_advance = mod.get("advance") if src.has_advance else None
-        self._g_advance_ev = mod.get("advance_ev") if src.has_advance else None
-        self._ev_ready = self._g_advance_ev is not None and (
-            dialect == "python" or bool(self._g_advance_ev.signatures)
-            or _in_cache(src, "advance_ev"))
         self._nb_locate = mod.get("locate") if dialect == "numba" and src.has_advance \
             else None
         self._n_located = 0
@@ -297,13 +287,9 @@ class GeneratedContext(Context):
         if self._BT.size < max_n + 1:
             self._BT = np.empty(max_n + 1)
         BP, BR, BD, RW, RS, EVT, EW, EM, BB, WB = self._loop_args(pending, max_n, max_events)
-        if not self._ev_ready and self._g_advance_ev is not None \
-                and self._n_located >= LOOP_EVENTS_AFTER:
-            self._ev_ready = True
-        loop = self._g_advance_ev if self._ev_ready else self._g_advance
         try:
             # (every scalar of one type: numba compiles once per combination)
-            t, n, steps, row, k_out, status, nb, nev, ib, nbp = loop(
+            t, n, steps, row, k_out, status, nb, nev, ib, nbp = self._g_advance(
                 float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
                 float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
@@ -567,7 +553,7 @@ def report(plan, method=None, zero_crossings=True):
         loop is generated, else why not; ``crossing`` None when that loop
         passes sample hits and breakpoints itself, else why it stops at each;
         ``events`` None when it handles its located crossings itself
-        (``advance_ev``), else why not.
+        (inside ``advance``), else why not.
     """
     out = {}
     for dialect in ("python", "numba"):

@@ -42,6 +42,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import PortRef
+from . import loop_kernels
 
 __all__ = ["Unsupported", "KernelWriter", "Source", "generate", "UNROLL_LIMIT"]
 
@@ -108,7 +109,9 @@ class KernelWriter:
 
     def x(self, i=0):
         """Source of the block's state ``i``."""
-        return f"x{self._gen.plan.state_slices[self._name].start + i}"
+        k = self._gen.plan.state_slices[self._name].start + i
+        self._fn.x_read.add(k)
+        return f"x{k}"
 
     def dx(self, i=0):
         """Name of the derivative of the block's state ``i`` (assign it)."""
@@ -174,6 +177,7 @@ class _Function:
     def __init__(self, gen):
         self.defined = set()      # signals computed in this function
         self.needed = set()       # signals read from buf at the top
+        self.x_read = set()       # states read
         self.dx_written = set()
 
     def signal(self, k):
@@ -405,7 +409,15 @@ class _Generator:
                 del self.params[mark:]
                 raise Unsupported(f"block {name!r} has no mode kernel")
             body += k.lines
-        return self._load(fn) + body
+        # (the states, where a kernel reads them, are in buf too: the accepted point's)
+        load = self._load(fn)
+        if fn.x_read:
+            if self.dialect == "numba":
+                load += [f"x{j} = buf[{j}]" for j in sorted(fn.x_read)]
+            else:
+                load = ([] if fn.needed else ["_b = buf.tolist()"]) + load \
+                    + [f"x{j} = _b[{j}]" for j in sorted(fn.x_read)]
+        return load + body
 
     def _hit_lines(self, fn, name, what):
         """Lines of block ``name``'s sample hit (``what``: "sample" or "update").
@@ -672,23 +684,18 @@ class _Generator:
         r = range(ns)
         if ns == 0 or method == "euler":
             # (euler has no stages; without states no stage would integrate anything)
-            return ([f"for i in range({ns}):", "    xn[i] = k1[i] * h + x[i]"]
-                    if self.dialect == "numba" else
+            return (["axpy(xn, k1, h, x)"] if self.dialect == "numba" else
                     [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"])
         if self.dialect == "numba":
-            def stage(k, h):
-                return [f"for i in range({ns}):", f"    xs[i] = {k}[i] * {h} + x[i]"]
+            # (the element loops are loop_kernels' functions: compiled once, not per plan)
             f = "P, M, A, buf, TK, HZ"
             if method == "heun":
-                return stage("k1", "h") + [f"_f(tl, xs, {f}, k2)",
-                                           f"for i in range({ns}):",
-                                           "    xn[i] = (k1[i] + k2[i]) * (0.5 * h) + x[i]"]
-            return (stage("k1", "hh") + [f"_f(t + hh, xs, {f}, k2)"]
-                    + stage("k2", "hh") + [f"_f(t + hh, xs, {f}, k3)"]
-                    + stage("k3", "h") + [f"_f(tl, xs, {f}, k4)", "h6 = h / 6.0",
-                                          f"for i in range({ns}):",
-                                          "    xn[i] = (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + "
-                                          "k4[i]) * h6 + x[i]"])
+                return ["axpy(xs, k1, h, x)", f"_f(tl, xs, {f}, k2)",
+                        "heun_sum(xn, x, k1, k2, h)"]
+            return ["axpy(xs, k1, hh, x)", f"_f(t + hh, xs, {f}, k2)",
+                    "axpy(xs, k2, hh, x)", f"_f(t + hh, xs, {f}, k3)",
+                    "axpy(xs, k3, h, x)", f"_f(tl, xs, {f}, k4)", "h6 = h / 6.0",
+                    "rk4_sum(xn, x, k1, k2, k3, k4, h6)"]
         f = "P, M, A, buf, False, TK, HZ"
         if method == "heun":
             k2 = self._tuple([f"k1[{i}] * h + x[{i}]" for i in r])
@@ -756,9 +763,9 @@ class _Generator:
     def advance(self, method, events=False):
         """``advance``: plain fixed steps of ``method``, through sample hits and breakpoints.
 
-        With ``events``, ``advance_ev``: the same loop handling its located
-        crossings itself (:meth:`_event_lines`; numba compiles it on its first
-        call, which the context makes only for runs with many crossings).
+        With ``events``, the loop also handles its located crossings itself
+        (:meth:`_event_lines`; at most ``EVT.size`` of them, then it hands the
+        next back: status 3).
 
         Steps land on the grid and on every sample hit and pending breakpoint
         ``BP`` before ``t_stop``. At such a point the loop does what the
@@ -799,8 +806,9 @@ class _Generator:
             # (loops: a slice assignment brings numba's shape-mismatch error, seconds
             # to compile)
             store = ["for i in range(x.size):", "    y_arr[i] = x[i]", "    k1_arr[i] = k1[i]"]
-            finite = ["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"]
-            log_row = ["    for j in range(LI.size):", "        LD[row, j] = buf[LI[j]]"]
+            finite = "all_finite(buf)"
+            log = ["row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)"]
+            keep_w = ["copy_into(wp, w)"] if nw else []
         else:
             # (modes change only at the loop's own crossings: Python ints, written
             # back into the context's array MA at the end)
@@ -815,53 +823,34 @@ class _Generator:
             take_k1 = ["k1 = k1n"]
             store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
                      + (["MA[:] = M"] if events else []))
-            finite = ["tot = _sum(buf)"]
-            log_row = ["    LD[row] = buf[LI]"]
+            finite = "math.isfinite(_sum(buf))"
+            log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
+                    "    LT[row] = t if every else out_t[k_out]",
+                    "    LD[row] = buf[LI]",
+                    "    row += 1", "    if not every:", "        k_out += 1"])
+            keep_w = [f"for i in range({nw}):", "    wp[i] = w[i]"] if nw else []
 
         def call_f(t, flags, state="xn"):
             f = f"_f({t}, {state}, {ev.format(flags=flags)})"
             return f if numba else f"k1n = {f}"
 
         def changed(status):
+            if not nw:
+                return []
+            if numba:
+                return [f"if any_changed(w, wp, {nw}):", f"    status = {status}"]
             return ([f"for i in range({nw}):",
                      "    if (w[i] > 0.0) != (wp[i] > 0.0):",
-                     f"        status = {status}"] if nw else [])
+                     f"        status = {status}"])
 
-        log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
-                "    LT[row] = t if every else out_t[k_out]"] + log_row
-               + ["    row += 1", "    if not every:", "        k_out += 1"])
         replays = self.loop_replays
 
-        def insert(tn, delay):
-            # a replay at tn out of delay number `delay` into the pending breakpoints
-            # BP[ib:nbp] (sorted; BD: the delay, -1 for the driver's own), as
-            # _Breakpoints.discontinuity schedules it (up to t_final)
-            return ([f"tn = {tn}",
-                     "if tn <= tfin:",
-                     "    if nbp < BP.size:",
-                     "        p = nbp",
-                     "        while p > ib and BP[p - 1] > tn:",
-                     "            BP[p] = BP[p - 1]",
-                     "            BD[p] = BD[p - 1]",
-                     "            for r2 in range(BR.shape[1]):",
-                     "                BR[p, r2] = BR[p - 1, r2]",
-                     "            p -= 1",
-                     "        BP[p] = tn",
-                     f"        BD[p] = int({delay})",
-                     "        for r2 in range(BR.shape[1]):",
-                     "            BR[p, r2] = math.nan",
-                     "        nbp += 1",
-                     "    else:",
-                     "        status = 7"])
-
         def replay(table, row):
-            # the replays of one origin: in table[row], its delays' taus (NaN: none)
-            # then their numbers
-            return ([f"for r in range({table}.shape[1] // 2):",
-                     f"    tau = {table}[{row}, r]",
-                     "    if tau == tau:"]
-                    + ["        " + ln for ln in insert(
-                        "t + tau", f"{table}[{row}, {table}.shape[1] // 2 + r]")])
+            # the replays of one origin (table[row]: its delays' taus, NaN for none,
+            # then their numbers) into the pending breakpoints BP[ib:nbp], as
+            # _Breakpoints.discontinuity schedules them (up to t_final)
+            return [f"nbp, full = replays({table}, {row}, t, tfin, BP, BD, BR, ib, nbp)",
+                    "if full:", "    status = 7"]
 
         passing = (["while ib < nbp and BP[ib] <= t + snap:"]
                    + (["    " + ln for ln in replay("BR", "ib")] if replays else [])
@@ -876,8 +865,8 @@ class _Generator:
                     + self._hit_flags()
                     + [call_f("t", "HF", "x")]         # (x: the state accepted)
                     + ([f"witness(t, buf, w, P, M, A)"] if nw else [])
-                    + changed(5) + finite
-                    + ["if not math.isfinite(tot):", "    status = 5",
+                    + changed(5)
+                    + [f"if not {finite}:", "    status = 5",
                        "if status == 5:",
                        "    n = int(math.floor((t - grid0 + snap) / dt)) + 1",
                        "    break"]
@@ -889,7 +878,7 @@ class _Generator:
                     + passing
                     + ["n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
                     + self._next_boundary()) if cross else ["pass"]
-        crossing = (self._event_lines(hooks, log, replay) if events
+        crossing = (self._event_lines(hooks, log, replay, finite) if events
                     else ["    " + ln for ln in changed(3)]
                     + (["    if status == 3:", "        break"] if nw else []))
         body = (load + ["steps = 0", "status = 0", "n_out = out_t.size", "nb = 0", "ib = 0",
@@ -924,8 +913,7 @@ class _Generator:
                 + ["    " + call_f("sm if bound else te", "HZ")]
                 + (["    witness(te, buf, w, P, M, A)"] if nw else [])
                 + crossing
-                + ["    " + ln for ln in finite]
-                + ["    if not math.isfinite(tot):",
+                + [f"    if not {finite}:",
                    "        status = 4",
                    "        break",
                    "    t = te"]
@@ -936,13 +924,10 @@ class _Generator:
                 + ["    else:",
                    "        n += 1"]
                 + ["        " + ln for ln in hooks]
-                + ["    " + ln for ln in log]
-                + ([f"    for i in range({nw}):", "        wp[i] = w[i]"] if nw else [])
-                + ["    " + ln for ln in take_k1]
+                + ["    " + ln for ln in log + keep_w + take_k1]
                 + store
                 + ["return t, n, steps, row, k_out, status, nb, nev, ib, nbp"])
-        sig = (("advance_ev" if events else "advance")
-               + "(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
+        sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
                "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
                "BR, BD, RW, RS, EVT, EW, EM, BB, WB)")
         return self._def(sig, body)
@@ -954,19 +939,12 @@ class _Generator:
         return ["    else:",
                 "        bound = False",
                 "        if loc == 1:",
-                "            if since >= 3 or not fb > fa:",
-                "                te = 0.5 * (la + lb)",
-                "                since = 0",
-                "                width = 0.5 * (lb - la)",
-                "            else:",
-                "                te = lb - fb * (lb - la) / (fb - fa)",
-                # (a float: the witnesses are numpy's, and a numpy time would make
-                # every later step of the python loop numpy scalar arithmetic)
-                "            te = float(min(max(te, la + 0.5 * snap), lb - 0.5 * snap))",
+                "            te, since, width = illinois_point(la, lb, fa, fb, since, width, "
+                "snap)",
                 "        else:",
                 "            te = lb"]
 
-    def _event_lines(self, hooks, log, replay):
+    def _event_lines(self, hooks, log, replay, finite):
         """The loop's own crossings (inside the while loop, after a pass's witnesses).
 
         As the driver's ``Run._event`` with the generated ``locate``: a witness
@@ -984,21 +962,17 @@ class _Generator:
         is handed back (status 3) when the crossing falls on the next
         breakpoint (within ``snap``) or ``EVT`` is full; a step onto a
         breakpoint with a crossing inside is cut at the crossing, and the
-        breakpoint stays pending.
+        breakpoint stays pending. The location's arithmetic is
+        :mod:`~blocksim.compile.loop_kernels`' (in both dialects).
         """
         nw = self.ctx.n_witnesses
         numba = self.dialect == "numba"
         n_moded = len(self.ctx.witness_slices)
         if numba:
-            f_at = "_f({t}, x, P, M, A, buf, TK, HZ, {out})"
-            same = ["same = True",
-                    "for i in range(buf.size):",
-                    "    if buf[i] != BB[i] and (buf[i] == buf[i] or BB[i] == BB[i]):",
-                    "        same = False"]
-            keep = ["for i in range(buf.size):", "    BB[i] = buf[i]"]
-            settle_f = f_at.format(t="t", out="k1")
+            same = ["same = same_signals(buf, BB)"]
+            keep = ["copy_into(BB, buf)"]
+            settle_f = "_f(t, x, P, M, A, buf, TK, HZ, k1)"
             accept = ["x, xn = xn, x"]
-            finite = ["tot = 0.0", "for i in range(buf.size):", "    tot += buf[i]"]
         else:
             same = ["eq = buf == BB",
                     "same = bool(eq.all()) or bool(np.all(eq | (np.isnan(buf) & "
@@ -1006,13 +980,6 @@ class _Generator:
             keep = ["BB[:] = buf"]
             settle_f = "k1 = _f(t, x, P, M, A, buf, True, TK, HZ)"
             accept = ["x = xn"]
-            finite = ["tot = _sum(buf)"]
-
-        def g_of(target):
-            return ([f"{target} = -math.inf", f"for i in range({nw}):", "    if EM[i]:",
-                     "        v = sg[i] * w[i]", f"        if v > {target}:",
-                     f"            {target} = v"])
-
         # modes and outputs until the signals settle (Context._settle_modes), one
         # call site of _f; the last gives k1. (The pass onto the point computed its
         # outputs with the old modes: they stand for the left limits there, which
@@ -1023,48 +990,30 @@ class _Generator:
                   + ["    " + settle_f, "    it += 1"]
                   + ["    " + ln for ln in same]
                   + ["    if same or it == " + str(n_moded + 1) + ":", "        break"])
-        on_step = hooks
-        locating = (["if loc == 1:"]
-                    + ["    " + ln for ln in g_of("g")]
-                    + ["    hit = False",
-                       f"    for i in range({nw}):",
-                       "        if EM[i] and (w[i] > 0.0) != (wp[i] > 0.0):",
-                       "            hit = True",
-                       "    if hit:",
-                       "        lb = te",
-                       "        fb = max(g, 0.0)",
-                       "        if side == 1:",
-                       "            fa *= 0.5",
-                       "        side = 1",
-                       "    else:",
-                       "        la = te",
-                       "        fa = min(g, -1e-300)",
-                       "        if side == -1:",
-                       "            fb *= 0.5",
-                       "        side = -1",
-                       "    if lb - la <= 0.5 * width:",
-                       "        since = 0",
-                       "        width = lb - la",
-                       "    else:",
-                       "        since += 1",
-                       "    lit += 1",
-                       "    if lb - la <= snap or lit >= 200:",
-                       "        loc = 2",
-                       "    continue"])
+        locating = ["if loc == 1:",
+                    f"    g = masked_max(EM, sg, w, {nw})",
+                    "    hit = False",
+                    f"    for i in range({nw}):",
+                    "        if EM[i] and (w[i] > 0.0) != (wp[i] > 0.0):",
+                    "            hit = True",
+                    "    la, lb, fa, fb, side, since, width = illinois_update(",
+                    "        hit, g, te, la, lb, fa, fb, side, since, width)",
+                    "    lit += 1",
+                    "    if lb - la <= snap or lit >= 200:",
+                    "        loc = 2",
+                    "    continue"]
         taking = (["if loc == 2:",
                    "    loc = 0",
                    "    if lb >= se - snap:",
                    "        status = 3",
                    "        break",
-                   f"    for i in range({nw}):",
-                   "        EW[nev, i] = 1 if wp[i] > 0.0 else 0",
-                   f"        EW[nev, {nw} + i] = 1 if w[i] > 0.0 else 0",
+                   f"    record_event(EW, nev, w, wp, {nw})",
                    "    EVT[nev] = te",
                    "    nev += 1",
                    "    steps += 1",
                    "    t = te"]
-                  + ["    " + ln for ln in accept + on_step + settle + hooks + finite]
-                  + ["    if not math.isfinite(tot):",
+                  + ["    " + ln for ln in accept + hooks + settle + hooks]
+                  + [f"    if not {finite}:",
                      "        status = 6",
                      "        break"]
                   + ["    " + ln for ln in log]
@@ -1077,32 +1026,19 @@ class _Generator:
                   + ["    n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
                   + ["    " + ln for ln in self._next_boundary()]
                   + ["    continue"])
-        start = ([f"crossed = False",
-                  f"for i in range({nw}):",
-                  "    if (w[i] > 0.0) != (wp[i] > 0.0):",
-                  "        crossed = True",
-                  "if crossed:",
-                  "    if nev >= EVT.size:",
-                  "        status = 3",
-                  "        break",
-                  f"    for i in range({nw}):",
-                  "        EM[i] = (w[i] > 0.0) != (wp[i] > 0.0)",
-                  "        sg[i] = -1.0 if wp[i] > 0.0 else 1.0",
-                  "    la = t",
-                  "    lb = te"]
-                 + ["    " + ln for ln in g_of("fb")]
-                 + [f"    fa = -math.inf",
-                    f"    for i in range({nw}):",
-                    "        if EM[i]:",
-                    "            v = sg[i] * wp[i]",
-                    "            if v > fa:",
-                    "                fa = v",
-                    "    side = 0",
-                    "    since = 0",
-                    "    lit = 0",
-                    "    width = lb - la",
-                    "    loc = 2 if lb - la <= snap else 1",
-                    "    continue"])
+        start = [f"if any_changed(w, wp, {nw}):",
+                 "    if nev >= EVT.size:",
+                 "        status = 3",
+                 "        break",
+                 f"    fa, fb = start_location(EM, sg, w, wp, {nw})",
+                 "    la = t",
+                 "    lb = te",
+                 "    side = 0",
+                 "    since = 0",
+                 "    lit = 0",
+                 "    width = lb - la",
+                 "    loc = 2 if lb - la <= snap else 1",
+                 "    continue"]
         return ["    " + ln for ln in locating + taking + start]
 
     def locate(self, method):
@@ -1207,7 +1143,10 @@ class _Generator:
             parts += ["import numpy as np", "_sum = np.add.reduce"]
         # the helpers of emitted expressions (blocksim.expr.emit_runtime)
         parts += ["from blocksim.expr.emit_runtime import runtime_namespace as _rtn",
-                  f"globals().update(_rtn(jit={jit}))"]
+                  f"globals().update(_rtn(jit={jit}))",
+                  # the loop's plan-independent pieces (numba: compiled once, cached)
+                  f"from blocksim.compile.{'loop_jit' if jit else 'loop_kernels'} import "
+                  + ", ".join(loop_kernels.__all__)]
         helpers = {}
         for name in self.plan.called:
             if name not in self.fallbacks:
@@ -1231,8 +1170,7 @@ class _Generator:
                 try:
                     if self.ctx.on_step_blocks:
                         parts += self._step_function() + [""]
-                    parts += self._update_functions() + self.advance(method) + [""] \
-                        + self._advance_ev(method)
+                    parts += self._update_functions() + self._advance(method) + [""]
                     self.has_advance = True
                     if self.ctx.n_witnesses:
                         parts += self.locate(method) + [""]
@@ -1244,7 +1182,7 @@ class _Generator:
             if method is not None and self.ns:
                 try:
                     loop = [self._state_function(), self._update_functions(),
-                            self.advance(method), self._advance_ev(method)]
+                            self._advance(method)]
                 except Unsupported as exc:
                     self.no_advance = str(exc)
                 else:
@@ -1264,11 +1202,10 @@ class _Generator:
                       self.no_crossing if self.has_advance else no_advance,
                       self.loop_replays, self.no_loop_events)
 
-    def _advance_ev(self, method):
-        """``advance_ev`` where the loop can handle its own crossings."""
-        if self.no_loop_events is not None:
-            return []
-        return self.advance(method, events=True) + [""]
+    def _advance(self, method):
+        """``advance``, handling its own crossings where it can (one loop per
+        plan: numba compiles it once)."""
+        return self.advance(method, events=self.no_loop_events is None)
 
     def _update_functions(self):
         """``_upd`` where the loop passes sample hits."""
