@@ -295,7 +295,7 @@ class GeneratedContext(Context):
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
                 times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
                 self._HF, BP, self._BT, self._WK, self._HZ, int(len(pending)),
-                float(t_final), BR, BD, RW, RS, EVT, EW, EM, BB, WB)
+                float(t_final), BR, BD, RW, RS, EVT, EW, EM, BB, WB, self.source.ticks)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:

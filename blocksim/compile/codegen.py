@@ -218,12 +218,14 @@ class Source:
     loop_events : bool
         ``advance`` handles its located crossings itself (``no_loop_events``:
         why not).
+    ticks : ndarray of int64, shape (n_sampled, 2)
+        ``advance``'s argument ``TI``: per sampled block, the indices in
+        ``params`` of its offset and period.
     """
-
 
     def __init__(self, text, params, fallbacks, dialect, n_modes, mode_start,
                  no_advance=None, packers=(), no_crossing=None, loop_replays=False,
-                 no_loop_events="no fixed-step loop"):
+                 no_loop_events="no fixed-step loop", ticks=None):
         self.text, self.params, self.fallbacks = text, params, fallbacks
         self.dialect, self.n_modes, self.mode_start = dialect, n_modes, mode_start
         self.no_advance = no_advance
@@ -233,6 +235,7 @@ class Source:
         self.loop_replays = self.has_advance and loop_replays
         self.no_loop_events = no_loop_events if self.has_advance else no_advance
         self.loop_events = self.no_loop_events is None
+        self.ticks = np.zeros((0, 2), dtype=np.int64) if ticks is None else ticks
 
 
 class _Generator:
@@ -247,7 +250,7 @@ class _Generator:
         self.witness_start = {n: sl.start for n, sl in ctx.witness_slices.items()}
         #: sampled block -> its index in the tick vector ``TK`` (``plan.sampled`` order)
         self.sample_index = {n: j for j, n in enumerate(plan.sampled)}
-        self._tick_sources = {}
+        self._ticks = None
         self.no_crossing = None
         self.mode_start, k = {}, 0
         for name in plan.called:
@@ -391,8 +394,9 @@ class _Generator:
     def _mode_lines(self):
         """Lines where every block with modes chooses its mode from its inputs,
         current in ``buf`` (the ``"mode"`` kernels, what ``update_mode`` does), in
-        the context's order: written into the loop itself (numba compiles each
-        function called from it once more)."""
+        the context's order: the body of ``_modes``, which the loop calls (a
+        function of its own: numba's compile time grows faster than the lines
+        of one big function)."""
         fn = _Function(self)
         body = []
         for name in self.ctx.witness_slices:        # (every block with modes, in order)
@@ -734,31 +738,27 @@ class _Generator:
 
     def _next_boundary(self):
         """Lines setting ``se``, the next point the loop must land on, and ``sm``
-        (its left limit): a sample hit, a pending breakpoint ``BP[ib]`` or ``t_stop``."""
-        lines = ["se = t_stop"]
-        if self.no_crossing is None:
-            for j in self.sample_index.values():
-                lines += [f"tj = float({self._tick_time(j)})", "if tj < se:", "    se = tj"]
-            # (float: a numpy scalar would make every later step's arithmetic numpy's)
-            lines += ["if ib < nbp and BP[ib] < se:", "    se = float(BP[ib])"]
+        (its left limit): a sample hit, a pending breakpoint ``BP[ib]`` or ``t_stop``
+        (``loop_kernels.next_stop``, with the hits' times indexed by ``TI``)."""
+        self._tick_table()
+        lines = (["se = next_stop(t_stop, P, TK, TI, BP, ib, nbp)"] if self.no_crossing is None
+                 else ["se = t_stop"])
         nextafter = "np.nextafter" if self.dialect == "numba" else "math.nextafter"
         return lines + [f"sm = {nextafter}(se, -math.inf)"]
 
-    def _hit_flags(self):
-        """Lines flagging the sampled blocks with a hit at ``t`` (``HF[j]``)."""
-        return [f"HF[{j}] = 1 if {self._tick_time(j)} <= t + snap else 0"
-                for j in self.sample_index.values()]
-
-    def _tick_time(self, j):
-        """Source of the time of sampled block ``j``'s next hit, ``offset + TK[j] * period``
-        (as ``Context.due_hits`` computes it; both values in ``P``, entered once)."""
-        got = self._tick_sources.get(j)
-        if got is None:
-            name = self.plan.sampled[j]
-            period, offset = self.blocks[name].sample_time
-            got = self._tick_sources[j] = (f"{self.param(float(offset))} + TK[{j}] * "
-                                           f"{self.param(float(period))}")
-        return got
+    def _tick_table(self):
+        """``TI``: per sampled block ``j``, the indices in ``P`` of its offset and period
+        (its next hit at ``P[TI[j, 0]] + TK[j] * P[TI[j, 1]]``, as ``Context.due_hits``
+        computes it; both values entered once)."""
+        if self._ticks is None:
+            rows = []
+            for name in self.plan.sampled:
+                period, offset = self.blocks[name].sample_time
+                rows.append((len(self.params), len(self.params) + 1))
+                self.param(float(offset))
+                self.param(float(period))
+            self._ticks = np.array(rows, dtype=np.int64).reshape(-1, 2)
+        return self._ticks
 
     def advance(self, method, events=False):
         """``advance``: plain fixed steps of ``method``, through sample hits and breakpoints.
@@ -856,13 +856,13 @@ class _Generator:
                    + (["    " + ln for ln in replay("BR", "ib")] if replays else [])
                    + ["    ib += 1"])
         hit_replays = []
-        if replays:
-            for j in self.sample_index.values():
-                hit_replays += [f"if HF[{j}]:"] + ["    " + ln for ln in replay("RS", j)]
+        if replays and self.sample_index:
+            hit_replays = (["for j in range(HF.size):", "    if HF[j]:"]
+                           + ["        " + ln for ln in replay("RS", "j")])
         # te is a breakpoint: after the left limits (as the driver's
         # outputs_left), what Context.major does there
         boundary = (hooks
-                    + self._hit_flags()
+                    + ["hit_flags(HF, P, TK, TI, t, snap)"]
                     + [call_f("t", "HF", "x")]         # (x: the state accepted)
                     + ([f"witness(t, buf, w, P, M, A)"] if nw else [])
                     + changed(5)
@@ -878,7 +878,7 @@ class _Generator:
                     + passing
                     + ["n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
                     + self._next_boundary()) if cross else ["pass"]
-        crossing = (self._event_lines(hooks, log, replay, finite) if events
+        crossing = (self._event_lines(hooks, log, keep_w, finite) if events
                     else ["    " + ln for ln in changed(3)]
                     + (["    if status == 3:", "        break"] if nw else []))
         body = (load + ["steps = 0", "status = 0", "n_out = out_t.size", "nb = 0", "ib = 0",
@@ -929,7 +929,7 @@ class _Generator:
                 + ["return t, n, steps, row, k_out, status, nb, nev, ib, nbp"])
         sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
                "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
-               "BR, BD, RW, RS, EVT, EW, EM, BB, WB)")
+               "BR, BD, RW, RS, EVT, EW, EM, BB, WB, TI)")
         return self._def(sig, body)
 
     def _query_lines(self):
@@ -944,7 +944,7 @@ class _Generator:
                 "        else:",
                 "            te = lb"]
 
-    def _event_lines(self, hooks, log, replay, finite):
+    def _event_lines(self, hooks, log, keep_w, finite):
         """The loop's own crossings (inside the while loop, after a pass's witnesses).
 
         As the driver's ``Run._event`` with the generated ``locate``: a witness
@@ -986,16 +986,13 @@ class _Generator:
         # differ from them by the time's last bit only.)
         settle = (["it = 0", "while True:"]
                   + ["    " + ln for ln in keep]
-                  + ["    " + ln for ln in self._mode_lines()]
+                  + ["    _modes(buf, P, M, A)"]
                   + ["    " + settle_f, "    it += 1"]
                   + ["    " + ln for ln in same]
                   + ["    if same or it == " + str(n_moded + 1) + ":", "        break"])
         locating = ["if loc == 1:",
                     f"    g = masked_max(EM, sg, w, {nw})",
-                    "    hit = False",
-                    f"    for i in range({nw}):",
-                    "        if EM[i] and (w[i] > 0.0) != (wp[i] > 0.0):",
-                    "            hit = True",
+                    f"    hit = masked_changed(EM, w, wp, {nw})",
                     "    la, lb, fa, fb, side, since, width = illinois_update(",
                     "        hit, g, te, la, lb, fa, fb, side, since, width)",
                     "    lit += 1",
@@ -1017,12 +1014,12 @@ class _Generator:
                      "        status = 6",
                      "        break"]
                   + ["    " + ln for ln in log]
-                  + ["    witness(t, buf, w, P, M, A)",
-                     f"    for i in range({nw}):",
-                     "        wp[i] = w[i]",
-                     f"    for i in range({nw}):",
-                     f"        if EW[nev - 1, i] != EW[nev - 1, {nw} + i]:"]
-                  + ["            " + ln for ln in replay("RW", "i")]
+                  + ["    witness(t, buf, w, P, M, A)"]
+                  + ["    " + ln for ln in keep_w]
+                  + [f"    nbp, full = event_replays(EW, nev - 1, {nw}, RW, t, tfin, BP, BD, BR, "
+                     "ib, nbp)",
+                     "    if full:",
+                     "        status = 7"]
                   + ["    n = int(math.floor((t - grid0 + snap) / dt)) + 1"]
                   + ["    " + ln for ln in self._next_boundary()]
                   + ["    continue"])
@@ -1134,6 +1131,7 @@ class _Generator:
 
     def module(self, method=None):
         self.probe()
+        self._tick_table()      # (first: no kernel's failure takes its entries back)
         parts = [f'"""Generated by blocksim for one plan ({self.dialect} back end)."""',
                  "import math"]
         jit = self.dialect == "numba"
@@ -1200,12 +1198,15 @@ class _Generator:
                       dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
                       no_advance, self.packers,
                       self.no_crossing if self.has_advance else no_advance,
-                      self.loop_replays, self.no_loop_events)
+                      self.loop_replays, self.no_loop_events, self._ticks)
 
     def _advance(self, method):
         """``advance``, handling its own crossings where it can (one loop per
-        plan: numba compiles it once)."""
-        return self.advance(method, events=self.no_loop_events is None)
+        plan: numba compiles it once), after the ``_modes`` it calls then."""
+        events = self.no_loop_events is None
+        modes = (self._def("_modes(buf, P, M, A)", self._mode_lines() + ["return 0"],
+                           internal=True) + [""]) if events else []
+        return modes + self.advance(method, events=events)
 
     def _update_functions(self):
         """``_upd`` where the loop passes sample hits."""

@@ -21,8 +21,9 @@ from __future__ import annotations
 import math
 
 __all__ = ["axpy", "heun_sum", "rk4_sum", "all_finite", "any_changed", "log_point",
-           "copy_into", "same_signals", "replays", "illinois_point", "illinois_update",
-           "masked_max", "start_location", "record_event"]
+           "copy_into", "same_signals", "next_stop", "hit_flags", "replays", "illinois_point",
+           "illinois_update", "masked_max", "masked_changed", "start_location",
+           "event_replays", "record_event"]
 
 
 def axpy(out, k, h, x):
@@ -89,6 +90,30 @@ def same_signals(buf, old):
         if buf[i] != old[i] and (buf[i] == buf[i] or old[i] == old[i]):
             return False
     return True
+
+
+def next_stop(t_stop, P, TK, TI, BP, ib, nbp):
+    """The next point the loop must land on (s): the next sample hit, the next pending
+    breakpoint ``BP[ib]`` or ``t_stop``, whichever comes first.
+
+    Sampled block ``j``'s next hit is ``P[TI[j, 0]] + TK[j] * P[TI[j, 1]]`` (offset
+    plus tick times period, as ``Context.due_hits`` computes it). A Python float.
+    """
+    se = t_stop
+    for j in range(TK.size):
+        tj = float(P[TI[j, 0]] + TK[j] * P[TI[j, 1]])
+        if tj < se:
+            se = tj
+    if ib < nbp and BP[ib] < se:
+        se = float(BP[ib])
+    return se
+
+
+def hit_flags(HF, P, TK, TI, t, snap):
+    """``HF[j] = 1`` where sampled block ``j`` has a hit at ``t`` (within ``snap`` s), else 0."""
+    for j in range(TK.size):
+        HF[j] = 1 if P[TI[j, 0]] + TK[j] * P[TI[j, 1]] <= t + snap else 0
+    return 0
 
 
 def replays(table, row, t, tfin, BP, BD, BR, ib, nbp):
@@ -188,19 +213,30 @@ def masked_max(mask, sg, w, nw):
 def start_location(mask, sg, w, wp, nw):
     """Mark the witnesses that changed activity (``mask``), sign them to rise through
     0 (``sg``), and return ``(fa, fb)``: their largest at the step's start and end."""
-    # (no call of masked_max: each function here is jitted alone)
-    fa = fb = -math.inf
     for i in range(nw):
         mask[i] = (w[i] > 0.0) != (wp[i] > 0.0)
         sg[i] = -1.0 if wp[i] > 0.0 else 1.0
-        if mask[i]:
-            v = sg[i] * wp[i]
-            if v > fa:
-                fa = v
-            v = sg[i] * w[i]
-            if v > fb:
-                fb = v
-    return fa, fb
+    return masked_max(mask, sg, wp, nw), masked_max(mask, sg, w, nw)
+
+
+def masked_changed(mask, w, wp, nw):
+    """Whether a witness of ``mask`` changed activity between ``wp`` and ``w``."""
+    for i in range(nw):
+        if mask[i] and (w[i] > 0.0) != (wp[i] > 0.0):
+            return True
+    return False
+
+
+def event_replays(EW, e, nw, RW, t, tfin, BP, BD, BR, ib, nbp):
+    """Schedule the replays of crossing ``e`` at ``t`` (s): those of every witness that
+    changed activity there (``EW[e]``; its delays in ``RW[i]``). Returns
+    ``(nbp, full)`` as :func:`replays`."""
+    full = False
+    for i in range(nw):
+        if EW[e, i] != EW[e, nw + i]:
+            nbp, f = replays(RW, i, t, tfin, BP, BD, BR, ib, nbp)
+            full = full or f
+    return nbp, full
 
 
 def record_event(EW, e, w, wp, nw):
