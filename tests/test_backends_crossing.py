@@ -245,3 +245,29 @@ def test_noise_from_a_later_start_time_on_numba():
     ref = blocksim.simulate(d, backend="interpreted", t0=0.537, **opts)
     res = blocksim.simulate(d, backend="numba", t0=0.537, **opts)
     assert_same(ref, res, tol=1e-11)
+
+
+def test_a_non_finite_value_at_a_crossing_the_loop_switched_is_named():
+    """At the located corner the saturation's output is its limit, and 1/(u - 1) is
+    infinite there: the loop stops at the crossing it handled and the run fails as the
+    interpreted one does, naming the block, the port and the time."""
+    def diagram():
+        d = blocksim.Diagram("inf_at_corner")
+        d.add("wave", "Sine", amplitude=2.0, frequency=3.0)
+        d.add("sat", "Saturation", lower=-1.0, upper=1.0)
+        d.add("f", "Function", expression="1.0/(u - 1.0)")
+        d.add("lag", "TransferFunction", num=[1.0], den=[1.0, 1.0])
+        d.connect("wave.out", "sat.in")
+        d.connect("sat.out", "f.in")
+        d.connect("f.out", "lag.in")
+        return d
+
+    rep = backends.report(blocksim.compile_diagram(diagram()), method="rk4")
+    assert rep["python"]["events"] is None       # the loop switches the corner itself
+    messages = []
+    for backend in ("interpreted", "python"):
+        with pytest.raises(blocksim.NonFiniteError) as err:
+            blocksim.simulate(diagram(), backend=backend, solver="rk4", dt=DT, t_final=2.0)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1]
+    assert "block 'f', port 'out': non-finite value inf at t = 0.17453292" in messages[1]
