@@ -193,7 +193,10 @@ def kernel_reference():
 
 @KERNEL_GROUP
 @pytest.mark.parametrize("backend", ["python"] + (["numba"] if HAS_NUMBA else []))
-def test_kernel_blocks_equal_interpreted(kernel_reference, backend):
+def test_kernel_blocks_equal_interpreted(kernel_reference, backend, monkeypatch):
+    # (the driver locates these crossings: the limited and reset integrators have no
+    # "mode" kernel; numba's own locate from the first one, not the python module's)
+    monkeypatch.setattr(backends, "PY_LOCATE_CROSSINGS", 0)
     d = kernel_blocks()
     rep = backends.report(blocksim.compile_diagram(d), method="rk4")
     assert rep[backend]["ok"] and rep[backend]["fallbacks"] == {}

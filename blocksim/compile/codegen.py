@@ -1065,8 +1065,7 @@ class _Generator:
             return [f"tq = {tq}"] + restep + copy("xn", out)
 
         def g_of(wv):
-            return ["g = -math.inf", f"for i in range({nw}):", "    if mask[i]:",
-                    f"        v = sg[i] * {wv}[i]", "        if v > g:", "            g = v"]
+            return [f"g = masked_max(mask, sg, {wv}, {nw})"]
 
         def at(tq, xv):     # outputs_left and the witnesses at tq
             f = f"_f(tc_l, {xv}, P, M, A, buf, TK, HZ, dd)" if numba else \
@@ -1095,36 +1094,13 @@ class _Generator:
                    "for _it in range(200):",
                    "    if b - a <= tol:",
                    "        break",
-                   "    if since >= 3 or not fb > fa:",
-                   "        tc = 0.5 * (a + b)",
-                   "        since = 0",
-                   "        width = 0.5 * (b - a)",
-                   "    else:",
-                   "        tc = b - fb * (b - a) / (fb - fa)",
-                   "    tc = min(max(tc, a + 0.5 * tol), b - 0.5 * tol)"]
+                   "    tc, since, width = illinois_point(a, b, fa, fb, since, width, tol)"]
                 + ["    " + ln for ln in dense("tc", "xc") + at("tc", "xc") + g_of("w")]
-                + ["    hit = False",
-                   f"    for i in range({nw}):",
-                   "        if mask[i] and (w[i] > 0.0) != (wa[i] > 0.0):",
-                   "            hit = True",
-                   "    if hit:",
-                   "        b = tc",
-                   "        fb = max(g, 0.0)"]
+                + [f"    hit = masked_changed(mask, w, wa, {nw})",
+                   "    if hit:"]
                 + ["        " + ln for ln in copy("xc", "xbt")]
-                + ["        if side == 1:",
-                   "            fa *= 0.5",
-                   "        side = 1",
-                   "    else:",
-                   "        a = tc",
-                   "        fa = min(g, -1e-300)",
-                   "        if side == -1:",
-                   "            fb *= 0.5",
-                   "        side = -1",
-                   "    if b - a <= 0.5 * width:",
-                   "        since = 0",
-                   "        width = b - a",
-                   "    else:",
-                   "        since += 1"]
+                + ["    a, b, fa, fb, side, since, width = illinois_update(",
+                   "        hit, g, tc, a, b, fa, fb, side, since, width)"]
                 + at("b", "xbt") + ([] if numba else ["xb[:] = xbt"]) + ["return b"])
         return self._def("locate(ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb, "
                          "P, M, A, TK, HZ)", body)
