@@ -300,3 +300,32 @@ def test_check_lists_in_file_order_sorts_naturally_and_wraps(tmp_path):
 def test_plan_lays_out_states_in_natural_order(tmp_path):
     plan = blocksim.compile_diagram(load_file(chain_file(tmp_path, 12)))
     assert plan.state_names() == [f"g{k}" for k in range(1, 13)]
+
+
+def test_a_bare_file_name_parameter_is_refused_with_the_remedy(tmp_path):
+    """Values are expressions: ``fname: noise.npz`` reads as attribute access; the
+    error says how to write the string (quoted), and the quoted form loads."""
+    bare = write(tmp_path / "bare.yaml", """\
+        blocksim: 1
+        parameters:
+          fname: noise.npz
+        blocks:
+          c: {type: Constant, value: 1.0}
+        """)
+    with pytest.raises(blocksim.ExpressionError) as err:
+        load_file(bare)
+    msg = str(err.value)
+    assert "bare.yaml:3:10" in msg and "parameter 'fname'" in msg
+    assert "quote it: \"'noise.npz'\"" in msg
+    quoted = write(tmp_path / "quoted.yaml", """\
+        blocksim: 1
+        parameters:
+          fname: "'noise.npz'"
+        blocks:
+          c: {type: Constant, value: 1.0}
+        """)
+    assert load_file(quoted).parameters["fname"] == "noise.npz"
+    # a dotted name that is no file name gets no such hint
+    with pytest.raises(blocksim.ExpressionError) as err:
+        blocksim.expr.evaluate("math.pi", {})
+    assert "quote" not in str(err.value)

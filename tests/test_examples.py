@@ -126,6 +126,23 @@ def test_pid_second_order_against_scipy_signal():
     assert res["y"][-1] == pytest.approx(0.5, abs=1e-4)
 
 
+def test_pid_block_equals_the_composed_pid_and_the_closed_form():
+    """The PID block (Kd N s/(s + N), N = 1/tau_d) is the controller that
+    pid_second_order builds from Gain, Integrator, Derivative and Sum."""
+    from scipy import signal
+
+    res, composed = run("pid_block"), run("pid_second_order")
+    assert np.max(np.abs(res["y"] - composed["y"])) < 1e-9
+    assert np.max(np.abs(res["u"] - composed["u"])) < 1e-9
+    sys = signal.lti(*_pid_loop_polys())
+    t = res.t
+    y = np.zeros_like(t)
+    for t0, size in ((20.0, 1.0), (60.0, -0.5)):
+        on = t >= t0
+        y[on] += size * signal.step(sys, T=t[on] - t0)[1]
+    assert np.max(np.abs(res["y"] - y)) < 1e-6
+
+
 def test_pid_second_order_against_python_control():
     ct = pytest.importorskip("control")
     res = blocksim.simulate(load("pid_second_order"), output_times=np.linspace(20, 59.9, 200))

@@ -114,6 +114,20 @@ def refusal(src, node, message, hint=""):
     return ExpressionError(message + src.at(node) + hint)
 
 
+#: A whole expression that reads as a data file's name (``noise.npz``, ``runs/a.csv``).
+_FILE_NAME = re.compile(r"[\w.-]+(/[\w.-]+)*\.(npz|npy|csv|txt|dat|mat|json|ya?ml)\Z",
+                        re.IGNORECASE)
+
+
+def _string_hint(src):
+    """The remedy where the whole text reads as a file name: values are expressions, so
+    a string is written as a quoted literal (``math.pi`` gets no such hint)."""
+    text = src.text.strip()
+    if _FILE_NAME.match(text):
+        return f" (for the file name as a string, quote it: \"'{text}'\")"
+    return ""
+
+
 def _check_name(src, node, name, what="names"):
     if name.startswith("_"):
         raise refusal(src, node,
@@ -188,7 +202,7 @@ def _check_tree(tree, src):
             children = _validate_call(node, src)
         elif kind is ast.Attribute:
             raise refusal(src, node, f"attribute access is not allowed: "
-                                     f"'{src.segment(node)}'")
+                                     f"'{src.segment(node)}'", _string_hint(src))
         else:
             message = _REFUSED_NODES.get(kind,
                                          f"'{kind.__name__}' is not allowed")
