@@ -132,6 +132,25 @@ def test_pid_discrete_clamping_holds_the_integral():
                                [0, .1, .2, .3, .35, .35, .35, .35, .35, .3, .2], atol=1e-12)
 
 
+def test_pid_discrete_back_calculation_against_its_recursion():
+    """Discrete PI with back-calculation: at each hit v = Kp (b r - y) + I, u = clip(v);
+    then I += Ts (Ki (r - y) + Kb (u - v)), written out by hand."""
+    Kp, Ki, Kb, b, Ts, lo, hi = 2.0, 3.0, 1.5, 0.8, 0.1, -0.5, 2.5
+    h = BlockHarness("PID", in_widths=1, Kp=Kp, Ki=Ki, b=b, lower=lo, upper=hi,
+                     anti_windup="back_calculation", Kb=Kb, sample_time=Ts)
+    r = [1.0] * 12 + [-1.0] * 10
+    y = [0.2 * np.sin(k) for k in range(22)]
+    _, out = h.run_discrete(np.stack([r, y], axis=1)[:, :, None])
+    want, integral = [], 0.0
+    for rk, yk in zip(r, y):
+        v = Kp * (b * rk - yk) + integral
+        u = min(max(v, lo), hi)
+        want.append(u)
+        integral += Ts * (Ki * (rk - yk) + Kb * (u - v))
+    assert max(want) == hi and min(want) == lo       # both limits are reached
+    np.testing.assert_allclose(out["u"][:, 0], want, atol=1e-12)
+
+
 def test_pid_parameters_are_checked():
     with pytest.raises(ParameterError, match="form"):
         blocksim.Diagram("x").add("p", "PID", form="series")
