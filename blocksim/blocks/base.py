@@ -95,6 +95,7 @@ from ..values import check_param
 
 __all__ = [
     "Param",
+    "UNEXPECTED_ERRORS",
     "LinearModel",
     "Block",
     "register",
@@ -205,7 +206,7 @@ _LIBRARY_LOADED = False
 
 #: Exceptions a block's checks may leak on a value they did not foresee; turned
 #: into a :class:`ParameterError` of the block (see :meth:`Block.__init__`).
-_UNEXPECTED = (ArithmeticError, LookupError, ValueError, TypeError, MemoryError,
+UNEXPECTED_ERRORS = (ArithmeticError, LookupError, ValueError, TypeError, MemoryError,
                np.linalg.LinAlgError)
 
 
@@ -373,7 +374,7 @@ class Block:
             self.setup()
         except DiagramError:
             raise
-        except _UNEXPECTED as exc:
+        except UNEXPECTED_ERRORS as exc:
             # a safety net: a value the block's own checks missed is still refused
             # as a parameter error of this block, never an internal error
             raise ParameterError(f"invalid parameters for {self.type_name} "

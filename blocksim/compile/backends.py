@@ -439,8 +439,8 @@ class GeneratedContext(Context):
         try:
             self._g_witness(t, self.buf, self.w, self.P, self.M)
         except Exception as exc:
-            from .runtime import _located
-            raise _located(exc, None, t, "witness") from exc
+            from .runtime import located_error
+            raise located_error(exc, None, t, "witness") from exc
         return self.w
 
 

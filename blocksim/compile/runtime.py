@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import BlocksimError, NonFiniteError, SimulationError
 from ..model import PortRef
 
-__all__ = ["Context"]
+__all__ = ["Context", "located_error"]
 
 
 class Context:
@@ -376,7 +376,7 @@ class Context:
             for fn, x, u, work, w in self._wsteps:
                 fn(t, x, u, work, w)
         except Exception as exc:
-            raise _located(exc, None, t, "witness") from exc
+            raise located_error(exc, None, t, "witness") from exc
         return self.w
 
     def _update(self, t, hits):
@@ -388,7 +388,7 @@ class Context:
                 blocks[name].on_update(t, tick, self._views[name][1], self.works[name])
                 self.ticks[name] = tick + 1
         except Exception as exc:
-            raise _located(exc, name, t, "step hook") from exc
+            raise located_error(exc, name, t, "step hook") from exc
 
     def _call_on_step(self, t):
         name = None
@@ -397,7 +397,7 @@ class Context:
                 x, u, _, _ = self._views[name]
                 b.on_step(t, x, u, self.works[name])
         except Exception as exc:
-            raise _located(exc, name, t, "step hook") from exc
+            raise located_error(exc, name, t, "step hook") from exc
 
     def _outputs_at_event(self, t, hits, modes):
         """The output pass with sample hits, then mode updates to a fixed point.
@@ -444,14 +444,14 @@ class Context:
         try:
             fn(t, tick, self._views[name][1], self.works[name])
         except Exception as exc:
-            raise _located(exc, name, t, "sample hit") from exc
+            raise located_error(exc, name, t, "sample hit") from exc
 
     def _mode(self, block, name, t):
         x, u, _, _ = self._views[name]
         try:
             return block.update_mode(t, x, u, self.works[name])
         except Exception as exc:
-            raise _located(exc, name, t, "mode update") from exc
+            raise located_error(exc, name, t, "mode update") from exc
 
     # -- diagnosis ----------------------------------------------------------------
     def check_finite(self, t):
@@ -496,11 +496,11 @@ class Context:
                 try:
                     fn(t, *args)
                 except Exception:
-                    return _located(exc, name, t, what)
-        return _located(exc, None, t, "evaluation")
+                    return located_error(exc, name, t, what)
+        return located_error(exc, None, t, "evaluation")
 
 
-def _located(exc, block, t, what):
+def located_error(exc, block, t, what):
     """``exc`` as a located error: BlocksimErrors keep their class and message."""
     if isinstance(exc, BlocksimError):
         if isinstance(exc, SimulationError) and exc.time is None:

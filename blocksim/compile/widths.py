@@ -18,7 +18,7 @@ Widths are solved over the whole graph, feedback loops included:
 
 from __future__ import annotations
 
-from ..blocks.base import _UNEXPECTED
+from ..blocks.base import UNEXPECTED_ERRORS
 from ..errors import BlocksimError, DiagramError, location_fields
 from ..model import PortRef
 
@@ -113,7 +113,7 @@ class _WidthSolver:
                 outs = block.output_widths(self.inputs_of(name, out_w))
             except BlocksimError as err:
                 raise err.located(block=name, **self.where(name))
-            except _UNEXPECTED as exc:
+            except UNEXPECTED_ERRORS as exc:
                 raise _unexpected(exc, "width rule", name, self.where(name)) from exc
             for port, w in outs.items():
                 ref = PortRef(name, port)
@@ -328,7 +328,7 @@ class _WidthSolver:
             try:
                 try:
                     block.configure(ins, outs)
-                except _UNEXPECTED as exc:
+                except UNEXPECTED_ERRORS as exc:
                     raise _unexpected(exc, "configuration", name, {}) from exc
             except BlocksimError as err:
                 if self.note(name):

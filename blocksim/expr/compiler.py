@@ -19,7 +19,7 @@ from .limits import (FAST_TYPES, FLOAT_TYPES, INT_TYPES, MAX_ELEMENTS, SEQUENCE_
                      Refusal, check_broadcast, check_int_pow, check_matmul, payload, short)
 from .validate import BINARY_OPERATORS, COMPARISON_OPERATORS, UNARY_OPERATORS, refusal
 
-__all__ = ["compile_tree", "failed"]
+__all__ = ["compile_tree", "failed", "index_part"]
 
 _ndarray = np.ndarray
 
@@ -189,7 +189,7 @@ def _make_ifexp(ftest, fbody, felse, at):
     return ifexp
 
 
-def _index_part(value):
+def index_part(value):
     """Check one component of an index at run time; return it."""
     cls = value.__class__
     if cls is int:
@@ -437,7 +437,7 @@ class _Compiler:
         if all(c for _, c in parts):
             values = [v for v, _ in parts]
             try:
-                values = [_index_part(v) for v in values]
+                values = [index_part(v) for v in values]
             except Refusal as exc:
                 raise failed("indexing", at, exc) from None
             return (tuple(values) if type(node) is ast.Tuple
@@ -447,7 +447,7 @@ class _Compiler:
 
         def index(env):
             try:
-                out = [c if f is None else _index_part(f(env))
+                out = [c if f is None else index_part(f(env))
                        for c, f in funcs]
             except Refusal as exc:
                 raise failed("indexing", at, exc) from None

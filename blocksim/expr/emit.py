@@ -131,7 +131,7 @@ import numpy as np
 
 from ..errors import ExpressionError
 from . import Expr
-from .compiler import _index_part, compile_tree
+from .compiler import index_part, compile_tree
 from .emit_runtime import RUNTIME_NAMES, runtime_namespace
 from .functions import CONSTANTS, FUNCTION_SIGNATURES, FUNCTIONS
 from .limits import Refusal
@@ -380,7 +380,7 @@ class _Emitter:
         if self.variable[id(index)]:
             raise NotEmittable(f"'{self.src.segment(node)}': the index is not a constant")
         try:
-            k = _index_part(self._value(index))
+            k = index_part(self._value(index))
         except Refusal as exc:
             raise ExpressionError(f"indexing failed{self.src.at(node)}: {exc}") from None
         name = value.id

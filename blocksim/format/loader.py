@@ -481,7 +481,7 @@ class _Loader:
                 continue
             kw = blocks.key_where[bname]
             what = f"array {excerpt(ctx.prefix + array.base)}"
-            if array.var in ("t",) or not _params._NAME.match(array.var):
+            if array.var in ("t",) or not _params.NAME_PATTERN.match(array.var):
                 raise DiagramError(f"{what}: invalid index name {excerpt(array.var)}",
                                    **location_fields(kw))
             indices = _arrays.index_range(array.first, array.last, ctx.scope.values, kw,

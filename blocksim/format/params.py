@@ -65,6 +65,7 @@ from ..errors import BlocksimError, ExpressionError, ParameterError, excerpt, lo
 from .. import expr as _expr
 
 __all__ = [
+    "NAME_PATTERN",
     "NUMERIC_KINDS",
     "LITERAL_KINDS",
     "PATH_KINDS",
@@ -93,7 +94,8 @@ MAPPING_KINDS = frozenset({"constants"})
 PORT_KINDS = frozenset({"ports"})
 
 _FLOAT_MAX = 1.7976931348623157e308
-_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
+#: A parameter's (or an array index's) name: a letter, then letters, digits or ``_``.
+NAME_PATTERN = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 #: Most elements of an array written as a YAML list in a parameter.
 MAX_LIST_ELEMENTS = _expr.MAX_ELEMENTS
 
@@ -105,7 +107,7 @@ def check_name(name, where, what="parameter"):
     shadows the constant in the expressions of its scope (see
     :func:`shadowed_constants`).
     """
-    if not isinstance(name, str) or not _NAME.match(name):
+    if not isinstance(name, str) or not NAME_PATTERN.match(name):
         raise ParameterError(
             f"invalid {what} name {excerpt(name)}: expected a letter followed by letters, digits "
             f"or '_' (like 'k' or 'theta_hat')", **location_fields(where))
