@@ -53,7 +53,9 @@ class Limits:
         Most numbers in one block parameter (a matrix of 1000 x 1000 is
         10^6).
     max_total_elements : int
-        Most numbers in all block parameters of one diagram together.
+        Most numbers in all block parameters of one diagram together; also
+        most numbers in all the diagram-level parameters of one load (every
+        scope together, counted as each value is made).
     max_blocks : int
         Most block instances after subsystem expansion (counted before
         expanding: a file including another twice, 20 levels deep, is

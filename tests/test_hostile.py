@@ -159,6 +159,24 @@ def test_total_parameter_elements_are_budgeted(tmp_path):
     assert len(blocksim.load(path).blocks) == 10
 
 
+def test_diagram_parameters_are_budgeted_as_they_are_made(tmp_path):
+    """Many diagram-level parameters, each within the per-value limit, used by no
+    block: refused at the one that passes the total, naming it and its line."""
+    params = "".join(f"  a{k}: \"zeros(1000)\"\n" for k in range(10))
+    sub = write(tmp_path / "sub.yaml", "blocksim: 1\nparameters:\n" + params
+                + "blocks:\n  c: {type: Constant, value: 1.0}\n")
+    path = write(tmp_path / "top.yaml", "blocksim: 1\nparameters:\n" + params
+                 + "blocks:\n  s: {subsystem: sub.yaml}\n")
+    with pytest.raises(errors.LimitError) as info:
+        blocksim.load(sub, limits={"max_total_elements": 5000})
+    assert info.value.limit == "max_total_elements" and info.value.line == 8
+    assert "parameter 'a5'" in str(info.value)
+    # the scopes of one load count together: 10 + 10 parameters of 1000
+    with pytest.raises(errors.LimitError, match="max_total_elements"):
+        blocksim.load(path, limits={"max_total_elements": 15000})
+    assert blocksim.load(path, limits={"max_total_elements": 25000}).blocks
+
+
 def test_one_parameter_is_budgeted():
     d = blocksim.Diagram()
     with limits.using(max_param_elements=100):

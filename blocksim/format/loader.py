@@ -276,6 +276,7 @@ class _Loader:
         self.groups = {}
         self.files = []  # stack of real paths being expanded (cycle check)
         self.budget = _arrays.Budget()  # instances of arrays of blocks in this load
+        self.tally = _params.ElementTally()   # numbers in the parameters of this load
         self.notes = []                 # remarks for 'blocksim check' (diagram.notes)
 
     # -- top level -----------------------------------------------------------
@@ -311,7 +312,7 @@ class _Loader:
                            evaluated=evaluated)
         if _is_path(file):
             self.files.append(os.path.realpath(file))
-        env = scope.resolve()
+        env = scope.resolve(self.tally)
         d.simulation = self._simulation(doc, file, env, sim_layers)
         for key in d.simulation:
             d.where[("simulation", key)] = self.sim_where[key]
@@ -664,7 +665,7 @@ class _Loader:
             except BlocksimError as err:
                 raise err.located(block=flat, param=pname)
             scope.override(pname, val, pw, origin=f"block {excerpt(flat)}", evaluated=True)
-        scope.resolve()
+        scope.resolve(self.tally)
         name = self._text(body, "name", child_file, default=bname)
         self._text(body, "description", child_file, default="")
         self.groups[flat] = {"parent": ctx.group, "name": name, "source": source,

@@ -61,8 +61,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import did_you_mean
-from ..errors import BlocksimError, ExpressionError, ParameterError, excerpt, location_fields
+from ..errors import (BlocksimError, ExpressionError, LimitError, ParameterError, excerpt,
+                      location_fields)
 from .. import expr as _expr
+from .. import limits as _limits
 
 __all__ = [
     "NAME_PATTERN",
@@ -71,6 +73,7 @@ __all__ = [
     "PATH_KINDS",
     "MAPPING_KINDS",
     "Definition",
+    "ElementTally",
     "Scope",
     "check_name",
     "shadowed_constants",
@@ -476,6 +479,31 @@ class Definition:
     evaluated: bool = False
 
 
+class ElementTally:
+    """The numbers held by the evaluated parameters of one load, every scope together.
+
+    Charged against :attr:`~blocksim.limits.Limits.max_total_elements` as each
+    value is computed, so a file of many large parameters (each within the
+    per-value limit) is refused after at most that many numbers, before the rest
+    are made.
+    """
+
+    def __init__(self):
+        self.total = 0
+
+    def charge(self, value, where, name):
+        """Count ``value``'s numbers; raise LimitError past the budget."""
+        if isinstance(value, str):
+            return
+        self.total += int(np.size(value))
+        allowed = _limits.current().max_total_elements
+        if self.total > allowed:
+            raise LimitError(f"parameter {excerpt(name)}: the diagram's parameters hold more "
+                             f"than {allowed} numbers in all (limit max_total_elements)",
+                             limit="max_total_elements", needed=self.total, allowed=allowed,
+                             **location_fields(where))
+
+
 class Scope:
     """The ordered parameters of one diagram or subsystem.
 
@@ -516,8 +544,11 @@ class Scope:
                 **location_fields(where))
         self.defs[name] = Definition(value, where or self.defs[name].where, origin, evaluated)
 
-    def resolve(self):
-        """Evaluate every definition in order; return ``{name: value}``."""
+    def resolve(self, tally=None):
+        """Evaluate every definition in order; return ``{name: value}``.
+
+        ``tally`` (an :class:`ElementTally`) counts the numbers they hold.
+        """
         env = {}
         names = list(self.defs)
         index = {n: k for k, n in enumerate(names)}
@@ -536,6 +567,8 @@ class Scope:
             else:
                 later = _Later(self.defs, index, k)  # read only on an error: O(1) here
                 value = parameter_value(d.value, env, d.where, name=name, later=later)
+            if tally is not None:
+                tally.charge(value, d.where, name)
             env[name] = value
         self.values = env
         return env
