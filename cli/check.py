@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from blocksim.errors import excerpt
+
 from .common import EXIT_OK, load_diagram, plural, say
 
 __all__ = ["add_parser", "command", "describe"]
@@ -70,8 +72,7 @@ def _sample_text(st):
 
 
 def _short_value(v, limit=40):
-    text = repr(v) if not isinstance(v, float) else f"{v:g}"
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return f"{v:g}" if isinstance(v, float) else excerpt(v, limit)
 
 
 def _shadow_notes(diagram):

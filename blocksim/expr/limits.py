@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from ..errors import excerpt
+
 __all__ = [
     "MAX_SOURCE_LENGTH", "MAX_NODES", "MAX_DEPTH", "MAX_ELEMENTS", "MAX_WORK",
     "MAX_INT_BITS", "Refusal", "FAST_TYPES", "FLOAT_TYPES", "INT_TYPES",
@@ -52,16 +54,13 @@ INT_TYPES = frozenset({int, bool})
 
 
 def short(value, limit=40):
-    """A short description of ``value`` for messages."""
+    """A short description of ``value`` for messages (an array by its shape, a long
+    sequence by its length, else :func:`~blocksim.errors.excerpt`)."""
     if isinstance(value, np.ndarray):
         return f"array of shape {value.shape}"
     if isinstance(value, (list, tuple)) and len(value) > 8:
         return f"{type(value).__name__} of length {len(value)}"
-    if isinstance(value, int) and not isinstance(value, bool) \
-            and value.bit_length() > 128:
-        return f"<integer of {value.bit_length()} bits>"
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return excerpt(value, limit)
 
 
 def check_count(count, what):
