@@ -157,16 +157,16 @@ def test_cubic_loop_is_solved_by_newton(fuse):
 
 
 @pytest.mark.parametrize("fuse", [True, False])
-@pytest.mark.parametrize("solver", ["rk4", "RK45"])
+@pytest.mark.parametrize("solver", list(SOLVERS))
 def test_cubic_loop_matches_the_real_root(fuse, solver):
     res = blocksim.simulate(cubic_loop(), fuse=fuse, algebraic_loops="solve", t_final=3.0,
                             **run_options(solver))
     exact = np.array([cubic_root(3.0 * np.sin(t)) for t in res.t])
     assert np.max(np.abs(res["y"] - exact)) < 1e-9
     assert np.max(np.abs(res["y"] + res["y"] ** 3 - 3.0 * np.sin(res.t))) < 1e-9
-    # z(3) = int_0^3 y dt
+    # z(3) = int_0^3 y dt, to the method's order at dt = 1e-2 (euler 1, heun 2)
     z3, _ = quad(lambda t: cubic_root(3.0 * np.sin(t)), 0.0, 3.0, epsabs=1e-13, epsrel=1e-13)
-    assert abs(res["z"][-1] - z3) < 1e-7
+    assert abs(res["z"][-1] - z3) < {"euler": 1e-2, "heun": 1e-4}.get(solver, 1e-7)
 
 
 def test_newton_starts_from_the_last_solution():
