@@ -1,6 +1,7 @@
 """Mutations of the shipped diagrams, for the fuzz tests and ``bench/fuzz_diagrams.py``.
 
-A mutation takes one of ``diagrams/*.yaml`` or ``diagrams/examples/*.yaml``,
+A mutation takes one of ``diagrams/*.yaml``, ``diagrams/examples/*.yaml`` or the
+tutorial's ``docs/tutorial/*.yaml``,
 reads it as plain data, and changes a few places chosen at random: a value
 replaced by a hostile one (NaN, an infinity, ``null``, a huge integer, a
 string, a ragged matrix, a homoglyph name, a tiny or huge time...), a key
@@ -22,7 +23,8 @@ from hypothesis import strategies as st
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 SHIPPED = sorted(glob.glob(os.path.join(ROOT, "diagrams", "*.yaml"))
-                 + glob.glob(os.path.join(ROOT, "diagrams", "examples", "*.yaml")))
+                 + glob.glob(os.path.join(ROOT, "diagrams", "examples", "*.yaml"))
+                 + glob.glob(os.path.join(ROOT, "docs", "tutorial", "*.yaml")))
 
 #: Replacement values, as YAML text (so integers past a float's range survive).
 HOSTILE_VALUES = [
