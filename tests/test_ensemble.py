@@ -429,3 +429,24 @@ def test_auto_runs_each_run_alone_on_numba_where_it_pays(path, monkeypatch):
     assert not ens_sim._numba_pays(plan, off, 2000)
     monkeypatch.setattr(backends, "numba_available", lambda: False)
     assert not ens_sim._numba_pays(plan, opts, 2000)
+
+
+def test_a_zeno_run_fails_alone():
+    """Bouncing balls of three restitutions over 8 s: with e = 0.5 the impacts pile up
+    at t0 (1 + e) / (1 - e) = 4.28 s (t0 = sqrt(2 h0 / g)); that run is marked failed
+    with the Zeno message naming its block, and the others equal their single runs."""
+    import os
+
+    path = os.path.join(os.path.dirname(__file__), "..", "diagrams", "examples",
+                        "bouncing_ball.yaml")
+    runs = [{"restitution": 0.8}, {"restitution": 0.5}, {"restitution": 0.9}]
+    ens = blocksim.simulate_ensemble(path, runs, t_final=8.0, output_interval=0.01)
+    assert ens.ok.tolist() == [True, False, True]
+    assert ens.status[1].startswith("failed") and "Zeno" in ens.errors[1]
+    assert "vel" in ens.errors[1]
+    t_rest = np.sqrt(2 * 10 / 9.81) * 1.5 / 0.5
+    assert float(ens.errors[1].split("up to t = ")[1].split(";")[0]) < t_rest
+    for i in (0, 2):
+        alone = blocksim.simulate(blocksim.load(path, overrides=runs[i]), t_final=8.0,
+                                  output_interval=0.01)
+        assert np.max(np.abs(ens["x"][i] - alone["x"])) < 1e-9
