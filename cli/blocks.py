@@ -38,18 +38,23 @@ _SAMPLE = {"number": 1.0, "vector": [1.0], "matrix": [[1.0]], "int": 1, "str": "
 
 
 def _instance(cls):
-    """An instance with default (or, for required parameters, sample) values."""
+    """An instance with default (or, for required parameters, sample) values.
+
+    A block refuses values it cannot take with a BlocksimError (a parameter
+    missing or of the wrong form); anything else is a defect and propagates.
+    """
     from blocksim.blocks.base import REQUIRED
+    from blocksim.errors import BlocksimError
 
     try:
         return cls()
-    except Exception:
+    except BlocksimError:
         pass
     params = {p.name: _SAMPLE.get(p.kind, 1.0) for p in cls.parameters
               if p.default is REQUIRED}
     try:
         return cls(**params)
-    except Exception:
+    except BlocksimError:
         pass
     # Alternatives given as optional parameters (``give A or f``): fill the
     # numeric ones that default to None as well.
@@ -57,7 +62,7 @@ def _instance(cls):
                    if p.default is None and p.kind in ("number", "vector", "matrix")})
     try:
         return cls(**params)
-    except Exception:
+    except BlocksimError:
         return None
 
 
