@@ -8,9 +8,11 @@ gains and frequency responses.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["LinearSystem", "CONTROL_HINT", "require_control"]
+__all__ = ["LinearSystem", "CONTROL_HINT", "require_control", "grid_margins", "GM_INFINITE"]
 
 CONTROL_HINT = 'python-control is not installed: pip install "blocksim[control]"'
 """The message of every feature that needs python-control when it is absent."""
@@ -182,6 +184,43 @@ class LinearSystem:
             out[:, :, k] = g
         return out
 
+    def margins(self, w=None):
+        """Gain and phase margins of this system as a SISO loop transfer function.
+
+        Parameters
+        ----------
+        w : array_like, optional
+            Frequencies (rad/s) of the grid searched for crossovers when
+            python-control is absent (default 4000 points from 1e-4 to 1e4).
+
+        Returns
+        -------
+        (gm, pm, wg, wp)
+            Gain margin ``gm`` (a ratio) at the phase crossover ``wg`` (rad/s),
+            phase margin ``pm`` (degrees) at the gain crossover ``wp``;
+            ``inf``/``nan`` where there is no crossover. python-control's
+            ``stability_margins`` when it is installed, else the crossings of
+            a dense logarithmic grid refined by root finding. A gain margin
+            above :data:`GM_INFINITE` is rounding noise (-180 degrees reached
+            by the round-off of a strictly proper response at a huge
+            frequency) and reported as infinite.
+        """
+        if self.n_inputs != 1 or self.n_outputs != 1:
+            raise ValueError(f"margins need a SISO system, got {self.n_outputs} outputs and "
+                             f"{self.n_inputs} inputs")
+        try:
+            import control
+        except ImportError:
+            control = None
+        if control is not None:
+            gm, pm, _, wg, wp, _ = control.stability_margins(self.to_control())
+            gm, pm, wg, wp = float(gm), float(pm), float(wg), float(wp)
+        else:
+            gm, pm, wg, wp = grid_margins(self, w)
+        if gm > GM_INFINITE:   # a phase crossing of rounding noise at a huge frequency
+            gm, wg = math.inf, math.nan
+        return gm, pm, wg, wp
+
     def step_response(self, t):
         """Response to unit steps at ``t = 0`` of each input, from zero state.
 
@@ -267,6 +306,39 @@ class LinearSystem:
             return cls(z["A"], z["B"], z["C"], z["D"], list(z["state_names"]),
                        list(z["input_names"]), list(z["output_names"]), op)
 
+
+
+GM_INFINITE = 1e12
+"""Gain margins above this ratio (240 dB) are reported as infinite."""
+
+
+def grid_margins(lin, w=None):
+    """``(gm, pm, wg, wp)`` of the SISO ``lin`` without python-control: the
+    crossovers found on the grid ``w`` (rad/s) and refined by ``brentq``."""
+    from scipy.optimize import brentq
+
+    if w is None:
+        w = np.logspace(-4, 4, 4000)
+    G = lambda v: lin.frequency_response([v])[0, 0, 0]  # noqa: E731
+    g = lin.frequency_response(w)[0, 0]
+    mag = np.abs(g)
+    ph = np.unwrap(np.angle(g))
+    gm, wg, pm, wp = math.inf, math.nan, math.inf, math.nan
+    for k in np.flatnonzero(np.diff(np.sign(mag - 1.0)) != 0):
+        wk = brentq(lambda v: abs(G(v)) - 1.0, w[k], w[k + 1])
+        pk = 180.0 + np.degrees(np.interp(wk, w, ph))
+        pk = (pk + 180.0) % 360.0 - 180.0
+        if abs(pk) < abs(pm):
+            pm, wp = pk, wk
+    for k in np.flatnonzero(np.diff(np.floor((ph + np.pi) / (2 * np.pi))) != 0):
+        wk = brentq(lambda v: G(v).imag, w[k], w[k + 1]) if np.sign(
+            g[k].imag) != np.sign(g[k + 1].imag) else 0.5 * (w[k] + w[k + 1])
+        val = G(wk)
+        if val.real < 0:
+            gk = 1.0 / abs(val)
+            if abs(math.log(gk)) < abs(math.log(gm)) if math.isfinite(gm) else True:
+                gm, wg = gk, wk
+    return gm, pm, wg, wp
 
 def _names(names, k, stem):
     if names is None:

@@ -8,7 +8,7 @@ import numpy as np
 
 from .common import EXIT_OK, CLIError, Staged, UsageError, check_writable, load_diagram, say
 
-__all__ = ["add_parser", "command", "margins"]
+__all__ = ["add_parser", "command"]
 
 EPILOG = """\
 examples:
@@ -188,63 +188,6 @@ def _report(file, lin, t, loop, x):
         say(f"unstable poles: {len(unstable)}")
 
 
-# -- margins ---------------------------------------------------------------------
-def margins(lin, w=None):
-    """``(gm, pm, wg, wp)`` of a SISO loop transfer function.
-
-    Gain margin ``gm`` (ratio) at the phase crossover ``wg`` (rad/s), phase
-    margin ``pm`` (degrees) at the gain crossover ``wp``; ``inf``/``nan``
-    when there is no crossover. python-control's ``stability_margins`` when
-    it is installed, else the crossings of a dense logarithmic grid refined
-    by bisection. A gain margin above :data:`GM_INFINITE` is rounding
-    noise (``-180`` degrees reached by the round-off of a strictly proper
-    response at a huge frequency) and reported as infinite.
-    """
-    try:
-        import control
-    except ImportError:
-        control = None
-    if control is not None:
-        gm, pm, _, wg, wp, _ = control.stability_margins(lin.to_control())
-        gm, pm, wg, wp = float(gm), float(pm), float(wg), float(wp)
-    else:
-        gm, pm, wg, wp = _own_margins(lin, w)
-    if gm > GM_INFINITE:   # a phase crossing of rounding noise at a huge frequency
-        gm, wg = math.inf, math.nan
-    return gm, pm, wg, wp
-
-
-GM_INFINITE = 1e12
-"""Gain margins above this ratio (240 dB) are reported as infinite."""
-
-
-def _own_margins(lin, w=None):
-    from scipy.optimize import brentq
-
-    if w is None:
-        w = np.logspace(-4, 4, 4000)
-    G = lambda v: lin.frequency_response([v])[0, 0, 0]  # noqa: E731
-    g = lin.frequency_response(w)[0, 0]
-    mag = np.abs(g)
-    ph = np.unwrap(np.angle(g))
-    gm, wg, pm, wp = math.inf, math.nan, math.inf, math.nan
-    for k in np.flatnonzero(np.diff(np.sign(mag - 1.0)) != 0):
-        wk = brentq(lambda v: abs(G(v)) - 1.0, w[k], w[k + 1])
-        pk = 180.0 + np.degrees(np.interp(wk, w, ph))
-        pk = (pk + 180.0) % 360.0 - 180.0
-        if abs(pk) < abs(pm):
-            pm, wp = pk, wk
-    for k in np.flatnonzero(np.diff(np.floor((ph + np.pi) / (2 * np.pi))) != 0):
-        wk = brentq(lambda v: G(v).imag, w[k], w[k + 1]) if np.sign(
-            g[k].imag) != np.sign(g[k + 1].imag) else 0.5 * (w[k] + w[k + 1])
-        val = G(wk)
-        if val.real < 0:
-            gk = 1.0 / abs(val)
-            if abs(math.log(gk)) < abs(math.log(gm)) if math.isfinite(gm) else True:
-                gm, wg = gk, wk
-    return gm, pm, wg, wp
-
-
 def _grid(lin):
     poles = [abs(p) for p in lin.poles() if abs(p) > 0]
     zeros = [abs(z) for z in lin.zeros() if abs(z) > 0] if lin.n_inputs == lin.n_outputs else []
@@ -259,7 +202,7 @@ def _bode(lin, tmp, final, title):
 
     w = _grid(lin)
     g = lin.frequency_response(w)[0, 0]
-    gm, pm, wg, wp = margins(lin)
+    gm, pm, wg, wp = lin.margins()
     fig = Figure(figsize=(8, 6.5))
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
     mag_db = 20 * np.log10(np.maximum(np.abs(g), 1e-300))

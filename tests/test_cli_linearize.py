@@ -68,13 +68,12 @@ def test_bode_with_margins_and_step(tmp_path, capsys):
 
 def test_own_margins_agree_with_control(tmp_path):
     pytest.importorskip("control")
-    from blocksim.linear_system import LinearSystem
-    from blocksim_cli.linearize import _own_margins, margins
+    from blocksim.linear_system import LinearSystem, grid_margins
     import control
     L = control.ss(control.tf([10, 10], [0.1, 1, 0, 0]) * control.tf([1], [0.01, 1]))
     lin = LinearSystem(L.A, L.B, L.C, L.D)
-    gm, pm, wg, wp = margins(lin)
-    gm2, pm2, wg2, wp2 = _own_margins(lin)
+    gm, pm, wg, wp = lin.margins()
+    gm2, pm2, wg2, wp2 = grid_margins(lin)
     assert pm2 == pytest.approx(pm, rel=1e-6) and wp2 == pytest.approx(wp, rel=1e-6)
     assert gm2 == pytest.approx(gm, rel=1e-5) and wg2 == pytest.approx(wg, rel=1e-5)
 
