@@ -307,7 +307,6 @@ class LinearSystem:
                        list(z["input_names"]), list(z["output_names"]), op)
 
 
-
 GM_INFINITE = 1e12
 """Gain margins above this ratio (240 dB) are reported as infinite."""
 
@@ -339,6 +338,7 @@ def grid_margins(lin, w=None):
             if abs(math.log(gk)) < abs(math.log(gm)) if math.isfinite(gm) else True:
                 gm, wg = gk, wk
     return gm, pm, wg, wp
+
 
 def _names(names, k, stem):
     if names is None:

@@ -864,7 +864,7 @@ class _Generator:
         boundary = (hooks
                     + ["hit_flags(HF, P, TK, TI, t, snap)"]
                     + [call_f("t", "HF", "x")]         # (x: the state accepted)
-                    + ([f"witness(t, buf, w, P, M, A)"] if nw else [])
+                    + (["witness(t, buf, w, P, M, A)"] if nw else [])
                     + changed(5)
                     + [f"if not {finite}:", "    status = 5",
                        "if status == 5:",
