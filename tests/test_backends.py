@@ -159,17 +159,7 @@ def kernel_blocks():
     d.connect("sign.out", "mix.in2")
     d.connect("clock.out", "mix.in3")
     d.connect("mix.out", "lag.in")
-    d.add("pid", "PID", Kp=4.0, Ki=6.0, Kd=0.3, N=20.0, lower=-1.0, upper=1.5,
-          anti_windup="back_calculation", Kb=2.0, b=0.8)
-    d.add("pi", "PID", Kp=2.0, Ki=3.0, lower=-0.5, upper=0.5)
-    d.add("plant", "TransferFunction", num=[1.0], den=[0.5, 1.0, 1.0])
-    d.add("plant2", "TransferFunction", num=[1.0], den=[0.3, 1.0])
-    d.connect("hill.out", "pid.r")
-    d.connect("plant.out", "pid.y")
-    d.connect("pid.u", "plant.in")
-    d.connect("hill.out", "pi.r")
-    d.connect("plant2.out", "pi.y")
-    d.connect("pi.u", "plant2.in")
+    add_limited_pids(d, "hill.out", ("plant", "plant2"), (-1.0, 1.5), (-0.5, 0.5))
     d.add("mm", "MinMax", function="max", inputs=3)
     d.connect("hill.out", "mm.in1")
     d.connect("ramp.out", "mm.in2")
@@ -177,9 +167,23 @@ def kernel_blocks():
     for name in ("hill", "windup", "room", "heater", "vel", "pos", "abs", "sign", "lag",
                  "mm"):
         d.name_signal(name, f"{name}.out")
-    d.name_signal("pid", "pid.u")
-    d.name_signal("pi", "pi.u")
     return d
+
+
+def add_limited_pids(d, reference, plants, pid_limits, pi_limits):
+    """Two limited PIDs tracking ``reference`` around lags named ``plants``: ``pid``
+    (filtered derivative, back-calculation) on 1/(0.5 s^2 + s + 1) and ``pi`` (no
+    anti-windup) on 1/(0.3 s + 1); their outputs logged as ``pid`` and ``pi``."""
+    d.add("pid", "PID", Kp=4.0, Ki=6.0, Kd=0.3, N=20.0, lower=pid_limits[0],
+          upper=pid_limits[1], anti_windup="back_calculation", Kb=2.0, b=0.8)
+    d.add("pi", "PID", Kp=2.0, Ki=3.0, lower=pi_limits[0], upper=pi_limits[1])
+    d.add(plants[0], "TransferFunction", num=[1.0], den=[0.5, 1.0, 1.0])
+    d.add(plants[1], "TransferFunction", num=[1.0], den=[0.3, 1.0])
+    for pid, plant in zip(("pid", "pi"), plants):
+        d.connect(reference, f"{pid}.r")
+        d.connect(f"{plant}.out", f"{pid}.y")
+        d.connect(f"{pid}.u", f"{plant}.in")
+        d.name_signal(pid, f"{pid}.u")
 
 
 KERNEL_OPTS = dict(solver="rk4", dt=1e-3, t_final=1.5)

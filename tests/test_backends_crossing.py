@@ -14,7 +14,7 @@ import pytest
 
 import blocksim
 from blocksim.compile import backends
-from test_backends import assert_same
+from test_backends import add_limited_pids, assert_same
 
 HAS_NUMBA = backends.numba_available()
 DT = 1e-3
@@ -102,19 +102,7 @@ def hybrid():
     d.connect("abs.out", "mix2.in5")
     d.connect("sign.out", "mix2.in6")
     d.connect("mix2.out", "plant2.in")
-    d.add("pid", "PID", Kp=4.0, Ki=6.0, Kd=0.3, N=20.0, lower=-0.6, upper=0.8,
-          anti_windup="back_calculation", Kb=2.0, b=0.8)
-    d.add("pi", "PID", Kp=2.0, Ki=3.0, lower=-0.4, upper=0.4)
-    d.add("pplant", "TransferFunction", num=[1.0], den=[0.5, 1.0, 1.0])
-    d.add("pplant2", "TransferFunction", num=[1.0], den=[0.3, 1.0])
-    d.connect("slow.out", "pid.r")
-    d.connect("pplant.out", "pid.y")
-    d.connect("pid.u", "pplant.in")
-    d.connect("slow.out", "pi.r")
-    d.connect("pplant2.out", "pi.y")
-    d.connect("pi.u", "pplant2.in")
-    d.name_signal("pid", "pid.u")
-    d.name_signal("pi", "pi.u")
+    add_limited_pids(d, "slow.out", ("pplant", "pplant2"), (-0.6, 0.8), (-0.4, 0.4))
     d.name_signal("y", "plant.out")
     d.name_signal("y2", "plant2.out")
     d.name_signal("switched", "sw_ge.out")

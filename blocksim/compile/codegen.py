@@ -739,8 +739,8 @@ class _Generator:
     def _next_boundary(self):
         """Lines setting ``se``, the next point the loop must land on, and ``sm``
         (its left limit): a sample hit, a pending breakpoint ``BP[ib]`` or ``t_stop``
-        (``loop_kernels.next_stop``, with the hits' times indexed by ``TI``)."""
-        self._tick_table()
+        (``loop_kernels.next_stop``, with the hits' times indexed by ``TI``: the
+        table :meth:`module` makes first)."""
         lines = (["se = next_stop(t_stop, P, TK, TI, BP, ib, nbp)"] if self.no_crossing is None
                  else ["se = t_stop"])
         nextafter = "np.nextafter" if self.dialect == "numba" else "math.nextafter"
