@@ -16,7 +16,7 @@ import math
 from .errors import LimitError
 from . import limits as _limits
 
-__all__ = ["check_run", "take_breakpoints", "log_row_bytes"]
+__all__ = ["check_run", "take_breakpoints", "log_row_bytes", "StepForecast"]
 
 
 def _fmt(x):
@@ -134,6 +134,69 @@ def _block_at(plan, name):
 def _fixed_methods():
     from .solvers.fixed import FIXED_METHODS
     return FIXED_METHODS
+
+
+class StepForecast:
+    """Refuse an adaptive run early once its steps have settled too small.
+
+    An adaptive solver's step count is not known before the run; the budget
+    ``max_steps`` is counted as it goes. So that a run that would need
+    ``10^300`` steps (``t_final = 1e300`` on a limit cycle) is refused at
+    once rather than after ``max_steps`` of them, the count is forecast at
+    every doubling of the steps from ``first``: over the last ``n / 2``
+    accepted steps the mean step is ``h``; when it has grown less than
+    ``growth`` times over the ``n / 4`` steps before them (the steps have
+    settled: no transient still growing them, as on a stiff decay) and
+    ``(t_final - t) / h`` passes ``margin`` times the steps left in the
+    budget, the run is refused, naming the time, the step and the forecast.
+
+    Parameters
+    ----------
+    t0, t_final : float
+        The run's span, s.
+    budget : int
+        ``max_steps`` of the run.
+    first : int
+        Steps before the first forecast.
+    growth, margin : float
+        See above.
+    """
+
+    def __init__(self, t0, t_final, budget, first=2048, growth=2.0, margin=4.0):
+        self.t_final, self.budget = float(t_final), int(budget)
+        self.growth, self.margin = float(growth), float(margin)
+        self.at = int(first)
+        self.marks = {0: float(t0)}       # step count -> time, at n/4, n/2 (powers of 2)
+
+    def step(self, n, t):
+        """Note accepted step ``n`` ending at ``t``; raise when refused.
+
+        Raises
+        ------
+        LimitError
+            ``max_steps``, with the forecast.
+        """
+        if n & (n - 1) == 0 and n >= self.at // 4:
+            self.marks[n] = float(t)
+        if n < self.at or n & (n - 1):
+            return
+        quarter, half = self.marks.get(n // 4), self.marks.get(n // 2)
+        if quarter is None or half is None:
+            return
+        h_recent = (t - half) / (n - n // 2)
+        h_before = (half - quarter) / (n // 2 - n // 4)
+        if not h_recent > 0 or h_recent > self.growth * h_before:
+            return
+        needed = (self.t_final - t) / h_recent
+        left = self.budget - n
+        if needed > self.margin * left:
+            raise LimitError(
+                f"the run would take about {_fmt(needed + n)} solver steps: after {n} "
+                f"steps, at t = {t:.6g} of t_final = {self.t_final:.6g}, the steps have "
+                f"settled near {h_recent:.3g} s; limit max_steps = {self.budget}: use a "
+                f"shorter t_final (or looser tolerances, another solver), or raise the "
+                f"limit (--limit max_steps=N)", limit="max_steps", needed=needed + n,
+                allowed=self.budget)
 
 
 def take_breakpoints(name, times, limit, already=0):

@@ -77,7 +77,9 @@ class Limits:
     max_steps : int
         Most solver steps in one run: estimated before the run from
         ``(t_final - t0) / dt`` (fixed step) or ``/ max_step`` (adaptive,
-        also a delay's bound), and counted during it.
+        also a delay's bound), and counted during it; an adaptive run is
+        also forecast once its steps settle
+        (:class:`~blocksim.budget.StepForecast`).
     max_log_bytes : int
         Largest log (the recorded signals and states), bytes, estimated
         before allocating from the number of output points.

@@ -58,6 +58,8 @@ EXPECTED = {
     "tiny_delay.yaml": ("LimitError", "max_steps", True),
     "tiny_sample_time.yaml": ("LimitError", "max_sample_hits", False),
     "huge_t_final.yaml": ("LimitError", "max_log_bytes", True),
+    "huge_t_final_adaptive.yaml": ("LimitError", "settled near", False),
+    "huge_t_final_dt_adaptive.yaml": ("LimitError", "settled near", False),
     "pulse_period.yaml": ("LimitError", "max_breakpoints", True),
     "fullwidth_name.yaml": ("ExpressionError", "NFKC", True),
     "script_e.yaml": ("ExpressionError", "NFKC", True),
@@ -338,6 +340,31 @@ def test_cli_limit_option(capsys):
     code, _, _ = cli(capsys, "check", "-q", os.path.join(HERE, "..", "diagrams", "rohrs.yaml"),
                      "--limit", "max_blocks=3")
     assert code == 1
+
+
+def test_a_settled_adaptive_run_is_refused_from_its_forecast():
+    # t_final = 1e300 on an oscillator: refused after a few thousand steps,
+    # not after max_steps of them
+    d = blocksim.load(os.path.join(HOSTILE, "huge_t_final_adaptive.yaml"))
+    with pytest.raises(errors.LimitError, match="settled near") as info:
+        blocksim.simulate(d)
+    assert info.value.limit == "max_steps" and info.value.needed > 1e299
+    assert "after 2048 steps" in str(info.value)
+
+
+@pytest.mark.parametrize("solver, rtol, budget", [("RK45", 1e-6, 3000), ("LSODA", 1e-7, 8000)])
+def test_growing_adaptive_steps_are_not_refused(solver, rtol, budget):
+    # x' = 20 R x / (1 + t) (R a rotation) is the rotation x = (cos, -sin)(20 ln(1 + t)):
+    # its steps grow with t all the way to 1e12, so the forecasts made after 2048
+    # steps (which would ask for 1e12 steps at the step of that time) do not refuse it
+    d = blocksim.Diagram()
+    d.add("p", "NonlinearSystem", f=["20*x[1]/(1+t)", "-20*x[0]/(1+t)"], x0=[1.0, 0.0],
+          inputs=0)
+    res = blocksim.simulate(d, solver=solver, t_final=1e12, output_interval="steps", rtol=rtol,
+                            atol=1e-12, limits={"max_steps": budget})
+    assert 2048 < res.stats["steps"] <= budget
+    phase = 20 * np.log1p(1e12)
+    assert np.allclose(res["p.out"][-1], [np.cos(phase), -np.sin(phase)], atol=1e-3)
 
 
 def test_steps_are_counted_during_an_adaptive_run():

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import BlocksimError, OptionError, SimulationError
 from ..result import Recorder, Result
+from ..budget import StepForecast
 from .adaptive import ADAPTIVE_METHODS, make_solver
 from .fixed import FIXED_METHODS, FixedStepSolver
 
@@ -282,7 +283,7 @@ class Run:
         else:
             self.out_times = None
             # a hint (the log doubles when full): steps and breakpoints
-            capacity = (int(span / opts.dt) + 2 if opts.dt else 1024) + len(self.bps.heap)
+            capacity = (int(span / opts.dt) + 2 if self.fixed else 1024) + len(self.bps.heap)
         self.k_out = 0
         self.rec = Recorder(index, capacity)
         self.stats = {"solver": opts.solver, "steps": 0, "blocks": len(plan.diagram.blocks),
@@ -365,6 +366,8 @@ class Run:
         if fast and w_prev is None:
             w_prev = np.zeros(0)
         h = None
+        forecast = None if self.fixed else \
+            StepForecast(t, opts.t_final, self.max_steps_budget)
         while t < opts.t_final - tol:
             t_bound = bps.next_after(t)
             ctx.set_segment(t_bound)
@@ -387,6 +390,8 @@ class Run:
                 self.stats["steps"] += 1
                 if self.stats["steps"] > self.max_steps_budget:
                     raise _too_many_steps(self.max_steps_budget, t_new, opts)
+                if forecast is not None:
+                    forecast.step(self.stats["steps"], t_new)
                 if solver.step_size:
                     h = solver.step_size
                 at_bound = t_new >= t_bound - tol
