@@ -12,6 +12,7 @@ The CLI prints that line and exits non-zero; it never shows a traceback.
 from __future__ import annotations
 
 import difflib
+import functools
 import re
 import reprlib
 
@@ -161,7 +162,13 @@ def natural_key(name):
     >>> sorted(["g10", "g2", "g1", "k"], key=natural_key)
     ['g1', 'g2', 'g10', 'k']
     """
-    parts = re.split(r"(\d+)", str(name))
+    return _natural_key(str(name))
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _natural_key(text):
+    # memoized: sorting the ports of a 20 000-block diagram asks for each name often
+    parts = re.split(r"(\d+)", text)
     return tuple((0, int(p), p) if p.isdigit() else (1, p, p) for p in parts if p)
 
 

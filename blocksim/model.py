@@ -10,6 +10,7 @@ diagram into an executable plan.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,9 +35,12 @@ def listing(names):
     return ", ".join(repr(n) for n in names) or "none"
 
 
-@dataclass(frozen=True, order=True)
-class PortRef:
-    """A port of a block, written ``block.port``."""
+class PortRef(NamedTuple):
+    """A port of a block, written ``block.port``.
+
+    A named tuple ``(block, port)``: hashed, compared and ordered as the tuple
+    (in C: the compiler keys its maps of 10^5 ports by these).
+    """
 
     block: str
     port: str

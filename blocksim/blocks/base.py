@@ -370,6 +370,7 @@ class Block:
         self.sample_time = None
         self.max_step = None
         self._feedthrough: set | None = None
+        self._derived_feedthrough = None
         try:
             self.setup()
         except DiagramError:
@@ -428,6 +429,15 @@ class Block:
         """
         if self._feedthrough is not None:
             return set(self._feedthrough)
+        # derived once per set of port widths (the compiler asks for each block
+        # several times; a linear model is built to answer)
+        key = (tuple(self.inputs.items()), tuple(self.outputs.items()))
+        memo = self._derived_feedthrough
+        if memo is None or memo[0] != key:
+            memo = self._derived_feedthrough = (key, frozenset(self._derive_feedthrough()))
+        return set(memo[1])
+
+    def _derive_feedthrough(self):
         lin = self.linear_model()
         if lin is not None:
             pairs = set()
@@ -480,6 +490,7 @@ class Block:
         """
         self.inputs = dict(in_widths)
         self.outputs = dict(out_widths)
+        self._derived_feedthrough = None
 
     def linear_model(self):
         """:class:`LinearModel` of an LTI block, or ``None`` (the default)."""

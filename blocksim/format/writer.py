@@ -37,6 +37,7 @@ import yaml
 from ..atomic import atomic_write
 from ..blocks.base import block_types
 from ..errors import DiagramError
+from ..model import PortRef
 from . import loader as _loader
 from . import params as _params
 from .yamlsafe import FLOAT_PATTERN, INF_PATTERN, NAN_PATTERN, OCTAL_PATTERN
@@ -190,7 +191,7 @@ def to_data(diagram, *, base_dir=None):
 
 def _port_text(refs):
     """``"block.port"``, or a list of them for an inport feeding several ports."""
-    if not isinstance(refs, (list, tuple)):
+    if isinstance(refs, (str, PortRef)):
         return str(refs)
     return str(refs[0]) if len(refs) == 1 else [str(r) for r in refs]  # [] stays a list
 
