@@ -16,7 +16,7 @@ import math
 from .errors import LimitError
 from . import limits as _limits
 
-__all__ = ["check_run", "take_breakpoints", "log_row_bytes", "StepForecast"]
+__all__ = ["check_run", "take_breakpoints", "log_row_bytes", "StepForecast", "run_location"]
 
 
 def _fmt(x):
@@ -70,7 +70,7 @@ def check_run(plan, opts, limits=None):
             name = min((n for n in blocks if blocks[n].max_step),
                        key=lambda n: blocks[n].max_step, default=None)
             who = f"the largest step of block '{name}' (a transport delay?)"
-            culprit = {"block": name, **_block_at(plan, name)}
+            culprit = {"block": name, **_blockrun_location(plan, name)}
         bound = f"(t_final - t0) / {who} = {_fmt(span)} / {_fmt(max_step)}"
         remedy = "a larger max_step (or delay) or a shorter t_final"
     if steps > lim.max_steps:
@@ -79,7 +79,7 @@ def check_run(plan, opts, limits=None):
                          f"raise the limit (--limit max_steps=N)", limit="max_steps",
                          needed=steps, allowed=lim.max_steps,
                          **(culprit if not fixed and culprit else
-                            _at(plan, "dt" if fixed else "max_step", "t_final")))
+                            run_location(plan, "dt" if fixed else "max_step", "t_final")))
     hits = 0.0
     for name in plan.sampled:
         period, offset = (tuple(plan.diagram.blocks[name].sample_time) + (0.0,))[:2]
@@ -110,10 +110,10 @@ def check_run(plan, opts, limits=None):
                          f"signals (--signals, log_states=False), a shorter t_final or a "
                          f"larger dt, or raise the limit (--limit max_log_bytes=N)",
                          limit="max_log_bytes", needed=need, allowed=lim.max_log_bytes,
-                         **_at(plan, "output_interval", "output_times", "t_final"))
+                         **run_location(plan, "output_interval", "output_times", "t_final"))
 
 
-def _at(plan, *keys):
+def run_location(plan, *keys):
     """File location of the first of the simulation ``keys`` the diagram file set."""
     from .errors import location_fields
 
@@ -125,7 +125,7 @@ def _at(plan, *keys):
     return {"file": source} if source and not str(source).startswith("<") else {}
 
 
-def _block_at(plan, name):
+def _blockrun_location(plan, name):
     from .errors import location_fields
 
     return location_fields(getattr(plan.diagram, "where", {}).get(("block", name), {}))
@@ -156,14 +156,17 @@ class StepForecast:
         The run's span, s.
     budget : int
         ``max_steps`` of the run.
+    where : dict, optional
+        Error fields locating the run (:func:`run_location`).
     first : int
         Steps before the first forecast.
     growth, margin : float
         See above.
     """
 
-    def __init__(self, t0, t_final, budget, first=2048, growth=2.0, margin=4.0):
+    def __init__(self, t0, t_final, budget, where=None, first=2048, growth=2.0, margin=4.0):
         self.t_final, self.budget = float(t_final), int(budget)
+        self.where = dict(where or {})
         self.growth, self.margin = float(growth), float(margin)
         self.at = int(first)
         self.marks = {0: float(t0)}       # step count -> time, at n/4, n/2 (powers of 2)
@@ -196,7 +199,7 @@ class StepForecast:
                 f"settled near {h_recent:.3g} s; limit max_steps = {self.budget}: use a "
                 f"shorter t_final (or looser tolerances, another solver), or raise the "
                 f"limit (--limit max_steps=N)", limit="max_steps", needed=needed + n,
-                allowed=self.budget)
+                allowed=self.budget, **self.where)
 
 
 def take_breakpoints(name, times, limit, already=0):

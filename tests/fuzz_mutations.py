@@ -1,7 +1,8 @@
 """Mutations of the shipped diagrams, for the fuzz tests and ``bench/fuzz_diagrams.py``.
 
-A mutation takes one of ``diagrams/*.yaml``, ``diagrams/examples/*.yaml`` or the
-tutorial's ``docs/tutorial/*.yaml``,
+A mutation takes one of ``diagrams/*.yaml``, ``diagrams/examples/*.yaml``, the
+tutorial's ``docs/tutorial/*.yaml`` or a whole diagram written in a page of
+``docs/`` (a fenced ``yaml`` block that is not marked ``# (fragment)``),
 reads it as plain data, and changes a few places chosen at random: a value
 replaced by a hostile one (NaN, an infinity, ``null``, a huge integer, a
 string, a ragged matrix, a homoglyph name, a tiny or huge time...), a key
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import warnings
 
 import yaml
@@ -36,12 +38,52 @@ HOSTILE_VALUES = [
 ]
 
 
+#: Pages whose YAML examples are fuzzed too.
+PAGES = sorted(glob.glob(os.path.join(ROOT, "docs", "*.md")))
+
+_YAML_FENCE = re.compile(r"^```yaml\n(.*?)^```", re.M | re.S)
+
+
+def siblings():
+    """``{file name: text}`` of the files the documented diagrams include.
+
+    The blocks of the pages that start ``# file: NAME`` and the tutorial's
+    files; :func:`check_one` writes them beside each mutant, so that a
+    documented diagram using a subsystem loads as it does in its page.
+    """
+    files = {os.path.basename(p): open(p, encoding="utf-8").read()
+             for p in glob.glob(os.path.join(ROOT, "docs", "tutorial", "*.yaml"))}
+    for page in PAGES:
+        with open(page, encoding="utf-8") as f:
+            for m in _YAML_FENCE.finditer(f.read()):
+                first = m.group(1).split("\n", 1)[0]
+                if first.startswith("# file: ") and "/" not in first:
+                    files.setdefault(first[len("# file: "):].strip(), m.group(1))
+    return files
+
+
 def shipped_documents():
-    """``{name: data}`` of every shipped diagram, read with PyYAML's safe loader."""
+    """``{name: (path, data)}`` of every shipped and documented diagram.
+
+    Files are read with PyYAML's safe loader; a page's examples are named
+    ``docs/page.md[k]`` (the k-th ``yaml`` block), given the ``blocksim: 1``
+    header where the page leaves it out.
+    """
     docs = {}
     for path in SHIPPED:
         with open(path, encoding="utf-8") as f:
             docs[os.path.relpath(path, ROOT)] = (path, yaml.safe_load(f))
+    for page in PAGES:
+        with open(page, encoding="utf-8") as f:
+            text = f.read()
+        for k, m in enumerate(_YAML_FENCE.finditer(text)):
+            code = m.group(1)
+            if code.startswith("# (fragment)"):
+                continue
+            data = yaml.safe_load(code)
+            if isinstance(data, dict) and "blocks" in data:
+                data.setdefault("blocksim", 1)
+                docs[f"{os.path.relpath(page, ROOT)}[{k}]"] = (page, data)
     return docs
 
 
@@ -83,7 +125,6 @@ def dump(doc):
     dumper.add_representer(_Raw, _raw_representer)
     text = yaml.dump(doc, Dumper=dumper, sort_keys=False, allow_unicode=True, width=10**6)
     # the raw marker comes out quoted; put the raw text back unquoted
-    import re
     return re.sub(r"""['"]?@@RAW@@(.*?)@@['"]?""", lambda m: m.group(1), text)
 
 
@@ -118,6 +159,15 @@ def mutated(draw, docs):
 MAX_MESSAGE = 2100
 
 
+_SIBLINGS = []
+
+
+def _siblings():
+    if not _SIBLINGS:
+        _SIBLINGS.append(siblings())
+    return _SIBLINGS[0]
+
+
 def check_one(text, folder, *, name="mutant.yaml", run=False):
     """Write ``text`` in ``folder`` and check it like ``blocksim check`` does.
 
@@ -140,6 +190,10 @@ def check_one(text, folder, *, name="mutant.yaml", run=False):
     from blocksim.errors import BlocksimError
     from blocksim.simulate import simulation_options
 
+    for other, content in _siblings().items():
+        if other != name and not os.path.exists(os.path.join(folder, other)):
+            with open(os.path.join(folder, other), "w", encoding="utf-8") as f:
+                f.write(content)
     path = os.path.join(folder, name)
     with open(path, "w", encoding="utf-8") as f:
         f.write(text)

@@ -1,4 +1,4 @@
-"""Fuzzing: random mutations of the shipped diagrams never end in an internal error.
+"""Fuzzing: random mutations of the shipped and documented diagrams end only in clean errors.
 
 A small, fixed budget of examples runs in the suite (derandomized, so a
 failure is reproducible and CI stays fast); ``python bench/fuzz_diagrams.py
@@ -25,6 +25,12 @@ def test_mutated_shipped_diagrams_fail_only_cleanly(tmp_path, case):
     fm.check_one(text, tmp_path)
 
 
+def test_the_docs_examples_are_fuzzed_too():
+    pages = {name.split("[")[0] for name in DOCS if name.endswith("]")}
+    assert {"docs/format.md", "docs/tutorial.md"} <= pages, sorted(DOCS)
+    assert sum(name.endswith("]") for name in DOCS) >= 10
+
+
 #: Shrunk counterexamples of earlier fuzz campaigns: (shipped file, change).
 REGRESSIONS = [
     ("diagrams/examples/linear_feedback.yaml", "  amp: {type: Gain, K: -1}",
@@ -33,6 +39,7 @@ REGRESSIONS = [
      "  add: {type: Sum, signs: {a: 1}}"),
     ("diagrams/examples/linear_feedback.yaml", "blocksim: 1", "blocksim: .nan"),
     ("diagrams/examples/linear_feedback.yaml", "  tau: 3 ", "  tau: " + "9" * 5000 + " "),
+    ("diagrams/examples/bouncing_ball.yaml", "rtol: 1.0e-9", "rtol: 1e-300"),
 ]
 
 

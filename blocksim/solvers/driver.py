@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import BlocksimError, OptionError, SimulationError
 from ..result import Recorder, Result
-from ..budget import StepForecast
+from ..budget import StepForecast, run_location
 from .adaptive import ADAPTIVE_METHODS, make_solver
 from .fixed import FIXED_METHODS, FixedStepSolver
 
@@ -102,6 +102,10 @@ class Options:
             if v is not None and (not isinstance(v, (int, float)) or not v > 0
                                   or not math.isfinite(v)):
                 raise OptionError(f"{name} must be a finite number > 0, got {v!r}", param=name)
+        if self.rtol is not None and self.rtol < RTOL_FLOOR:
+            # scipy's solvers would raise it to this floor with a warning
+            raise OptionError(f"rtol must be >= {RTOL_FLOOR:.3g} (100 machine epsilons: no "
+                              f"solver resolves less), got {self.rtol!r}", param="rtol")
         if not isinstance(self.zero_crossings, bool):
             raise OptionError(f"zero_crossings must be true or false, got "
                               f"{self.zero_crossings!r}", param="zero_crossings")
@@ -141,6 +145,10 @@ class Options:
             raise OptionError(f"output time {outside[0]:g} is outside [t0, t_final] = "
                               f"[{self.t0:g}, {self.t_final:g}]", param="output_times")
         return tuple(np.unique(np.clip(times, self.t0, self.t_final)).tolist())
+
+
+#: Smallest relative tolerance accepted: ``100 eps``, the floor of scipy's solvers.
+RTOL_FLOOR = 100 * np.finfo(float).eps
 
 
 def run(plan, opts):
@@ -366,8 +374,8 @@ class Run:
         if fast and w_prev is None:
             w_prev = np.zeros(0)
         h = None
-        forecast = None if self.fixed else \
-            StepForecast(t, opts.t_final, self.max_steps_budget)
+        forecast = None if self.fixed else StepForecast(
+            t, opts.t_final, self.max_steps_budget, run_location(plan, "t_final"))
         while t < opts.t_final - tol:
             t_bound = bps.next_after(t)
             ctx.set_segment(t_bound)
@@ -389,7 +397,8 @@ class Run:
                 t_new = solver.t
                 self.stats["steps"] += 1
                 if self.stats["steps"] > self.max_steps_budget:
-                    raise _too_many_steps(self.max_steps_budget, t_new, opts)
+                    raise _too_many_steps(self.max_steps_budget, t_new, opts,
+                                          run_location(plan, "t_final"))
                 if forecast is not None:
                     forecast.step(self.stats["steps"], t_new)
                 if solver.step_size:
@@ -854,14 +863,14 @@ class Run:
                       stats=self.stats, events=list(self.events))
 
 
-def _too_many_steps(limit, t, opts):
+def _too_many_steps(limit, t, opts, where):
     from ..errors import LimitError
 
     return LimitError(f"the run took more than {limit} solver steps (reached t = {t:.6g} of "
                       f"t_final = {opts.t_final:g}; limit max_steps): a stiff or chattering "
                       f"system? try another solver, looser tolerances or a shorter t_final, "
                       f"or raise the limit (--limit max_steps=N)", limit="max_steps",
-                      needed=limit + 1, allowed=limit)
+                      needed=limit + 1, allowed=limit, **where)
 
 
 def _solver_failure(ctx, method, t, message):
