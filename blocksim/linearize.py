@@ -55,6 +55,7 @@ from .blocks.base import Block
 from .blocks.linear import LinearBlock, tf_to_ss
 from .compile import compile_diagram
 from .errors import DiagramError, did_you_mean
+from .interconnect import Interconnection, difference_jacobian
 from .linear_system import LinearSystem
 from .model import Diagram, PortRef
 
@@ -115,22 +116,12 @@ def linearize(diagram, inputs=None, outputs=None, t=0.0, x=None, u=None, pade_or
     u_op = setup.input_vector(u)
     setup.operating_point(x_op, u_op)
     z0 = np.concatenate([setup.ctx.x.copy(), u_op])
-    n, m = setup.n, setup.m
+    n = setup.n
     f0, y0 = setup.evaluate(z0)
-    J = np.zeros((n + setup.p, n + m))
-    rel = 1.0 if setup.affine else STEP
-    for j in range(n + m):
-        h = rel * max(1.0, abs(z0[j]))
-        zp, zm = z0.copy(), z0.copy()
-        zp[j] += h
-        zm[j] -= h
-        fp, yp = setup.evaluate(zp)
-        fm, ym = setup.evaluate(zm)
-        J[:, j] = (np.concatenate([fp, yp]) - np.concatenate([fm, ym])) / (zp[j] - zm[j])
-    setup.evaluate(z0)
+    A, B, C, D = setup.interconnection().close(setup.out_rows)
     op = {"t": float(t), "x": z0[:n], "u": u_op, "y": y0, "dx": f0}
-    return LinearSystem(J[:n, :n], J[:n, n:], J[n:, :n], J[n:, n:],
-                        setup.plan.state_names(), setup.input_names, setup.output_names, op)
+    return LinearSystem(A, B, C, D, setup.plan.state_names(), setup.input_names,
+                        setup.output_names, op)
 
 
 def step_deviation(diagram, input, output, size=1.0, t_final=10.0, t=0.0, x=None, u=None,
@@ -308,14 +299,25 @@ def pade(tau, order):
 
 # -- the augmented diagram -------------------------------------------------------------
 class _Point(Block):
-    """Injection point: ``out = in + delta`` (``delta`` alone when ``open`` or undriven)."""
+    """Injection point: ``out = in + delta`` (``delta`` alone when ``cut`` or undriven).
+
+    ``injects``: whether ``delta`` is the linearization's input vector (a
+    point made only to cut a signal holds zeros of its own).
+    """
 
     type_name = "LinearizationPoint"
 
-    def __init__(self, delta, offset, width, driven, cut):
+    def __init__(self, delta, offset, width, driven, cut, injects=True):
         self._delta, self._offset, self._width = delta, offset, width
-        self.driven, self.cut = driven, cut
+        self.driven, self.cut, self.injects = driven, cut, injects
         super().__init__()
+
+    def jacobian(self):
+        """``(D, E, offset)``: ``d out = D d in + E d delta[offset:offset + w]``, exactly."""
+        w = self.outputs["out"]
+        D = np.eye(w) if (self.driven and not self.cut) else np.zeros((w, self.inputs.get("in", 0)))
+        E = np.eye(w) if self.injects else np.zeros((w, 0))
+        return D, E, self._offset
 
     def setup(self):
         ins = {"in": self._width} if self.driven else {}
@@ -463,15 +465,9 @@ class _Setup:
             self.out_slices.append(sl)
             self.output_names += _wide(spec.text, sl.stop - sl.start)
         self.p = len(self.output_names)
+        self.out_rows = (np.concatenate([np.arange(sl.start, sl.stop) for sl in self.out_slices])
+                         if self.out_slices else np.zeros(0, dtype=int))
         self.ctx = self.plan.new_context(self.t)
-        # Affine in (x, u) when every block the context calls one by one is an
-        # injection point or a source (no inputs, no states): then any step is
-        # exact up to rounding, and a unit step makes that rounding ~eps.
-        blocks = self.plan.diagram.blocks
-        self.affine = all(isinstance(blocks[b], _Point)
-                          or (not blocks[b].n_states
-                              and not (blocks[b].inputs and blocks[b].outputs))
-                          for b in self.plan.called)
         # Where each original state sits in the augmented state vector.
         idx = np.zeros(len(self.orig_names), dtype=int)
         for b, sl in self.orig_slices.items():
@@ -540,7 +536,8 @@ class _Setup:
                 points[(spec.text, k)] = pname
         for ref in cuts - set(out_point):
             pname = fresh("__lin_cut")
-            aug.add(pname, _Point(np.zeros(1), 0, widths[ref] if widths else None, True, True))
+            aug.add(pname, _Point(np.zeros(1), 0, widths[ref] if widths else None, True, True,
+                                  injects=False))
             aug.connect(ref, f"{pname}.in")
             out_point[ref] = pname
         for c in diagram.connections:
@@ -622,6 +619,36 @@ class _Setup:
             if not moved:
                 break
         ctx.check_finite(t)
+
+    def interconnection(self):
+        """Every block's linear model at the current operating point, placed in the plan.
+
+        Linear blocks give their ``linear_model()``; injection points their
+        exact ``jacobian()``; any other block with inputs or states its
+        central-difference Jacobian (:func:`~blocksim.interconnect.difference_jacobian`,
+        step :data:`STEP`) at the signals the context holds, its modes held.
+        Sources without states contribute nothing (their outputs are constant).
+
+        Returns
+        -------
+        Interconnection
+        """
+        plan, ctx = self.plan, self.ctx
+        net = Interconnection(plan, self.m)
+        for name, block in plan.diagram.blocks.items():
+            if isinstance(block, _Point):
+                D, E, offset = block.jacobian()
+                net.add_block(name, np.zeros((0, 0)), np.zeros((0, D.shape[1])),
+                              np.zeros((D.shape[0], 0)), D)
+                net.add_external(name, E, offset)
+                continue
+            model = block.linear_model()
+            if model is not None:
+                net.add_block(name, model.A, model.B, model.C, model.D)
+            elif block.n_states or (block.inputs and block.outputs):
+                x, u, _, _, work = ctx.block_arguments(name)
+                net.add_block(name, *difference_jacobian(block, self.t, x, u, work, STEP))
+        return net
 
     def evaluate(self, z, modes=False):
         """``(dx/dt, y)`` at ``z = [x, u]`` (copies)."""

@@ -64,6 +64,25 @@ class Context:
             y = tuple(self.s[plan.signal_slices[PortRef(name, p)]] for p in b.outputs)
             self._views[name] = (self.x[sx], u, y, self.dx[sx])
 
+    def block_arguments(self, name):
+        """What the context passes block ``name`` (one it calls, ``plan.called``).
+
+        Returns
+        -------
+        x : ndarray, shape (n_states of the block,)
+            View of its states in :attr:`x`.
+        u : tuple of ndarray
+            Views of the signals driving its input ports, in declaration order.
+        y : tuple of ndarray
+            Views of its output ports' signals, in declaration order.
+        dx : ndarray
+            View of its derivatives in :attr:`dx`.
+        work : object
+            Its run-time memory (modes included), from ``start``.
+        """
+        x, u, y, dx = self._views[name]
+        return x, u, y, dx, self.works[name]
+
     def _bind(self, op, out):
         """The callable computing ``out[:] = op @ buf`` (see :class:`LinearOp`)."""
         return op.bind(self.buf, out)
