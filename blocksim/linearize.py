@@ -26,15 +26,31 @@ computes it, upstream of any input injected at the same port.
 
 Method
 ------
-Central differences over the states and inputs, each with its own step
-``h_j = eps^(1/3) max(1, |z_j|)``: the truncation error of a central
-difference is ``h^2 |f'''| / 6`` and its rounding error ``eps |f| / h``; their
-sum is smallest for ``h ~ eps^(1/3)`` (about 6e-6), giving about
-``eps^(2/3) ~ 4e-11`` relative error. The parts made of linear blocks are
-affine, so their entries carry rounding error only (about 1e-10 relative).
-When every block is linear (the blocks evaluated one by one are only
-sources, sinks and the injection points) the function is affine and the step is
-``h_j = max(1, |z_j|)``: the differences are then exact up to ``~eps``.
+Block by block (:mod:`blocksim.interconnect`). Near the operating point every
+block is ``dx_b = A_b x_b + B_b u_b``, ``y_b = C_b x_b + D_b u_b`` over its own
+states and inputs:
+
+- a block with ``linear_model()`` (Gain, Sum, TransferFunction, StateSpace,
+  Integrator, the Padé delays, ...) gives its matrices exactly;
+- an injection point gives its own exactly (identity from its input unless
+  cut, identity from the linearization input);
+- any other block with inputs or states is differenced on its own: central
+  differences of its ``output``/``derivative`` over its states and inputs,
+  each with its own step ``h_j = eps^(1/3) max(1, |z_j|)``. The truncation
+  error of a central difference is ``h^2 |f'''| / 6`` and its rounding error
+  ``eps |f| / h``; their sum is smallest for ``h ~ eps^(1/3)`` (about 6e-6),
+  giving about ``eps^(2/3) ~ 4e-11`` relative error, in those entries only. A
+  piecewise-linear block on one piece (a Saturation between its limits) has
+  slope exactly 1 or 0 and its quotient is exact;
+- sources without states contribute nothing (their outputs are constants).
+
+The interconnection is then closed algebraically: with ``s`` the plan's
+signals, ``s = Cx x + Ms s + Es u`` and ``dx = Ax x + Bs s``, so
+``s = (I - Ms)^-1 (Cx x + Es u)``: a forward substitution in the plan's
+evaluation order, or a general solve when the diagram solves algebraic loops
+(a singular ``I - Ms`` is refused naming the loop). An all-linear diagram is
+thus linearized with rounding error only (about 1e-15 relative) and no
+difference taken.
 
 The blocks' modes (saturated or not, relay state) are chosen once at the
 operating point, from its signals, and held for every perturbation: the model

@@ -4,6 +4,7 @@
 #
 #   blocksim run diagrams/rohrs.yaml -o out.csv                  # r = 0.5
 #   blocksim run diagrams/rohrs.yaml --variant sine -o out.csv   # r = 0.5 sin(0.2 t)
+#   blocksim run diagrams/rohrs.yaml --variant no_H -o out.csv   # H(s) replaced by 1
 #
 # Structure: two subsystems wired only through u and y.
 #
@@ -42,6 +43,9 @@ parameters:
   theta: -2           # true plant parameter (unknown to the controller)
   theta_hat: 0        # nominal value used by the controller
   a: 1                # saturation level (fixed here: not stated by the paper)
+  # unmodeled actuator dynamics H(s) = H_num/H_den (plant only; variant no_H: H = 1)
+  H_num: [229]
+  H_den: [1, 30, 229]
 
 simulation:
   solver: rk4
@@ -52,6 +56,9 @@ variants:
   sine:
     description: r = 0.5 sin(0.2 t), r' = 0.1 cos(0.2 t) (analytic)
     parameters: {r_amp: 0.5, r_bias: 0}
+  no_H:
+    description: "without the unmodeled dynamics: H(s) = 1 (the plant is 2/(s+1))"
+    parameters: {H_num: [1], H_den: [1]}
 
 blocks:
   # ---- references (top level; they enter the controller only) ----
@@ -60,14 +67,16 @@ blocks:
 
   # ---- plant: all the uncertainty (theta, H(s)); input u, output y ----
   plant:
-    parameters: {theta: theta}
+    parameters: {theta: theta, H_num: H_num, H_den: H_den}
     subsystem:
       parameters:
         theta: -2
         x0: 1         # x(0) = 1
+        H_num: [229]
+        H_den: [1, 30, 229]
       blocks:
         # unmodeled actuator dynamics, zero initial state
-        H: {type: TransferFunction, num: [229], den: [1, 30, 229]}
+        H: {type: TransferFunction, num: H_num, den: H_den}
         # x' = -(3+theta) x + 2 u_xi, y = x
         x: {type: StateSpace, A: "[[-(3 + theta)]]", B: [[2]], C: [[1]], x0: "[x0]"}
       connections:

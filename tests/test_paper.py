@@ -287,7 +287,7 @@ def test_logged_signal_names_and_defaults(name):
     assert set(d.signals) == SIGNALS[name]
     assert d.simulation == {"t_final": 60.0, "solver": "rk4", "dt": 1e-3}
     expected = {"sine"} | ({"case1", "case2", "case3", "noise_free", "physical_matrix"}
-                           if name == "two_cart" else set())
+                           if name == "two_cart" else {"no_H"} if name == "rohrs" else set())
     assert set(d.variants) == expected
     assert d.parameters["r_bias"] == 0.5 and d.parameters["r_amp"] == 0   # default r = 0.5
 
