@@ -320,3 +320,81 @@ def test_pathsim_example_matches_its_closed_form():
         assert np.max(np.abs(res["amp"] - a * 2 * np.cos(t) / (1 - a))) < 1e-10
         # rk4 with dt = 0.1 on z' = 2 cos(t) / (1 - a): error O(dt^4)
         assert np.max(np.abs(res["int"] - 2 * np.sin(t) / (1 - a))) < 1e-5
+
+
+# -- the Newton Jacobian: exact from the fused rows, differences of one block elsewhere --
+
+
+def mixed_loop(K=2.0, source=("Sine", {"amplitude": 3.0})):
+    """``y = u - K y^3``: Sum and Gain (fused) around a Function, ``z = int y``."""
+    d = blocksim.Diagram("mixed loop")
+    d.add("u", source[0], **source[1])
+    d.add("sum", "Sum", signs="+-")
+    d.add("f", "Function", expression="u**3")
+    d.add("g", "Gain", K=K)
+    d.add("int", "Integrator")
+    d.connect("u.out", "sum.in1")
+    d.connect("sum.out", "f.in")
+    d.connect("f.out", "g.in")
+    d.connect("g.out", "sum.in2")
+    d.connect("sum.out", "int.in")
+    d.name_signal("y", "sum.out")
+    d.name_signal("z", "int.out")
+    return d
+
+
+def mixed_root(u, K=2.0):
+    """The real root of ``K y^3 + y - u = 0`` (increasing cubic: one real root)."""
+    roots = np.roots([K, 0.0, 1.0, -float(u)])
+    return float(roots[np.argmin(np.abs(roots.imag))].real)
+
+
+@pytest.mark.parametrize("fuse", [True, False])
+@pytest.mark.parametrize("solver", list(SOLVERS))
+def test_mixed_loop_matches_the_real_root(fuse, solver):
+    res = blocksim.simulate(mixed_loop(), fuse=fuse, algebraic_loops="solve", t_final=3.0,
+                            **run_options(solver))
+    exact = np.array([mixed_root(3.0 * np.sin(t)) for t in res.t])
+    assert np.max(np.abs(res["y"] - exact)) < 1e-9
+
+
+@pytest.mark.parametrize("fuse, calls_per_iteration", [(True, 1), (False, 3)])
+def test_a_newton_iteration_costs_one_evaluation_and_one_call_per_loop_input(
+        fuse, calls_per_iteration):
+    """Fused: the Sum and Gain rows are exact, only the Function (one loop input) is
+    differenced. Unfused: Function, Gain and Sum read one loop signal each (the Sum's
+    in1 is u, outside the loop). Differences of F would cost 3 evaluations of F each."""
+    d = mixed_loop(source=("Constant", {"value": 100.0}))
+    plan = blocksim.compile_diagram(d, fuse=fuse, algebraic_loops="solve")
+    ctx = plan.new_context()
+    ctx.outputs(0.0)
+    (solver,) = ctx.loop_solvers
+    it = solver.iterations
+    assert it >= 5                               # a cold start from y = 0
+    assert solver.evaluations == it + 1          # one evaluation of F per iteration, + the last
+    assert solver.block_calls == calls_per_iteration * it
+    y = ctx.s[plan.signal_slices[blocksim.model.PortRef("sum", "out")]][0]
+    assert y == pytest.approx(mixed_root(100.0), rel=1e-9)   # loop_rtol 1e-10
+
+
+def test_the_exact_jacobian_converges_quadratically():
+    """From y = 0 to the root of 2 y^3 + y = 100: the iterations of Newton's method with
+    the analytic Jacobian of the loop's F, evaluated in the documented order (the fused
+    rows sum = 100 - g, g = 2 f from the guess, then f = sum^3 from the new sum)."""
+    plan = blocksim.compile_diagram(mixed_loop(source=("Constant", {"value": 100.0})),
+                                    algebraic_loops="solve")
+    ctx = plan.new_context()
+    ctx.outputs(0.0)
+    (solver,) = ctx.loop_solvers
+    assert [str(p) for p in plan.stages[-1].ports] == ["g.out", "sum.out", "f.out"]
+    y = np.zeros(3)                               # [g, sum, f]
+    for k in range(60):
+        g, _, f = y
+        F = np.array([2.0 * f, 100.0 - g, (100.0 - g) ** 3])
+        r = y - F
+        if np.all(np.abs(r) <= 1e-10 * np.abs(F) + 1e-12):
+            break
+        dF = np.array([[0.0, 0.0, 2.0], [-1.0, 0.0, 0.0], [-3.0 * (100.0 - g) ** 2, 0.0, 0.0]])
+        y = y - np.linalg.solve(np.eye(3) - dF, r)
+    assert solver.iterations == k
+    np.testing.assert_allclose(solver.last, F, rtol=1e-12)

@@ -338,9 +338,12 @@ class Plan:
 
         A linear loop is solved exactly, ``y = (I - D_int)^-1 (C x + D_ext s)``,
         the inverse taken here (a singular ``I - D_int`` is refused). A Newton
-        loop gets the fused rows of its ports (``C x + D u`` over the whole
-        buffer, the loop's own signals included) and its other blocks in
-        sorted order.
+        loop gets the fused rows of its ports (``op``: ``C x + D u`` over the
+        whole buffer, the loop's own signals included; ``d_loop``, shape
+        ``(nf, r1 - r0)``: their exact coefficients on the loop's signals),
+        its other blocks in sorted order and, for each of them, the positions
+        in the loop's signals of its inputs and of its outputs (``inputs``,
+        ``outputs``: sorted int arrays counted from signal ``r0``).
         """
         from .linear_ops import LinearOp, assemble
 
@@ -369,13 +372,32 @@ class Plan:
             return {"op": LinearOp(sol), "r0": r0, "r1": r1, "blocks": []}
         nf = 0
         op = None
+        nb = r1 - r0
+        d_loop = np.zeros((0, nb))
         if fused:
             nbuf = self.n_states + self.n_signals
             r, c, v, f0, f1 = self._port_rows(fused)
             nf = f1 - f0
             op = LinearOp(assemble(r, c, v, (nf, nbuf)))
+            lo = self.n_states + r0
+            inside = (c >= lo) & (c < lo + nb)
+            d_loop = assemble(r[inside], c[inside] - lo, v[inside], (nf, nb), dense=True)
         blocks = sorted({p.block for p in ports if p.block not in models})
-        return {"op": op, "nf": nf, "r0": r0, "r1": r1, "blocks": blocks}
+        return {"op": op, "nf": nf, "r0": r0, "r1": r1, "blocks": blocks, "d_loop": d_loop,
+                "inputs": [self._loop_positions(self._input_ports(b), r0, r1) for b in blocks],
+                "outputs": [self._loop_positions([p for p in ports if p.block == b], r0, r1)
+                            for b in blocks]}
+
+    def _input_ports(self, name):
+        """The output ports driving block ``name``'s inputs, in declaration order."""
+        return [self.drivers[PortRef(name, p)] for p in self.diagram.blocks[name].inputs]
+
+    def _loop_positions(self, refs, r0, r1):
+        """Sorted unique positions, counted from signal ``r0``, of ``refs``' entries in ``[r0, r1)``."""
+        idx = [np.arange(self.signal_slices[ref].start, self.signal_slices[ref].stop)
+               for ref in refs]
+        idx = np.unique(np.concatenate(idx)) if idx else np.zeros(0, dtype=int)
+        return (idx[(idx >= r0) & (idx < r1)] - r0).astype(np.int64)
 
     # -- logging ---------------------------------------------------------------
     def _logged_signals(self):

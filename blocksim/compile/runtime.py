@@ -224,9 +224,10 @@ class Context:
         seg = self.s[spec["r0"]:spec["r1"]]
         if st.method == "linear solve":
             return spec["op"].bind(self.buf, seg)
-        fused = spec["op"].bind(self.buf, seg[:spec["nf"]]) if spec["op"] is not None else None
         opts = self.plan.loop_options
-        solver = NewtonLoop(st.ports, seg, fused, [(n, block_step(n)) for n in spec["blocks"]],
+        solver = NewtonLoop(st.ports, seg, self.buf, spec["op"], spec["d_loop"],
+                            [(n, block_step(n)) for n in spec["blocks"]],
+                            spec["inputs"], spec["outputs"],
                             opts["loop_rtol"], opts["loop_atol"], opts["loop_max_iter"])
         self.loop_solvers.append(solver)
         return solver
