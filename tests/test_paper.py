@@ -684,3 +684,81 @@ def test_compensator_values_and_change_with_theta_hat():
 
 if __name__ == "__main__":   # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+# =============================================================================
+# docs/paper.md's Rohrs pole table is what `blocksim linearize` prints
+# =============================================================================
+
+PAPER_MD = os.path.join(ROOT, "docs", "paper.md")
+
+
+def _pole_table():
+    """Rows ``(theta, variants, poles, dc gain)`` between the rohrs-poles markers of paper.md."""
+    text = open(PAPER_MD, encoding="utf-8").read()
+    begin, end = "<!-- rohrs-poles: begin -->", "<!-- rohrs-poles: end -->"
+    assert begin in text and end in text, "the Rohrs pole table lost its markers"
+    rows = []
+    for line in text.split(begin)[1].split(end)[0].strip().splitlines()[2:]:
+        theta, h, poles, dc = [c.strip() for c in line.strip().strip("|").split("|")]
+        variants = ("no_H",) if "no_H" in h else ()
+        rows.append((theta, variants, [complex(p.replace(" ", "")) for p in poles.split(",")],
+                     float(dc)))
+    return rows
+
+
+def _linearize_cli(theta, variants):
+    """Poles and DC gain printed by the documented command (in process)."""
+    import contextlib
+    import io
+    import re
+
+    from blocksim_cli.main import main
+
+    argv = ["linearize", os.path.join(DIAGRAMS, "rohrs.yaml"), "--input", "r.out",
+            "--output", "plant.y", "--trim", "--set", f"theta={theta}"]
+    for v in variants:
+        argv += ["--variant", v]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(argv) == 0
+    text = out.getvalue()
+    poles = re.search(r"^poles \(\d+\): (.*)$", text, re.M).group(1)
+    dc = re.search(r"^DC gain: \[(.*)\]$", text, re.M).group(1)
+    return [complex(p.strip()) for p in poles.split(",")], float(dc)
+
+
+def _same_to_printed_digits(got, want):
+    """Equal to the six significant digits of ``%g`` (half a unit of the 6th digit)."""
+    got, want = np.sort_complex(np.asarray(got)), np.sort_complex(np.asarray(want))
+    assert got.shape == want.shape
+    for g, w in zip(got, want):
+        for a, b in ((g.real, w.real), (g.imag, w.imag)):
+            assert abs(a - b) <= 5e-6 * max(abs(b), 1e-300) + 1e-12, (got, want)
+
+
+@pytest.mark.parametrize("row", range(8))
+def test_paper_rohrs_pole_table_is_what_the_cli_prints(row):
+    rows = _pole_table()
+    assert len(rows) == 8
+    assert {(t, v) for t, v, _, _ in rows} == {(t, v) for t in ("-2", "-1", "0", "2")
+                                               for v in ((), ("no_H",))}
+    theta, variants, poles, dc = rows[row]
+    got_poles, got_dc = _linearize_cli(theta, variants)
+    _same_to_printed_digits(got_poles, poles)
+    assert got_dc == dc
+
+
+def test_paper_rohrs_pole_table_nominal_row_is_the_designed_poles():
+    """Independent truth: without H and with theta = theta_hat = 0 the design is exact,
+    its poles those it places: -1, -0.5, -3 twice, -10 twice (see the text under the table)."""
+    rows = {(t, v): (p, dc) for t, v, p, dc in _pole_table()}
+    poles, dc = rows[("0", ("no_H",))]
+    _same_to_printed_digits(poles, [-1, -0.5, -3, -3, -10, -10])
+    assert dc == 1.0
+    d = blocksim.load(os.path.join(DIAGRAMS, "rohrs.yaml"), variants=("no_H",),
+                      overrides={"theta": 0})
+    lin = blocksim.linearize(d, ["r.out"], ["plant.y"], x=blocksim.trim(d))
+    # double poles: an eigenvalue of multiplicity 2 moves by ~sqrt(eps) under rounding
+    np.testing.assert_allclose(np.sort(lin.poles().real), [-10, -10, -3, -3, -1, -0.5],
+                               rtol=1e-7)
