@@ -234,10 +234,9 @@ def test_trim_pendulum_with_torque():
 
 
 def _rohrs(with_h=True, **over):
-    d = blocksim.load("diagrams/rohrs.yaml", overrides=over or None)
-    if not with_h:
-        d.blocks["plant.H"] = blocksim.block_types()["TransferFunction"](num=[1], den=[1])
-    return d
+    """The Rohrs design; ``with_h=False``: its variant no_H (H(s) = 1)."""
+    return blocksim.load("diagrams/rohrs.yaml", variants=() if with_h else ("no_H",),
+                         overrides=over or None)
 
 
 @pytest.mark.parametrize("with_h", [True, False])
