@@ -29,7 +29,7 @@ from .compile.linear_ops import assemble
 from .errors import DiagramError
 from .model import PortRef
 
-__all__ = ["Interconnection", "difference_jacobian", "COND_LIMIT"]
+__all__ = ["COND_LIMIT", "Interconnection", "difference_jacobian"]
 
 COND_LIMIT = 1e12
 """Condition number of ``I - Ms`` past which the interconnection counts as singular."""

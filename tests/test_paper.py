@@ -695,7 +695,8 @@ PAPER_MD = os.path.join(ROOT, "docs", "paper.md")
 
 def _pole_table():
     """Rows ``(theta, variants, poles, dc gain)`` between the rohrs-poles markers of paper.md."""
-    text = open(PAPER_MD, encoding="utf-8").read()
+    with open(PAPER_MD, encoding="utf-8") as fh:
+        text = fh.read()
     begin, end = "<!-- rohrs-poles: begin -->", "<!-- rohrs-poles: end -->"
     assert begin in text and end in text, "the Rohrs pole table lost its markers"
     rows = []
@@ -723,8 +724,8 @@ def _linearize_cli(theta, variants):
     with contextlib.redirect_stdout(out):
         assert main(argv) == 0
     text = out.getvalue()
-    poles = re.search(r"^poles \(\d+\): (.*)$", text, re.M).group(1)
-    dc = re.search(r"^DC gain: \[(.*)\]$", text, re.M).group(1)
+    poles = re.search(r"^poles \(\d+\): (.*)$", text, re.MULTILINE).group(1)
+    dc = re.search(r"^DC gain: \[(.*)\]$", text, re.MULTILINE).group(1)
     return [complex(p.strip()) for p in poles.split(",")], float(dc)
 
 

@@ -393,7 +393,7 @@ class Plan:
         return [self.drivers[PortRef(name, p)] for p in self.diagram.blocks[name].inputs]
 
     def _loop_positions(self, refs, r0, r1):
-        """Sorted unique positions, counted from signal ``r0``, of ``refs``' entries in ``[r0, r1)``."""
+        """Positions (sorted, unique, from signal ``r0``) of ``refs``' entries in ``[r0, r1)``."""
         idx = [np.arange(self.signal_slices[ref].start, self.signal_slices[ref].stop)
                for ref in refs]
         idx = np.unique(np.concatenate(idx)) if idx else np.zeros(0, dtype=int)
