@@ -187,7 +187,6 @@ class Interconnection:
         rows = np.asarray(out_rows, dtype=int)
         return A, B, Sx[rows], Sd[rows]
 
-
     def _loop_names(self, Ms):
         """The output ports on cycles of ``Ms`` (the algebraic loops), as text."""
         import networkx as nx
