@@ -70,7 +70,7 @@ def check_run(plan, opts, limits=None):
             name = min((n for n in blocks if blocks[n].max_step),
                        key=lambda n: blocks[n].max_step, default=None)
             who = f"the largest step of block '{name}' (a transport delay?)"
-            culprit = {"block": name, **_blockrun_location(plan, name)}
+            culprit = {"block": name, **plan.diagram.block_location(name)}
         bound = f"(t_final - t0) / {who} = {_fmt(span)} / {_fmt(max_step)}"
         remedy = "a larger max_step (or delay) or a shorter t_final"
     if steps > lim.max_steps:
@@ -124,11 +124,6 @@ def run_location(plan, *keys):
     source = getattr(plan.diagram, "source", None)
     return {"file": source} if source and not str(source).startswith("<") else {}
 
-
-def _blockrun_location(plan, name):
-    from .errors import location_fields
-
-    return location_fields(getattr(plan.diagram, "where", {}).get(("block", name), {}))
 
 
 def _fixed_methods():

@@ -27,6 +27,7 @@ __all__ = [
     "NonFiniteError",
     "LimitError",
     "did_you_mean",
+    "listing",
     "natural_key",
     "location_fields",
     "excerpt",
@@ -99,6 +100,35 @@ def _cap_lines(text, limit=MAX_LINE):
     return "\n".join(ln if len(ln) <= limit else
                      f"{ln[:half]} ... ({len(ln) - 2 * half} characters left out) ... {ln[-half:]}"
                      for ln in lines)
+
+
+def listing(names, *, most=None, quote=True):
+    """Names in a message: ``'a', 'b'``, cut after ``most``, or ``none``.
+
+    The one helper that lists names in messages (ports, parameters, blocks).
+
+    Parameters
+    ----------
+    names : iterable of str
+        In the order to show.
+    most : int, optional
+        Show at most this many, then ``and N more``. Default: all.
+    quote : bool
+        Quote each name (``repr``), as messages quote what a file says.
+
+    Examples
+    --------
+    >>> listing(["in1", "in2"])
+    "'in1', 'in2'"
+    >>> listing([])
+    'none'
+    >>> listing(["a", "b", "c", "d"], most=2, quote=False)
+    'a, b and 2 more'
+    """
+    names = list(names)
+    shown = names if most is None else names[:most]
+    text = ", ".join(repr(n) if quote else str(n) for n in shown) or "none"
+    return text + (f" and {len(names) - len(shown)} more" if len(shown) < len(names) else "")
 
 
 def did_you_mean(word, candidates, *, n=1):

@@ -16,23 +16,10 @@ import numpy as np
 
 from .blocks.base import Block, get_block_type
 from . import limits as _limits
-from .errors import (BlocksimError, DiagramError, LimitError, did_you_mean, location_fields,
-                     natural_key)
+from .errors import (BlocksimError, DiagramError, LimitError, did_you_mean, listing,
+                     location_fields, natural_key)
 
-__all__ = ["PortRef", "Connection", "Diagram", "listing"]
-
-
-def listing(names):
-    """``'a', 'b'`` (each name quoted, in order) or ``none``: names in a message.
-
-    Examples
-    --------
-    >>> listing(["in1", "in2"])
-    "'in1', 'in2'"
-    >>> listing([])
-    'none'
-    """
-    return ", ".join(repr(n) for n in names) or "none"
+__all__ = ["PortRef", "Connection", "Diagram"]
 
 
 class PortRef(NamedTuple):
@@ -301,6 +288,22 @@ class Diagram:
         self.where[("outport", name)] = where
         return ref
 
+    def block_location(self, name):
+        """``file``, ``line``, ``column`` of block ``name`` in its file (the known ones).
+
+        Parameters
+        ----------
+        name : str
+            A block of this diagram.
+
+        Returns
+        -------
+        dict
+            Error fields (:func:`~blocksim.errors.location_fields`); empty for
+            a block added from Python.
+        """
+        return location_fields(self.where.get(("block", name), {}))
+
     def port_ref(self, text, kind, where=None):
         """The :class:`PortRef` a reference names, checked against the blocks.
 
@@ -397,7 +400,7 @@ class Diagram:
             for port in self.blocks[name].inputs:
                 if PortRef(name, port) not in drivers:
                     raise DiagramError("input is not connected", block=name, port=port,
-                                       **location_fields(self.where.get(("block", name), {})))
+                                       **self.block_location(name))
         return drivers
 
     def signal_name(self, ref):

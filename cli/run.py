@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import sys
 
+from blocksim.errors import listing
+
 from .common import (EXIT_ERROR, EXIT_OK, CLIError, Staged, UsageError, check_writable,
                      load_diagram, plural, say)
 
@@ -282,16 +284,11 @@ def _summary(args, result, plan, written, stream):
         for _, block, kind in result.events:
             kinds.setdefault(kind, set()).add(block)
         parts = [f"{sum(1 for e in result.events if e[2] == k)} {k}"
-                 f"{'es' if k == 'switch' else 's'} ({_names(sorted(b))})"
+                 f"{'es' if k == 'switch' else 's'} ({listing(sorted(b), most=3, quote=False)})"
                  for k, b in sorted(kinds.items())]
         say(f"events: {', '.join(parts)}", file=stream)
     for path, what in written:
         say(f"wrote {path} ({what})", file=stream)
-
-
-def _names(names, limit=3):
-    shown = ", ".join(names[:limit])
-    return shown + (f", ... ({len(names)} blocks)" if len(names) > limit else "")
 
 
 def command(args):

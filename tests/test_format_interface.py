@@ -8,7 +8,8 @@ import blocksim
 from blocksim.errors import DiagramError, location_fields
 from blocksim.format.loader import load_file, load_string
 from blocksim.format.writer import dump, write
-from blocksim.model import Diagram, PortRef, listing
+from blocksim.model import Diagram, PortRef
+from blocksim.errors import listing
 
 
 def text(s):

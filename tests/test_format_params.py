@@ -197,9 +197,17 @@ INJECTIONS = [
 
 
 @pytest.fixture
-def no_eval(monkeypatch):
+def no_eval(monkeypatch, tmp_path):
     """Any call of eval/exec/compile/__import__ during loading fails the test."""
     calls = []
+    # the first load imports modules (the block library, a codec), and importing
+    # runs their code through exec: load one diagram before the trap
+    warm = tmp_path / "warm-up.yaml"
+    warm.write_text("blocksim: 1\nblocks:\n  g: {type: Gain, K: 2}\n", encoding="utf-8")
+    try:
+        load_file(warm)
+    except DiagramError:
+        pass        # its input is not connected: loaded all the same
 
     def trap(name, real):
         def f(*a, **k):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 
-from ..errors import AlgebraicLoopError, location_fields
+from ..errors import AlgebraicLoopError
 from ..model import PortRef
 
 __all__ = ["port_graph", "algebraic_loops", "loop_components", "check_loops",
@@ -115,7 +115,7 @@ def check_loops(diagram, drivers, solve=False):
     loops = algebraic_loops(g)
     if loops:
         names = list(dict.fromkeys(node.rsplit(".", 1)[0] for c in loops for node in c))
-        where = {n: location_fields(diagram.where.get(("block", n), {})) for n in names}
+        where = {n: diagram.block_location(n) for n in names}
         located = [(n, diagram.blocks[n].type_name, _at(where[n])) for n in names if where[n]]
         first = where[names[0]] if located and where[names[0]] else {"file": diagram.source}
         raise AlgebraicLoopError(loops, located, **first)

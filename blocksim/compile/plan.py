@@ -452,9 +452,7 @@ class Plan:
                 times = take_breakpoints(name, iter(diagram.blocks[name].breakpoints(
                     t0, t_final)), limit, counted + len(out))
             except BlocksimError as err:
-                from ..errors import location_fields
-                raise err.located(block=name, **location_fields(
-                    diagram.where.get(("block", name), {})))
+                raise err.located(block=name, **diagram.block_location(name))
             for t in times:
                 t = float(t)
                 if t0 < t <= t_final:

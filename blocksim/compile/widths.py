@@ -19,7 +19,7 @@ Widths are solved over the whole graph, feedback loops included:
 from __future__ import annotations
 
 from ..blocks.base import UNEXPECTED_ERRORS
-from ..errors import BlocksimError, DiagramError, location_fields
+from ..errors import BlocksimError, DiagramError
 from ..model import PortRef
 
 __all__ = ["resolve_widths", "REMEDY"]
@@ -338,4 +338,4 @@ class _WidthSolver:
         return out_w
 
     def where(self, name):
-        return location_fields(self.diagram.where.get(("block", name), {}))
+        return self.diagram.block_location(name)

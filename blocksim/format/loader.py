@@ -32,9 +32,9 @@ import os
 import re
 
 from ..blocks.base import get_block_type
-from ..errors import did_you_mean
-from ..errors import BlocksimError, DiagramError, ParameterError, excerpt, location_fields
-from ..model import Diagram, listing
+from ..errors import (BlocksimError, DiagramError, ParameterError, did_you_mean, excerpt, listing,
+                      location_fields)
+from ..model import Diagram
 from . import arrays as _arrays
 from . import params as _params
 from . import scoping as _scoping

@@ -60,9 +60,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import did_you_mean
-from ..errors import (BlocksimError, ExpressionError, LimitError, ParameterError, excerpt,
-                      location_fields)
+from ..errors import (BlocksimError, ExpressionError, LimitError, ParameterError, did_you_mean,
+                      excerpt, listing, location_fields)
 from .. import expr as _expr
 from .. import limits as _limits
 
@@ -301,7 +300,7 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
             raise ExpressionError(
                 f"{head()}: unknown name {excerpt(name)}"
                 + (did_you_mean(name, env) or
-                   (f" (known parameters: {_names(env)})" if env
+                   (f" (known parameters: {listing(sorted(env), most=20, quote=False)})" if env
                     else " (no parameters are defined here)")))
         strings = sorted(n for n in compiled.names if isinstance(env.get(n), str))
         if strings and text != strings[0]:
@@ -317,12 +316,6 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
     except BlocksimError as err:
         raise _relocate(err, where)
     return value
-
-
-def _names(env, most=20):
-    names = sorted(env)
-    shown = ", ".join(names[:most])
-    return shown + (f" and {len(names) - most} more" if len(names) > most else "")
 
 
 def _relocate(err, where):
