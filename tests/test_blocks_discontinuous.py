@@ -77,9 +77,9 @@ def test_rate_limiter_follows_slow_input_and_the_major_step_recursion(solver, dt
     # Slow: |du/dt| = 0.5 < 1, passed through unchanged.
     res = run(through("RateLimiter", ("Sine", {"amplitude": 0.5})), 5.0, solver, dt)
     np.testing.assert_array_equal(res["y"], res["u"])
-    # Fast: the documented recursion over the accepted steps, exactly.
+    # Fast, location off: the documented recursion over the accepted steps, exactly.
     res = run(through("RateLimiter", ("Sine", {"amplitude": 2.0, "frequency": 3.0}),
-                      rising=1.5, falling=-0.7), 5.0, solver, dt)
+                      rising=1.5, falling=-0.7), 5.0, solver, dt, zero_crossings=False)
     y = np.empty_like(res["u"])
     y[0] = res["u"][0]
     for k in range(1, len(y)):

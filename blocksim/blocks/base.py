@@ -60,6 +60,10 @@ directions are located (a block must see each to keep its memory right);
 ``witness_directions`` (``+1``: inactive -> active, ``-1``: active ->
 inactive, ``0``: both) says which ones are events worth logging (a reset on a
 falling edge logs only those).
+``witness_exact`` marks the witnesses whose crossing is only the block's
+rule on the step (a rate limiter starts limiting where the input's mean slope
+over the step reaches the rate: the instant the slope itself does is not
+seen); the run reports those switches as not located.
 
 Batches (ensembles)
 -------------------
@@ -337,6 +341,12 @@ class Block:
     #: directions of the crossings logged as events: ``+1`` inactive -> active,
     #: ``-1`` the reverse, ``0`` both. Every crossing is located either way.
     witness_directions = None
+    #: ``None`` (every witness locates its switch) or a bool array of
+    #: ``n_witnesses``: False where a crossing is the block's own rule on the
+    #: step, not the instant of the switch it stands for (which depends on what
+    #: the block does not see, e.g. an input's slope). Such crossings are still
+    #: located and switched at, and counted in the run's summary as not located.
+    witness_exact = None
 
     #: The runtime methods also compute a batch of runs at once (see "Batches").
     batched: ClassVar[bool] = False
@@ -669,8 +679,9 @@ class Block:
     def output_unlocked(self, t, x, u, y, work):
         """Outputs with the branch chosen from the inputs at this evaluation.
 
-        Used instead of :meth:`output` for blocks with ``memoryless_modes``
-        when zero-crossing location is off. The mode the witnesses read stays
+        Used instead of :meth:`output` when zero-crossing location is off, for
+        blocks with ``memoryless_modes`` and blocks that override it (see
+        :meth:`unlocked_outputs`). The mode the witnesses read stays
         the one chosen at the last accepted point, so that a switch between
         two accepted points shows there as a witness changing activity (and
         is counted and reported). Default: :meth:`update_mode`, then
@@ -696,6 +707,17 @@ class Block:
         self.output(t, x, u, y, work)
         for m, k in zip(modes, kept):
             m[...] = k
+
+    def unlocked_outputs(self):
+        """Whether with zero-crossing location off :meth:`output_unlocked` computes
+        the outputs: blocks with ``memoryless_modes``, and blocks that define it
+        (a rule over the accepted steps, as a rate limiter's).
+
+        Returns
+        -------
+        bool
+        """
+        return self.memoryless_modes or self.has_hook("output_unlocked")
 
     def mode_arrays(self, work):
         """The arrays of ``work`` that :meth:`update_mode` writes: the block's mode.

@@ -6,8 +6,10 @@ and locked within a solver step; they declare witness functions whose zero
 crossings the engine locates, so every branch change happens at the time
 the input crosses the threshold (see the block contract in
 :mod:`blocksim.blocks.base`). With ``zero_crossings`` off the mode changes
-at the first accepted step past the threshold. RateLimiter is defined on
-accepted steps (Simulink's semantics); its output is continuous.
+at the first accepted step past the threshold. RateLimiter limits the
+slope relative to the last accepted step (Simulink's semantics); its modes
+(tracking, on a ramp) are locked too, leaving a ramp is located, entering
+one is decided on the step by the secant rule and reported.
 """
 
 from __future__ import annotations
@@ -285,14 +287,28 @@ class DeadZone(Block):
         return True
 
 
-class _Memory:
-    """Per-run memory of a block updated at accepted steps."""
+class _RateMemory(Modes):
+    """Per-run memory of a RateLimiter.
 
-    __slots__ = ("t", "y")
+    ``m[i]``: 0 tracking the input, +1/-1 on the rising/falling ramp (set by
+    ``update_mode`` only). ``t``, ``y``, ``u``: time, output and input at the
+    last accepted step (``t`` is None before the first); ``t_prev``,
+    ``u_prev``: time and input at the accepted step before it.
+    """
 
-    def __init__(self, y):
-        self.t = None
-        self.y = y
+    __slots__ = ("t", "y", "u", "t_prev", "u_prev")
+
+    def __init__(self, width):
+        super().__init__(width)
+        self.t = self.t_prev = None
+        self.y = np.zeros(width)
+        self.u = np.zeros(width)
+        self.u_prev = np.zeros(width)
+
+
+#: A jump of the input at an instant (a breakpoint) smaller than this times
+#: ``1 + |u|`` is taken for the round-off of a continuous input.
+_JUMP = 1e-12
 
 
 @register
@@ -313,7 +329,8 @@ class RateLimiter(Block):
         Default -1.
     initial : float, array_like or None
         Output at the start time. Default ``None``: the input at the start
-        time.
+        time. (Where the rate towards the input is infinite, the output is
+        the input from the start.)
 
     Feedthrough
     -----------
@@ -321,20 +338,43 @@ class RateLimiter(Block):
 
     Notes
     -----
-    The limit is taken relative to the last accepted (major) step, as in
-    Simulink. With ``t_p``, ``y_p`` the time and output of the last accepted
-    step and ``h = t - t_p > 0``, the output at ``t`` (an accepted step or a
-    solver stage) is, elementwise, ``y_p + rising * h`` if
+    Elementwise, the output is continuous and its slope stays within
+    ``[falling, rising]`` units/s. With ``t_p``, ``y_p`` the time and output
+    of the last accepted (major) step, as in Simulink, and ``h = t - t_p``.
+
+    **Zero crossings on** (the default). Each element has a mode, locked
+    within a solver step: tracking (``y = u``), rising-limited
+    (``y = y_p + rising * h``, a ramp) or falling-limited
+    (``y = y_p + falling * h``).
+
+    - *Leaving a limit* is located as a zero crossing: the instant the input
+      meets the ramp again (``u - ramp`` changes sign) is found to the time
+      tolerance and the block tracks from there; the error is of the
+      solver's order.
+    - *Entering a limit* depends on the input's slope, which the block does
+      not see. It is decided by the secant rule on the step: the limit
+      starts where the input's mean slope since the last accepted step
+      reaches ``rising`` (``falling``); that instant is located, so the
+      output never exceeds the rate, but it lies up to one step after the
+      instant ``u'`` reaches the rate. The output error there is
+      ``u'' d^2 / 2`` for a delay ``d`` (second order in the step): the
+      run's summary counts these switches and says so (``Result.warnings``;
+      their events have kind ``"unlocated"``).
+    - A jump of the input (at a breakpoint, or at the start against
+      ``initial``) starts a ramp at the jump from the output just before it;
+      so a unit step at ``t_s`` through ``rising = 2`` gives a ramp ending
+      at ``t_s + 0.5`` exactly (located).
+
+    **Zero crossings off.** Simulink's per-step rule at every evaluation
+    (every solver stage too): the output at ``t`` is ``y_p + rising * h`` if
     ``u(t) - y_p > rising * h``, ``y_p + falling * h`` if
     ``u(t) - y_p < falling * h``, and ``u(t)`` itself otherwise; at
-    ``t = t_p`` it is ``y_p``. The memory ``(t_p, y_p)`` is updated after
-    each accepted step, so under a fixed-step solver this is the recursion
-    ``y[k] = y[k-1] + clip(u[k] - y[k-1], falling*dt, rising*dt)`` (with
-    ``y[k] = u[k]`` exactly when the limits are not active). The output
-    therefore depends on the accepted steps: a jump of the input at a
-    breakpoint ``t_b`` is seen at the accepted step ending at ``t_b`` and is
-    limited relative to the step before it (the block does not see the left
-    limit ``u(t_b-)`` at an accepted point).
+    ``t = t_p`` it is ``y_p``. Under a fixed-step solver this is the
+    recursion ``y[k] = y[k-1] + clip(u[k] - y[k-1], falling*dt, rising*dt)``
+    (with ``y[k] = u[k]`` exactly when the limits are not active). A jump
+    of the input at a breakpoint ``t_b`` is seen at the accepted step
+    ending at ``t_b`` and limited relative to the step before it. The
+    summary counts the switches, first order in the step.
     """
 
     parameters = (
@@ -359,29 +399,116 @@ class RateLimiter(Block):
 
     def configure(self, in_widths, out_widths):
         super().configure(in_widths, out_widths)
+        w = in_widths["in"]
         limits = {"rising": self.rising, "falling": self.falling}
         if self.initial is not None:
             limits["initial"] = self.initial
-        check_width("in", in_widths["in"], limits)
+        check_width("in", w, limits)
+        # w[:w] enter the rising limit, w[w:2w] the falling one (tracking: the
+        # secant rule, not the instant u' reaches the rate), w[2w:] leave a limit
+        self.n_witnesses = 3 * w
+        self.witness_exact = np.repeat([False, False, True], w)
 
     def start(self, t0):
-        return _Memory(np.zeros(self.outputs["out"]))
+        return _RateMemory(self.outputs["out"])
+
+    def _bands(self, h):
+        """The change allowed over ``h`` s: ``(rising * h, falling * h)`` (``h = 0``: none,
+        or unlimited where the rate is infinite)."""
+        if h > 0:
+            return self.rising * h, self.falling * h
+        return (np.where(np.isinf(self.rising), np.inf, 0.0),
+                np.where(np.isinf(self.falling), -np.inf, 0.0))
 
     def _limited(self, t, u, work):
+        """Simulink's per-step rule: ``u`` limited relative to the last accepted step."""
         if work.t is None:
             return u if self.initial is None else self.initial
         h = t - work.t
         if h <= 0:
             return work.y
-        up, down = self.rising * h, self.falling * h
+        up, down = self._bands(h)
         delta = u - work.y
         return np.where(delta > up, work.y + up, np.where(delta < down, work.y + down, u))
 
+    def _secant(self, v, t, t_ref, u_ref):
+        """How far the input's secant since ``(t_ref, u_ref)`` exceeds the rates:
+        ``(rising, falling)`` arrays, positive beyond (never for an infinite rate)."""
+        up, down = self._bands(t - t_ref)
+        return (np.where(np.isinf(up), -1.0, v - u_ref - up),
+                np.where(np.isinf(down), -1.0, u_ref + down - v))
+
+    def _entering_now(self, v, t, work):
+        """At the instant of the last accepted step: how far the rule's output there
+        is off the input (a jump, beyond round-off) or the input's secant over the
+        step before beyond the rates; positive: the limit is on."""
+        up, down = self._bands(0.0)
+        slack = _JUMP * (1.0 + np.abs(v))
+        rise, fall = v - work.y - slack - up, work.y - v - slack + down
+        if work.t_prev is not None:
+            s_rise, s_fall = self._secant(v, t, work.t_prev, work.u_prev)
+            rise, fall = np.maximum(rise, s_rise), np.maximum(fall, s_fall)
+        return rise, fall
+
     def output(self, t, x, u, y, work):
+        m = work.m
+        if work.t is None or not m.any():
+            y[0][:] = u[0]
+            return
+        up, down = self._bands(t - work.t)
+        y[0][:] = np.where(m > 0, work.y + up, np.where(m < 0, work.y + down, u[0]))
+
+    def output_unlocked(self, t, x, u, y, work):
         y[0][:] = self._limited(t, u[0], work)
 
+    def witness(self, t, x, u, work, w):
+        v, m, n = u[0], work.m, u[0].size
+        if work.t is None:
+            w[:] = -1.0
+            return
+        h = t - work.t
+        if h > 0:
+            # tracking: the input's secant since the last step beyond a rate;
+            # on a ramp: the input back across it
+            enter_up, enter_down = self._secant(v, t, work.t, work.u)
+            up, down = self._bands(h)
+            leave_up, leave_down = work.y + up - v, v - work.y - down
+        else:
+            # at the last step's instant: as update_mode decides there
+            enter_up, enter_down = self._entering_now(v, t, work)
+            leave_up, leave_down = at_least(work.y, v), at_least(v, work.y)
+        w[:n] = np.where(m == 0, enter_up, -1.0)
+        w[n:2 * n] = np.where(m == 0, enter_down, -1.0)
+        w[2 * n:] = np.where(m > 0, leave_up, np.where(m < 0, leave_down, -1.0))
+
+    def update_mode(self, t, x, u, work):
+        v, m = u[0], work.m
+        if work.t is None:          # the start: the output is `initial`
+            work.t = t
+            work.y[:] = v if self.initial is None else self.initial
+            work.u[:] = v
+        h = t - work.t
+        if h > 0:
+            # tracking: the input's secant since the last step (as the witnesses);
+            # on a ramp: the input against the ramp (Simulink's rule)
+            s_rise, s_fall = self._secant(v, t, work.t, work.u)
+            up, down = self._bands(h)
+            rise = np.where(m == 0, s_rise > 0, v - work.y > up)
+            fall = np.where(m == 0, s_fall > 0, v - work.y < down)
+        else:
+            # after on_step at t (a located crossing, a breakpoint): the rule's
+            # output there against the input, or the secant over the step before
+            s_rise, s_fall = self._entering_now(v, t, work)
+            rise, fall = s_rise > 0, s_fall > 0
+        m[:] = np.where(rise, 1, np.where(fall, -1, 0))
+        return False
+
     def on_step(self, t, x, u, work):
+        if work.t is not None and t > work.t:
+            work.t_prev = work.t
+            work.u_prev[:] = work.u
         work.y[:] = self._limited(t, u[0], work)
+        work.u[:] = u[0]
         work.t = t
 
 

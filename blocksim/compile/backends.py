@@ -222,7 +222,7 @@ class GeneratedContext(Context):
         for i, name in enumerate(plan.called):
             b = self.blocks[name]
             x, u, y, dx = self._views[name]
-            unlocked = not zero_crossings and b.memoryless_modes
+            unlocked = not zero_crossings and b.unlocked_outputs()
             ns.update({f"O{i}": b.output_unlocked if unlocked else b.output,
                        f"D{i}": b.derivative, f"G{i}": b.witness, f"X{i}": x, f"U{i}": u,
                        f"Y{i}": y, f"DX{i}": dx, f"K{i}": self.works[name],

@@ -291,7 +291,7 @@ class BatchContext(Context):
         self.W = W
         return W.reshape(-1), {name: W[:, sl] for name, sl in self.witness_slices.items()}
 
-    def _own_witnesses(self, name, sl, directions):
+    def _own_witnesses(self, name, sl, directions, exact=None):
         nw = self.W.shape[1]
         for m in range(self.n_runs):
             s = slice(m * nw + sl.start, m * nw + sl.stop)
@@ -300,6 +300,8 @@ class BatchContext(Context):
                 self.witness_owner[k] = label
             if directions is not None:
                 self.witness_directions[s] = directions
+            if exact is not None:
+                self.witness_exact[s] = exact
 
     def _note_reset(self, name):
         b = self.blocks[name]

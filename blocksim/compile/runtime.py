@@ -97,7 +97,7 @@ class Context:
         def block_step(name):
             b = blocks[name]
             x, u, y, _ = self._views[name]
-            fn = b.output_unlocked if not zero_crossings and b.memoryless_modes else b.output
+            fn = b.output_unlocked if not zero_crossings and b.unlocked_outputs() else b.output
             return (fn, x, u, y, self.works[name])
 
         for idx, st in enumerate(plan.stages):
@@ -150,21 +150,26 @@ class Context:
         self.n_witnesses = self.w.size
         self.witness_directions = np.zeros(self.n_witnesses, dtype=int)
         self.witness_owner = np.empty(self.n_witnesses, dtype=object)
+        #: False where a crossing is a block's rule on the step (``Block.witness_exact``).
+        self.witness_exact = np.ones(self.n_witnesses, dtype=bool)
         for name in self._moded:
             b, sl = blocks[name], self.witness_slices[name]
             if sl.stop > sl.start:
                 x, u, _, _ = self._views[name]
                 self._wsteps.append((b.witness, x, u, self.works[name], wviews[name]))
-                self._own_witnesses(name, sl, b.witness_directions)
+                self._own_witnesses(name, sl, b.witness_directions, b.witness_exact)
         self.has_modes = bool(self._moded)
         #: Blocks whose state an event reset at the last mode update (cleared by the driver).
         self.resets = set()
 
-    def _own_witnesses(self, name, sl, directions):
-        """Record the owner and logged directions of witnesses ``sl`` of block ``name``."""
+    def _own_witnesses(self, name, sl, directions, exact=None):
+        """Record the owner, logged directions and exactness of witnesses ``sl`` of
+        block ``name``."""
         self.witness_owner[sl] = name
         if directions is not None:
             self.witness_directions[sl] = directions
+        if exact is not None:
+            self.witness_exact[sl] = exact
 
     # -- what the driver asks of the run (one run here; a batch in BatchContext) ----
     def breakpoint_sources(self, t0, t_final):

@@ -400,10 +400,11 @@ def _assemble(outputs, chunks, runs, t_start, n_workers, alone):
     warnings = list(notes)
     missed = [u for u in unlocated if u]
     if missed:
-        warnings.append(f"zero-crossing location is off: {sum(missed)} switches in "
-                        f"{len(missed)} of {n} runs were not located (a block changed branch "
-                        "inside a step, or acted at the first accepted step past its "
-                        "threshold): accuracy there is first order in the step "
+        warnings.append(f"{sum(missed)} switches in {len(missed)} of {n} runs were not "
+                        "located (zero-crossing location off: a block changed branch inside "
+                        "a step, or acted at the first accepted step past its threshold; or "
+                        "a block's rule on the step decided the switch, as a rate limiter "
+                        "starting to limit): accuracy there is first order in the step "
                         "(EnsembleResult.unlocated: per run)")
     ran = ", ".join(f"{name} ({k})" if len(backends) > 1 else name
                     for name, k in sorted(backends.items())) or "none"

@@ -290,6 +290,8 @@ class Run:
                       "backend": getattr(ctx, "backend", "interpreted")}
         self.events = []
         self.unlocated = {}
+        #: Block -> crossings located that were its rule on the step (Block.witness_exact).
+        self.decided = {}
         self.recent = {}
         self.logged = {}
         self.step_bound = math.inf
@@ -543,9 +545,10 @@ class Run:
         for t_c, before, after in events:
             which = np.flatnonzero(before != after)
             wanted = set(ctx.witness_owner[self._wanted(before.astype(float), which)])
+            inexact = self._inexact(which)
             for name in sorted(set(ctx.witness_owner[which])):
-                self._record_event(t_c, name, "switch", logged=name in wanted,
-                                   resolution=self.opts.dt)
+                self._record_event(t_c, name, "unlocated" if name in inexact else "switch",
+                                   logged=name in wanted, resolution=self.opts.dt)
 
     def _replay(self, passed, ticks):
         """The breakpoints the generated loop passed (times ``passed``, in order):
@@ -714,12 +717,22 @@ class Run:
         owners = sorted(set(ctx.witness_owner[which]))
         resolution = self.opts.dt if self.fixed else \
             min(self.max_step, self.step_bound) / (len(SCAN_POINTS) + 1)
+        inexact = self._inexact(which)
         for name in owners:
-            kind = "reset" if name in ctx.resets else "switch"
+            kind = "reset" if name in ctx.resets else "unlocated" if name in inexact else "switch"
             self._record_event(t_c, name, kind, logged=name in wanted, resolution=resolution)
         self._log_point(t_c)
         bps.discontinuity(t_c, origins + [(n, 0) for n in owners])
         return t_c, ctx.x.copy(), ctx.witnesses(t_c).copy()
+
+    def _inexact(self, which):
+        """The owners of the crossings ``which`` that are a block's rule on the step
+        (``Block.witness_exact``), not the instant of their switch; counted."""
+        idx = which[~self.ctx.witness_exact[which]]
+        names = set(self.ctx.witness_owner[idx])
+        for name in names:
+            self.decided[name] = self.decided.get(name, 0) + 1
+        return names
 
     def _unlocated(self, t, w_prev):
         """Location off: switch modes at the accepted point past a crossing.
@@ -840,6 +853,15 @@ class Run:
                             "located (a saturation, dead zone or switch changed branch inside "
                             "a step; a relay, limit or reset acted at the first accepted step "
                             "past its threshold): accuracy there is first order in the step")
+        if self.decided:
+            n = sum(self.decided.values())
+            names = ", ".join(sorted(self.decided))
+            warnings.append(f"{n} switches ({names}) were decided by a block's rule on the "
+                            "step, not located at their instant (a rate limiter starts "
+                            "limiting where the input's mean slope over the step reaches the "
+                            "rate: the instant its slope does is up to one step earlier): "
+                            "accuracy there is first order in the step in time (second order "
+                            "in the output)")
         if self.plan.step_bounded and opts.solver == "LSODA" and self.step_bound < math.inf:
             warnings.append("LSODA applies a delay's step bound only when it restarts (at "
                             "breakpoints); the delayed signal may be less accurate than rtol")
