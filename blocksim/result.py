@@ -103,7 +103,9 @@ class Result:
         ``(t, block, kind)`` of every event, in time order: ``"switch"`` (a
         located zero crossing changed the block's mode), ``"reset"`` (it
         also reset a state), ``"unlocated"`` (a switch with zero-crossing
-        location off, at the first accepted step past the crossing).
+        location off, at the first accepted step past the crossing, or one
+        a block decides by its rule on the step, not at the instant it
+        stands for: a rate limiter starting to limit).
     """
 
     def __init__(self, t, signals, states, state_names, *, complete=True, error=None,

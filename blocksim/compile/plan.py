@@ -465,8 +465,9 @@ class Plan:
         """Fresh run-time state (buffers, block memories) starting at ``t0``.
 
         With ``zero_crossings`` off, blocks whose mode is a function of their
-        inputs alone (``Block.memoryless_modes``) choose it at every
-        evaluation instead of at located crossings.
+        inputs alone (``Block.memoryless_modes``), or that define their own
+        rule (``Block.unlocked_outputs``), choose it at every evaluation
+        instead of at located crossings.
         """
         from .runtime import Context
 
