@@ -275,6 +275,37 @@ def test_backlash_follows_a_sine(solver, opts):
     # the first engagement is exact; the others start from a top/bottom held to u'' h^2 / 8
     np.testing.assert_allclose(engage[0], np.pi / 6, atol=1e-9)
     np.testing.assert_allclose(engage[1:], [np.pi, 2 * np.pi], atol=1e-5)
+    # the releases at the sine's turning points (pi/2, 3 pi/2, 5 pi/2) are the block's
+    # rule on the step, and the summary says so
+    released = [t for t, _, kind in res.events if kind == "unlocated"]
+    np.testing.assert_allclose(released, np.pi / 2 + np.pi * np.arange(3), atol=0.02)
+    assert any(w.startswith("3 switches (b) were decided by a block's rule")
+               for w in res.stats["warnings"])
+
+
+def test_backlash_on_a_triangle_wave():
+    # corners at 2 and 4 s: a fixed-step grid lands on them and the releases are exact;
+    # adaptive steps span them (a table's corners are no breakpoints), release up to a
+    # step late, and the summary says so
+    d = blocksim.Diagram()
+    d.add("u", "FromTable", time=[0.0, 2.0, 4.0, 6.0], values=[0.0, 2.0, -2.0, 2.0])
+    d.add("b", "Backlash", deadband=1.0)
+    d.connect("u.out", "b.in")
+    for solver, opts in (("rk4", {"dt": 0.01}), ("RK45", {})):
+        res = blocksim.simulate(d, t_final=6.0, solver=solver, output_interval=0.01, **opts)
+        t = res.t
+        u = np.interp(t, [0.0, 2.0, 4.0, 6.0], [0.0, 2.0, -2.0, 2.0])
+        ref = np.select([t < 0.5, t <= 2.0, t <= 2.5, t <= 4.0, t <= 4.5],
+                        [0.0, u - 0.5, 1.5, u + 0.5, -1.5], u - 0.5)
+        err = np.abs(res["b.out"] - ref).max()
+        released = [e for e, _, kind in res.events if kind == "unlocated"]
+        assert len(released) == 2 and any("decided by a block's rule" in w
+                                          for w in res.stats["warnings"])
+        if solver == "rk4":
+            assert err < 1e-9
+            np.testing.assert_allclose(released, [2.0, 4.0], atol=1e-9)
+        else:
+            assert err < 0.2 and np.all(np.abs(np.subtract(released, [2.0, 4.0])) < 0.1)
 
 
 def test_backlash_on_accepted_steps():

@@ -407,8 +407,11 @@ class Backlash(Block):
     when the input turns back: it is located where ``u - d/2`` (``u + d/2``)
     falls (rises) below (above) its value at the last accepted step, so
     at an extremum of a smooth input the held output may miss the very top
-    by the input's variation over one step (``u'' h^2 / 8``); an input whose
-    turning points are breakpoints (a triangle wave) is followed exactly.
+    by the input's variation over one step (``u'' h^2 / 8``); the run's
+    summary counts these releases as not located (events of kind
+    ``"unlocated"``). An input whose turning points fall on accepted steps
+    (breakpoints, or a fixed-step grid through a triangle wave's corners)
+    is followed exactly.
     """
 
     parameters = (
@@ -429,7 +432,10 @@ class Backlash(Block):
         super().configure(in_widths, out_widths)
         w = in_widths["in"]
         check_width("in", w, {"deadband": self.half, "initial": self.initial})
-        self.n_witnesses = 2 * w
+        # w[:w] engage upwards, w[w:2w] downwards (located exactly), w[2w:] release
+        # (the input back past its value at the last step: not its turning point)
+        self.n_witnesses = 3 * w
+        self.witness_exact = np.repeat([True, True, False], w)
 
     def start(self, t0):
         w = self.inputs["in"]
@@ -442,9 +448,9 @@ class Backlash(Block):
     def witness(self, t, x, u, work, w):
         v, m, held, k = u[0], work.m, work.y, u[0].size
         up, down = v - self.half, v + self.half
-        # w[:k]: engage upwards (held) / release (pushing down); w[k:] the reverse
-        w[:k] = np.where(m == 0, up - held, np.where(m < 0, down - held, held - up))
-        w[k:] = np.where(m == 0, held - down, -1.0)
+        w[:k] = np.where(m == 0, up - held, -1.0)
+        w[k:2 * k] = np.where(m == 0, held - down, -1.0)
+        w[2 * k:] = np.where(m < 0, down - held, np.where(m > 0, held - up, -1.0))
 
     def update_mode(self, t, x, u, work):
         v, m, held = u[0], work.m, work.y

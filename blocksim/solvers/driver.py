@@ -871,11 +871,11 @@ class Run:
             n = sum(self.decided.values())
             names = ", ".join(sorted(self.decided))
             warnings.append(f"{n} switches ({names}) were decided by a block's rule on the "
-                            "step, not located at their instant (a rate limiter starts "
-                            "limiting where the input's mean slope over the step reaches the "
-                            "rate: the instant its slope does is up to one step earlier): "
-                            "accuracy there is first order in the step in time (second order "
-                            "in the output)")
+                            "step, not located at their instant (the instant depends on "
+                            "the input's slope, which a block does not see: a rate limiter "
+                            "entering its limit, a backlash releasing at the input's turning "
+                            "point): accuracy there is first order in the step in time "
+                            "(second order in the output)")
         if self.plan.step_bounded and opts.solver == "LSODA" and self.step_bound < math.inf:
             warnings.append("LSODA applies a delay's step bound only when it restarts (at "
                             "breakpoints); the delayed signal may be less accurate than rtol")
