@@ -343,3 +343,47 @@ def test_lag_chain_against_the_exact_step_response():
     assert y[-1] == pytest.approx(1, abs=1e-5)
     mean_delay = np.trapezoid(1 - y, t) if hasattr(np, "trapezoid") else np.trapz(1 - y, t)
     assert mean_delay == pytest.approx(taus.sum(), rel=2e-3)
+
+
+def _rate_limiter_truth(t, rise=1.0, fall=-0.5, tau=1.0):
+    """The ideal rate limiter's output ``v`` (0, a ramp at ``rise`` from 0.5 s to 1,
+    1, a ramp at ``fall`` from 5 s to 0, 0) and the lag ``tau y' = v - y``, y(0) = 0:
+    on a segment ``v = a + b s`` (``s`` from the segment's start, ``y0`` there),
+    ``y = a + b (s - tau) + (y0 - a + b tau) exp(-s / tau)``."""
+    segs = [(0.0, 0.0, 0.0), (0.5, 0.0, rise), (0.5 + 1 / rise, 1.0, 0.0), (5.0, 1.0, fall),
+            (5.0 - 1 / fall, 0.0, 0.0)]
+    ends = [s[0] for s in segs[1:]] + [np.inf]
+    v, y, y0 = np.full_like(t, np.nan), np.full_like(t, np.nan), 0.0
+    for (t0, a, b), end in zip(segs, ends):
+        lag = lambda s: a + b * (s - tau) + (y0 - a + b * tau) * np.exp(-s / tau)  # noqa: E731
+        on = (t >= t0) & (t <= end)
+        v[on], y[on] = a + b * (t[on] - t0), lag(t[on] - t0)
+        y0 = lag(end - t0) if np.isfinite(end) else None
+    return v, y
+
+
+def test_rate_limiter_truth_is_the_lag_of_the_ramps():
+    # the closed form against solve_ivp of the same lag, integrated across the kinks
+    t = np.linspace(0, 10, 201)
+    v, y = _rate_limiter_truth(t)
+    vin = lambda s: np.interp(s, [0, 0.5, 1.5, 5, 7, 10], [0, 0, 1, 1, 0, 0])  # noqa: E731
+    assert np.array_equal(v, vin(t))
+    ref = ode_truth(lambda s, z: [vin(s) - z[0]], [0.0], t, max_step=0.01)
+    assert np.max(np.abs(y - ref[0])) < 1e-9
+
+
+@pytest.mark.parametrize("options", [{}, {"solver": "DOP853"}, {"solver": "BDF"},
+                                     {"solver": "rk4", "dt": 0.01}],
+                         ids=["RK45 as shipped", "DOP853", "BDF", "rk4"])
+def test_rate_limiter_closed_form(options):
+    res = run("rate_limiter", **options)
+    v, y = _rate_limiter_truth(res.t)
+    r = np.where(res.t < 0.5, 0.0, np.where(res.t < 5, 1.0, 0.0))
+    assert np.array_equal(res["r"], r)
+    # both ramps start at a step of the input and end where it is met again,
+    # located: no switch is decided by the block's rule, so nothing to report
+    assert [e[1:] for e in res.events] == [("rl", "switch")] * 2
+    assert np.max(np.abs([e[0] for e in res.events] - np.array([1.5, 7.0]))) < 1e-11
+    assert not any("rule" in w for w in res.warnings), res.warnings
+    assert np.max(np.abs(res["v"] - v)) < 1e-9      # a ramp off by 1e-8 s fails
+    assert np.max(np.abs(res["y"] - y)) < 1e-7
