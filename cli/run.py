@@ -283,12 +283,16 @@ def _summary(args, result, plan, written, stream):
         kinds = {}
         for _, block, kind in result.events:
             kinds.setdefault(kind, set()).add(block)
-        parts = [f"{sum(1 for e in result.events if e[2] == k)} {k}"
-                 f"{'es' if k == 'switch' else 's'} ({listing(sorted(b), most=3, quote=False)})"
+        parts = [f"{sum(1 for e in result.events if e[2] == k)} "
+                 f"{_EVENT_PLURALS.get(k, k + 's')} ({listing(sorted(b), most=3, quote=False)})"
                  for k, b in sorted(kinds.items())]
         say(f"events: {', '.join(parts)}", file=stream)
     for path, what in written:
         say(f"wrote {path} ({what})", file=stream)
+
+
+#: How the summary counts the events of each kind (:attr:`blocksim.result.Result.events`).
+_EVENT_PLURALS = {"switch": "switches", "unlocated": "unlocated switches"}
 
 
 def command(args):

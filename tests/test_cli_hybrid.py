@@ -38,6 +38,17 @@ def test_location_off_warns_once_even_quiet(capsys):
     assert "switches (heater) were not located" in lines[0]
 
 
+def test_rate_limiter_switches_are_counted_by_kind(capsys):
+    # located: the ramps' ends; location off: counted as unlocated switches and warned of
+    assert main(["run", str(EXAMPLES / "rate_limiter.yaml")]) == 0
+    out, err = capsys.readouterr()
+    assert "events: 2 switches (rl)" in out and err == ""
+    assert main(["run", str(EXAMPLES / "rate_limiter.yaml"), "--no-zero-crossings"]) == 0
+    out, err = capsys.readouterr()
+    assert "events: 2 unlocated switches (rl)" in out
+    assert "2 switches (rl) were not located" in err and "rate limiter" in err
+
+
 def test_zeno_fails_cleanly_and_writes_nothing(capsys, tmp_path):
     csv = tmp_path / "ball.csv"
     assert main(["run", str(EXAMPLES / "bouncing_ball.yaml"), "--t-final", "20",

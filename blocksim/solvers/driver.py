@@ -865,8 +865,9 @@ class Run:
             names = ", ".join(sorted(self.unlocated))
             warnings.append(f"zero-crossing location is off: {n} switches ({names}) were not "
                             "located (a saturation, dead zone or switch changed branch inside "
-                            "a step; a relay, limit or reset acted at the first accepted step "
-                            "past its threshold): accuracy there is first order in the step")
+                            "a step; a relay, limit, rate limiter or reset acted at the first "
+                            "accepted step past its threshold): accuracy there is first order "
+                            "in the step")
         if self.decided:
             n = sum(self.decided.values())
             names = ", ".join(sorted(self.decided))
