@@ -114,7 +114,20 @@ def check_run(plan, opts, limits=None):
 
 
 def run_location(plan, *keys):
-    """File location of the first of the simulation ``keys`` the diagram file set."""
+    """Error fields locating a run's option: the first of ``keys`` the file sets.
+
+    Parameters
+    ----------
+    plan : blocksim.compile.plan.Plan
+    *keys : str
+        Keys of the ``simulation`` section, the most telling first.
+
+    Returns
+    -------
+    dict
+        ``file``, ``line``, ``column`` of the first key the diagram file sets,
+        else ``file`` alone (a diagram read from a file), else empty.
+    """
     from .errors import location_fields
 
     where = getattr(plan.diagram, "where", {})
@@ -123,7 +136,6 @@ def run_location(plan, *keys):
             return location_fields(where[("simulation", key)])
     source = getattr(plan.diagram, "source", None)
     return {"file": source} if source and not str(source).startswith("<") else {}
-
 
 
 def _fixed_methods():

@@ -62,8 +62,9 @@ inactive, ``0``: both) says which ones are events worth logging (a reset on a
 falling edge logs only those).
 ``witness_exact`` marks the witnesses whose crossing is only the block's
 rule on the step (a rate limiter starts limiting where the input's mean slope
-over the step reaches the rate: the instant the slope itself does is not
-seen); the run reports those switches as not located.
+over the step reaches the rate, a backlash releases where the input comes back
+past its value at the last step: the instant of the slope itself is not seen);
+the run reports those switches as not located.
 
 Batches (ensembles)
 -------------------
