@@ -204,7 +204,7 @@ def test_a_vector_limiter_moves_each_element_on_its_own():
 
 @pytest.mark.parametrize("backend", ["python", "numba"])
 def test_backends_give_the_interpreted_run(backend):
-    # numba: RateLimiter has no kernel; the run says so and runs interpreted
+    # the numba kernel (rate_limiter_kernel) and the python module's method calls
     if backend == "numba":
         pytest.importorskip("numba")
     d = sine_limiter(True)
@@ -220,11 +220,11 @@ def test_backends_give_the_interpreted_run(backend):
             ref = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend="interpreted",
                                     **opts)
             gen = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend=backend, **opts)
-            assert gen.complete and gen.stats["backend"] == ("python" if backend == "python"
-                                                             else "interpreted")
-            if backend == "numba":
-                assert "no numba kernel for rl" in gen.warnings[0]
+            assert gen.complete and gen.stats["backend"] == backend, gen.warnings
             assert_same(ref, gen)
+            assert [e[1:] for e in gen.events] == [e[1:] for e in ref.events]
+            np.testing.assert_allclose([e[0] for e in gen.events],
+                                       [e[0] for e in ref.events], rtol=0, atol=1e-12)
             assert gen.warnings[-1] == ref.warnings[-1]
 
 

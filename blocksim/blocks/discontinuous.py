@@ -20,6 +20,7 @@ from ..errors import DiagramError
 from .base import Block, Param, register
 from .checks import as_float, as_vector
 from .modes import Modes, at_least, at_least_line, check_width
+from .rate_limiter_kernel import rate_limiter_kernel
 
 __all__ = ["Saturation", "DeadZone", "RateLimiter", "Relay", "Switch"]
 
@@ -510,6 +511,20 @@ class RateLimiter(Block):
         work.y[:] = self._limited(t, u[0], work)
         work.u[:] = u[0]
         work.t = t
+
+    def kernel(self, k):
+        return rate_limiter_kernel(self, k)
+
+    def kernel_pack(self, work, room):
+        # the times, NaN for none yet; the arrays are the memory's own
+        tm = np.array([np.nan if work.t is None else work.t,
+                       np.nan if work.t_prev is None else work.t_prev])
+        return tm, work.y, work.u, work.u_prev
+
+    def kernel_unpack(self, work, arrays):
+        tm = arrays[0]
+        work.t = None if np.isnan(tm[0]) else float(tm[0])
+        work.t_prev = None if np.isnan(tm[1]) else float(tm[1])
 
 
 @register

@@ -986,7 +986,7 @@ class _Generator:
         # differ from them by the time's last bit only.)
         settle = (["it = 0", "while True:"]
                   + ["    " + ln for ln in keep]
-                  + ["    _modes(buf, P, M, A)"]
+                  + ["    _modes(t, buf, P, M, A)"]
                   + ["    " + settle_f, "    it += 1"]
                   + ["    " + ln for ln in same]
                   + ["    if same or it == " + str(n_moded + 1) + ":", "        break"])
@@ -1180,7 +1180,7 @@ class _Generator:
         """``advance``, handling its own crossings where it can (one loop per
         plan: numba compiles it once), after the ``_modes`` it calls then."""
         events = self.no_loop_events is None
-        modes = (self._def("_modes(buf, P, M, A)", self._mode_lines() + ["return 0"],
+        modes = (self._def("_modes(t, buf, P, M, A)", self._mode_lines() + ["return 0"],
                            internal=True) + [""]) if events else []
         return modes + self.advance(method, events=events)
 
