@@ -64,6 +64,12 @@ def cubic_root(u):
 def run_options(solver):
     if solver in ("euler", "heun", "rk4"):
         return {"solver": solver, "dt": 1e-2}
+    if solver == "Radau":
+        # The loop's y is algebraic in u(t): its error is Newton's (loop_rtol 1e-10),
+        # whatever the ODE tolerance. Only z is integrated, and Radau (order 5) at
+        # rtol 1e-8 has z(3) within 5e-11 of the quadrature (measured, cubic and mixed
+        # loops), far inside the 1e-7 asserted, at a quarter of the steps of 1e-10.
+        return {"solver": solver, "rtol": 1e-8, "atol": 1e-10}
     return {"solver": solver, "rtol": 1e-10, "atol": 1e-12}
 
 
