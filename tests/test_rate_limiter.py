@@ -126,8 +126,12 @@ def test_sine_through_the_limiter_matches_the_ideal_within_the_entering_error(so
 @pytest.mark.parametrize("solver,dt", [("RK45", None), ("rk4", 0.01), ("rk4", 0.001),
                                        ("heun", 0.003)])
 def test_one_mode_change_per_switch_of_the_ideal_no_chattering(solver, dt):
-    pieces = truth_pieces(20.0)
-    res = blocksim.simulate(sine_limiter(), t_final=20.0, solver=solver, dt=dt)
+    # 10 s: the start (a ramp, tracking, the falling ramp) and then the periodic
+    # triangle from t = 2.69 s, whose ramps meet ramps (leave and enter at one
+    # instant) at 5 switches of both kinds, R to F and F to R; a longer run repeats
+    # those same switches (20 s: 10 of them, nothing new).
+    pieces = truth_pieces(10.0)
+    res = blocksim.simulate(sine_limiter(), t_final=10.0, solver=solver, dt=dt)
     # every piece of the ideal starts with one switch (the first at t = 0), or two
     # at one instant (the ramp met, then at once the other rate: leave, then enter)
     times = np.array([e[0] for e in res.events])
@@ -202,11 +206,7 @@ def test_a_vector_limiter_moves_each_element_on_its_own():
     assert sorted(round(e[0], 9) for e in res.events) == [0.5, 0.75]
 
 
-@pytest.mark.parametrize("backend", ["python", "numba"])
-def test_backends_give_the_interpreted_run(backend):
-    # numba: RateLimiter has no kernel; the run says so and runs interpreted
-    if backend == "numba":
-        pytest.importorskip("numba")
+def two_limiters():
     d = sine_limiter(True)
     d.add("st", "Step", time=0.7, final=0.5)
     d.add("sum", "Sum", signs="++")
@@ -215,10 +215,32 @@ def test_backends_give_the_interpreted_run(backend):
     d.add("rl2", "RateLimiter", rising=0.4, falling=-0.3)
     d.connect("sum.out", "rl2.in")
     d.name_signal("z", "rl2.out")
+    return d
+
+
+BACKEND_OPTS = ({"solver": "rk4", "dt": 1e-3}, {"solver": "RK45"})
+
+
+@pytest.fixture(scope="module")
+def interpreted_runs():
+    """The interpreted references of both back end tests, computed once (their
+    xdist group keeps them on one worker)."""
+    d = two_limiters()
+    return {(zc, k): blocksim.simulate(d, t_final=4.0, zero_crossings=zc,
+                                       backend="interpreted", **opts)
+            for zc in (True, False) for k, opts in enumerate(BACKEND_OPTS)}
+
+
+@pytest.mark.xdist_group("rate_limiter_backends")
+@pytest.mark.parametrize("backend", ["python", "numba"])
+def test_backends_give_the_interpreted_run(backend, interpreted_runs):
+    # numba: RateLimiter has no kernel; the run says so and runs interpreted
+    if backend == "numba":
+        pytest.importorskip("numba")
+    d = two_limiters()
     for zc in (True, False):
-        for opts in ({"solver": "rk4", "dt": 1e-3}, {"solver": "RK45"}):
-            ref = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend="interpreted",
-                                    **opts)
+        for k, opts in enumerate(BACKEND_OPTS):
+            ref = interpreted_runs[zc, k]
             gen = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend=backend, **opts)
             assert gen.complete and gen.stats["backend"] == ("python" if backend == "python"
                                                              else "interpreted")
