@@ -123,6 +123,11 @@ def reference():
     return blocksim.simulate(hybrid(), backend="interpreted", **OPTS)
 
 
+#: The tests that read :func:`reference` share one xdist worker, so it is computed
+#: once (the numba tests below join them: one plan, compiled once).
+REFERENCE_GROUP = pytest.mark.xdist_group("crossing:numba")
+
+
 def test_the_loop_passes_every_kind_of_point_itself():
     rep = backends.report(blocksim.compile_diagram(hybrid()), method="rk4")
     # every block with modes has a "mode" kernel: the loop switches them itself
@@ -133,6 +138,7 @@ def test_the_loop_passes_every_kind_of_point_itself():
         assert rep["numba"]["crossing"] is None and rep["numba"]["events"] is None
 
 
+@REFERENCE_GROUP
 def test_python_loop_equals_interpreted(reference):
     res = blocksim.simulate(hybrid(), backend="python", **OPTS)
     assert res.stats["backend"] == "python"
@@ -168,8 +174,8 @@ def test_python_loop_of_the_other_methods_equals_interpreted(method):
 
 
 #: The two numba tests run one plan (the start time is data, not structure): one
-#: xdist worker compiles it once.
-NUMBA_GROUP = pytest.mark.xdist_group("crossing:numba")
+#: xdist worker compiles it once (the group of the reference's readers).
+NUMBA_GROUP = REFERENCE_GROUP
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
@@ -181,6 +187,7 @@ def test_numba_loop_equals_interpreted(reference):
     assert_same(reference, res, tol=1e-11)
 
 
+@REFERENCE_GROUP
 def test_the_truth_of_the_pieces(reference):
     """Independent of any back end: the held sine switches at the hold's hits only,
     the delayed step comes out exactly at 0.2505 + 0.0375, the noise is the seeded

@@ -432,7 +432,10 @@ def test_progress_only_on_a_terminal_and_not_quiet():
 
 
 def test_no_progress_output_when_stderr_is_a_pipe():
-    proc = cli_process("run", LAG, env={"BLOCKSIM_PROGRESS_DELAY": "0"})
+    # the run of test_progress_bar_on_a_terminal, which draws the bar there (rk4 needs
+    # no scipy.integrate: half the time of the default RK45 in a new process)
+    proc = cli_process("run", LAG, "--solver", "rk4", "--dt", "1e-4",
+                       env={"BLOCKSIM_PROGRESS_DELAY": "0"})
     assert proc.returncode == 0
     assert "\r" not in proc.stderr and proc.stderr == ""
 

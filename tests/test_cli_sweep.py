@@ -91,6 +91,10 @@ def test_build_runs_product_of_grid_and_draws():
 
 
 # -- Dask ------------------------------------------------------------------------------
+#: The tests on the cluster share one xdist worker: one LocalCluster for all of them.
+DASK_GROUP = pytest.mark.xdist_group("dask_cluster")
+
+
 @pytest.fixture(scope="module")
 def scheduler():
     distributed = pytest.importorskip("dask.distributed")
@@ -101,6 +105,7 @@ def scheduler():
     cluster.close()
 
 
+@DASK_GROUP
 def test_dask_scheduler_gives_the_local_result(path, scheduler):
     runs = blocksim.grid(k=[0.5, 1.0, 2.0], seed=[1, 2])
     local = blocksim.simulate_ensemble(path, runs, t_final=1, batch_size=2)
@@ -112,6 +117,7 @@ def test_dask_scheduler_gives_the_local_result(path, scheduler):
     assert remote.errors == local.errors
 
 
+@DASK_GROUP
 def test_sweep_cli_on_a_scheduler(path, tmp_path, scheduler):
     out = tmp_path / "s.npz"
     proc = cli("sweep", path, "--vary", "seed=1..4", "--t-final", "0.5", "--batch-size", "2",
@@ -144,6 +150,7 @@ def test_progress_bar_counts_runs():
     assert "48 / 100 runs" in text and " 48%" in text and "t =" not in text
 
 
+@DASK_GROUP
 def test_dask_spreads_the_runs_over_the_workers(path, scheduler):
     runs = blocksim.grid(seed=list(range(1, 9)))
     remote = blocksim.simulate_ensemble(path, runs, t_final=0.5, zero_crossings=False,
@@ -155,6 +162,7 @@ def test_dask_spreads_the_runs_over_the_workers(path, scheduler):
         assert np.array_equal(local[n], remote[n])
 
 
+@DASK_GROUP
 def test_sweep_each_run_alone_on_a_scheduler(path, tmp_path, scheduler):
     # a generated back end: every run alone, the same on the cluster as here
     out = tmp_path / "s.npz"

@@ -54,8 +54,13 @@ N = int(round(T_FINAL / DT)) + 1
 # RK45 - DOP853 at 4.96 s), so each maximum over [0, 10] is the maximum over
 # [0, 20]; the one exception is Rohrs step, whose rk4 - RK45 difference is
 # RK45's error on the settled loop (4.1e-9 over [0, 10], 4.7e-9 at t = 16 s,
-# both well inside its bound). These runs stop at SHORT, and the bounds are the same.
-SHORT = 10.0
+# both well inside its bound). Measured again over [0, 7] and [0, 10]: every one
+# of these maxima is the same number over [0, 7] (halving 4.28e-12 at 1.26 s and
+# 1.20e-8 at 4.03 s; rk4 - RK45 1.53e-6 at 0.20 s, 6.21e-7 at 4.37 s, 1.95e-7 at
+# 6.02 s; two-cart c1 RK45 - DOP853 1.15e-7 at 4.96 s, rk4 - DOP853 4.21e-7 at
+# 4.79 s), Rohrs step's settled RK45 error 3.8e-9 there (4.1e-9 over [0, 10]).
+# These runs stop at SHORT, and the bounds are the same.
+SHORT = 7.0
 N_SHORT = int(round(SHORT / DT)) + 1
 # Fused against unfused plans: the same arithmetic reordered, so round-off from
 # the first step; 2 s covers the saturated start, the delay's first interpolated
