@@ -369,7 +369,9 @@ def test_located_crossing_replayed_by_a_delay():
     assert res["y"][-1] == pytest.approx(2.0 - t_on, abs=1e-10)
 
 
-@pytest.mark.parametrize("solver,rtols", [("RK45", [1e-4, 1e-6, 1e-8, 1e-10]),
+# (RK45 over four decades of rtol shows the slope; a fourth at 1e-10 cost as much as
+# the other runs of this test together)
+@pytest.mark.parametrize("solver,rtols", [("RK45", [1e-4, 1e-6, 1e-8]),
                                          ("DOP853", [1e-4, 1e-6]), ("Radau", [1e-4, 1e-6]),
                                          ("BDF", [1e-4, 1e-6]), ("LSODA", [1e-4, 1e-6])])
 def test_delayed_sine_error_follows_rtol(solver, rtols):
