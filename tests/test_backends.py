@@ -223,6 +223,103 @@ def test_kernel_blocks_with_location_off_on_python():
     assert_same(ref, res, tol=1e-11)
 
 
+def more_kernel_blocks():
+    """The kernels of sources with breakpoints, tables, discrete and step-memory blocks,
+    in one plan: a Pulse and a SignalGenerator of each waveform (jumps, corners and a
+    chirp), a Quantizer, Lookup1D tables (linear with linear extrapolation, "next" and
+    "nearest"), a Lookup2D (clip), FromTables (a jump, held and linearly extended ends;
+    zero outside), DiscreteIntegrators (trapezoidal with limits, forward and backward
+    Euler), a Memory and a Backlash of a triangle and of two cosines, all integrated."""
+    d = blocksim.Diagram("more_kernels")
+    d.add("sine", "Sine", amplitude=1.3, frequency=5.0, phase=0.2)
+    d.add("cos", "Sine", amplitude=[0.8, 1.1], frequency=3.0, phase=1.0, bias=0.1)
+    d.add("pulse", "Pulse", amplitude=[1.0, -0.5], period=0.3, duty_cycle=40.0,
+          phase_delay=0.1)
+    waves = {"square": dict(duty=0.3, frequency=2.0, phase=0.4),
+             "sawtooth": dict(frequency=1.7, amplitude=[1.0, 2.0], bias=0.2),
+             "triangle": dict(frequency=2.5, phase=-0.3, amplitude=0.9),
+             "chirp": dict(frequency=0.5, target_frequency=3.0, target_time=1.0, phase=0.3)}
+    for wave, opts in waves.items():
+        d.add(wave, "SignalGenerator", waveform=wave, **opts)
+    d.add("quant", "Quantizer", interval=0.25)
+    d.connect("sine.out", "quant.in")
+    d.add("lut", "Lookup1D", x=[-1.0, -0.2, 0.3, 1.0], y=[0.5, -0.4, 0.2, 1.5],
+          extrapolation="linear")
+    d.add("lut_next", "Lookup1D", x=[-1.0, 0.0, 0.5, 1.0], y=[1.0, 2.0, -1.0, 0.5],
+          interpolation="next")
+    d.add("lut_near", "Lookup1D", x=[-0.5, 0.0, 0.6], y=[1.0, -1.0, 0.5],
+          interpolation="nearest")
+    d.connect("sine.out", "lut.in")
+    d.connect("cos.out", "lut_next.in")
+    d.connect("triangle.out", "lut_near.in")
+    d.add("lut2", "Lookup2D", x=[-1.0, 0.0, 1.0], y=[-0.5, 0.5, 1.0],
+          z=[[0.0, 1.0, 2.0], [1.0, -1.0, 0.5], [2.0, 0.0, 3.0]])
+    d.connect("sine.out", "lut2.in1")
+    d.connect("cos.out", "lut2.in2")
+    d.add("table", "FromTable", time=[0.0, 0.2, 0.5, 0.5, 0.9, 1.2],
+          values=[[0.0, 1.0], [1.0, 0.5], [0.3, 0.0], [1.5, -1.0], [0.2, 0.4], [0.8, 0.1]],
+          extrapolation="linear")
+    d.add("table0", "FromTable", time=[0.1, 0.4, 1.0], values=[1.0, -1.0, 2.0],
+          extrapolation="zero")
+    d.add("dint", "DiscreteIntegrator", method="trapezoidal", gain=2.0, lower=-0.3,
+          upper=0.25, sample_time=0.05, offset=0.01)
+    d.add("dint_f", "DiscreteIntegrator", method="forward_euler", x0=0.1, sample_time=0.03)
+    d.add("dint_b", "DiscreteIntegrator", method="backward_euler", gain=-1.0,
+          x0=[0.0, 0.5], lower=[-1.0, 0.0], sample_time=0.07)
+    d.connect("sine.out", "dint.in")
+    d.connect("square.out", "dint_f.in")
+    d.connect("cos.out", "dint_b.in")
+    d.add("mem", "Memory", initial=[0.5, -0.5])
+    d.connect("cos.out", "mem.in")
+    d.add("lash", "Backlash", deadband=0.4, initial=0.1)
+    d.add("lash2", "Backlash", deadband=[0.3, 0.0], initial=[0.0, 0.2])
+    d.connect("triangle.out", "lash.in")
+    d.connect("cos.out", "lash2.in")
+    scalars = ["pulse", "square", "sawtooth", "triangle", "chirp", "quant", "lut",
+               "lut_next", "lut_near", "lut2", "table", "table0", "dint", "dint_f", "dint_b",
+               "mem", "lash", "lash2"]
+    for name in scalars:
+        d.name_signal(name, f"{name}.out")
+    # every signal integrated (states: numba compiles only plans with some)
+    d.add("sum", "Sum", signs="+" * len(scalars))
+    for j, name in enumerate(scalars):
+        d.connect(f"{name}.out", f"sum.in{j + 1}")
+    d.add("area", "Integrator")
+    d.connect("sum.out", "area.in")
+    d.name_signal("area", "area.out")
+    return d
+
+
+MORE_BLOCKS = ("Pulse", "SignalGenerator", "Quantizer", "Lookup1D", "Lookup2D", "FromTable",
+               "DiscreteIntegrator", "Memory", "Backlash")
+
+
+@KERNEL_GROUP
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.parametrize("solver", ["rk4", "RK45"])
+@pytest.mark.parametrize("location", [True, False], ids=["location_on", "location_off"])
+def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
+    """Pulse, SignalGenerator, Quantizer, the lookup tables, FromTable,
+    DiscreteIntegrator, Memory and Backlash on numba (their kernels, no method
+    called), against the interpreted run."""
+    d = more_kernel_blocks()
+    plan = blocksim.compile_diagram(d)
+    rep = backends.report(plan, method="rk4")
+    assert rep["numba"]["ok"], rep["numba"]
+    types = {type(b).type_name for b in plan.diagram.blocks.values()}
+    assert set(MORE_BLOCKS) <= types
+    opts = dict(solver=solver, t_final=1.5, zero_crossings=location)
+    opts.update(dict(dt=1e-3) if solver == "rk4" else dict(rtol=1e-8, atol=1e-10))
+    ref = blocksim.simulate(more_kernel_blocks(), backend="interpreted", **opts)
+    gen = blocksim.simulate(more_kernel_blocks(), backend="numba", **opts)
+    assert gen.stats["backend"] == "numba", gen.stats["warnings"]
+    assert ref.warnings == gen.warnings
+    if location:
+        kinds = {e[1] for e in ref.events}
+        assert {"quant", "lut", "lut_next", "lut_near", "lut2", "lash", "lash2"} <= kinds, kinds
+    assert_same(ref, gen, tol=1e-11)
+
+
 def test_source_depends_on_structure_not_values():
     """Parameters enter through P: another theta gives the same source."""
     path = os.path.join(ROOT, "diagrams", "rohrs.yaml")

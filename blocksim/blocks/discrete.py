@@ -445,7 +445,9 @@ class DiscreteIntegrator(Block):
         self.x_init = x0
 
     def start(self, t0):
-        return _Held(self.x_init.copy(), self.x_init.copy())
+        # the held output and the state: rows of one array (numba's kernel packs it)
+        both = np.tile(self.x_init, (2, 1))
+        return _Held(both[0], both[1])
 
     def _clip(self, v):
         return np.clip(v, self.lower, self.upper)
@@ -470,3 +472,44 @@ class DiscreteIntegrator(Block):
 
     def output(self, t, x, u, y, work):
         y[0][:] = work.y
+
+    def kernel(self, k):
+        # numba: one packed array, row 0 the held output, row 1 the state
+        if k.dialect != "numba" or k.what not in ("output", "sample", "update"):
+            return False
+        w = self.outputs["out"]
+        mem = k.memory(0)
+        if k.what == "output":
+            for i in range(w):
+                k.line(f"{k.y('out', i)} = {mem}[0, {i}]")
+            return True
+        kt = k.param(self.gain * self.sample_time[0])
+        los, his = k.param(self.lower), k.param(self.upper)
+
+        def clip(i, src):       # np.clip: a NaN passes through
+            v = k.local("v")
+            k.line(f"{v} = {src}")
+            return (f"{v} if {v} != {v} else ({los[i]} if {v} < {los[i]} else "
+                    f"({his[i]} if {v} > {his[i]} else {v}))")
+
+        y, x = (lambda i: f"{mem}[0, {i}]"), (lambda i: f"{mem}[1, {i}]")
+        forward, backward = self.method == "forward_euler", self.method == "backward_euler"
+        values = []
+        for i in range(w):
+            u = k.u("in", i)
+            if k.what == "sample":
+                src = x(i) if forward else clip(i, f"{x(i)} + {kt} * {u}") if backward \
+                    else clip(i, f"{x(i)} + 0.5 * {kt} * {u}")
+            else:
+                src = clip(i, f"{x(i)} + {kt} * {u}") if forward else y(i) if backward \
+                    else clip(i, f"{y(i)} + 0.5 * {kt} * {u}")
+            v = k.local("n")
+            k.line(f"{v} = {src}")
+            values.append(v)
+        row = 0 if k.what == "sample" else 1
+        for i, v in enumerate(values):       # all rows from the old values, then stored
+            k.line(f"{mem}[{row}, {i}] = {v}")
+        return True
+
+    def kernel_pack(self, work, room):
+        return (work.y.base,)

@@ -140,6 +140,25 @@ class SignalGenerator(Block):
     def output(self, t, x, u, y, work):
         y[0][:] = self.bias + self.amplitude * self._wave(t)
 
+    kernel_functions = {"wave_value": "blocksim.blocks.table_kernels:wave_value"}
+
+    def kernel(self, k):
+        if k.what != "output":
+            return False
+        wave = k.local("wv")
+        f, phase = k.param(self.f), k.param(self.phase)
+        if self.waveform == "chirp":
+            rate = k.param((self.f1 - self.f) / self.t1)
+            k.line(f"{wave} = math.cos(2 * math.pi * ({f} * {k.t} + 0.5 * {rate} * {k.t} * "
+                   f"{k.t}) + {phase})")
+        else:
+            kind = ("square", "sawtooth", "triangle").index(self.waveform)
+            frac = k.param(self.duty if self.waveform == "square" else 0.5)
+            k.line(f"{wave} = wave_value({k.t}, {f}, {phase}, {frac}, {kind})")
+        for i, (b, a) in enumerate(zip(k.param(self.bias), k.param(self.amplitude))):
+            k.line(f"{k.y('out', i)} = {b} + {a} * {wave}")
+        return True
+
 
 @register
 class UniformNoise(SampledNoise):

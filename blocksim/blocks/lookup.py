@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import DiagramError, SimulationError
 from .base import REQUIRED, Block, Param, register
 from .checks import as_matrix, as_vector
-from .modes import at_least
+from .modes import at_least, at_least_line
 
 __all__ = ["Lookup1D", "Lookup2D"]
 
@@ -95,6 +95,35 @@ def _check_range(block, axes, t):
                                   time=t)
 
 
+def _cell_witness_lines(k, side, v, bottom, top, above, below):
+    """Kernel lines of :meth:`_Cells.witness` for one element: ``bottom`` and ``top``
+    the sources of the cell's bounds (infinite at the ends)."""
+    d_up, d_down = k.local("wu"), k.local("wd")
+    if side == "right":
+        at_least_line(k, d_up, f"{v} - {top}")
+        k.line(f"{d_down} = {bottom} - {v}")
+    else:
+        k.line(f"{d_up} = {v} - {top}")
+        at_least_line(k, d_down, f"{bottom} - {v}")
+    k.line(f"{above} = -1.0 if math.isinf({top}) else {d_up}")
+    k.line(f"{below} = -1.0 if math.isinf({bottom}) else {d_down}")
+
+
+def _search(side):
+    return "cell_right" if side == "right" else "cell_left"
+
+
+_SEARCH = {"cell_right": "blocksim.blocks.table_kernels:cell_right",
+           "cell_left": "blocksim.blocks.table_kernels:cell_left"}
+
+
+def _axis_rows(x, cells, seg, clamp):
+    """An axis of Lookup2D per cell, packed: bottom, top, segment, clamp, ``x[seg]``,
+    ``x[seg + 1]`` (numba's calls take few arguments: one array per axis)."""
+    return np.ascontiguousarray(np.vstack([cells.lo, cells.hi, seg, clamp, x[seg],
+                                           x[seg + 1]]).astype(float))
+
+
 class _Cell:
     """Per-run memory of a lookup block: the cell index per element and axis."""
 
@@ -173,6 +202,9 @@ class Lookup1D(Block):
             else:
                 self.cells = _Cells(x[:-1], "left")
             self.slope, self.intercept = np.zeros(x.size), y.copy()
+        self._rows = np.ascontiguousarray(np.vstack([
+            np.broadcast_to(self.intercept, self.cells.lo.shape),
+            np.broadcast_to(self.slope, self.cells.lo.shape), self.cells.lo, self.cells.hi]))
         self.declare_ports(inputs=["in"], outputs=["out"])
 
     def configure(self, in_widths, out_widths):
@@ -198,6 +230,35 @@ class Lookup1D(Block):
             _check_range(self, [("x", self.x, v)], t)
         k = work.k
         y[0][:] = self.intercept[k] + self.slope[k] * v
+
+    kernel_functions = _SEARCH
+
+    def kernel(self, k):
+        # numba: the cells are the packed memory (update_mode is the driver's), the
+        # affine pieces and the cells' bounds packed arrays
+        if k.dialect != "numba" or k.what not in ("output", "witness"):
+            return False
+        if self.extrapolation == "error":
+            k.fail("extrapolation 'error' (raises from the method)")
+        cell, tab = k.memory(0), k.memory(1)
+        w, side = self.inputs["in"], self.cells.side
+        for i in range(w):
+            v = k.u("in", i)
+            c = f"{cell}[{i}]"
+            if k.what == "witness":
+                _cell_witness_lines(k, side, v, f"{tab}[2, {c}]", f"{tab}[3, {c}]",
+                                    k.w(i), k.w(w + i))
+                continue
+            if not k.locked:        # the cell chosen at this evaluation
+                c = k.local("c")
+                k.line(f"{c} = {_search(side)}({tab}[3], {v})")
+            k.line(f"{k.y('out', i)} = {tab}[0, {c}] + {tab}[1, {c}] * {v}")
+        return True
+
+    def kernel_pack(self, work, room):
+        # the cell, and per cell the piece and its bounds (rows: intercept, slope,
+        # bottom, top); numba's calls take few arguments
+        return (work.k, self._rows)
 
 
 @register
@@ -253,6 +314,8 @@ class Lookup2D(Block):
         self.z = as_matrix("z", self.params["z"], shape=(self.x.size, self.y.size))
         self.extrapolation = _choice(self, "extrapolation", _EXTRAPOLATION)
         self.axes = [_linear_axis(a, self.extrapolation) for a in (self.x, self.y)]
+        self._z = np.ascontiguousarray(self.z, dtype=float)
+        self._rows = [_axis_rows(a, *ax) for a, ax in zip((self.x, self.y), self.axes)]
         self.declare_ports(inputs=["in1", "in2"], outputs=["out"])
 
     def output_widths(self, in_widths):
@@ -302,3 +365,36 @@ class Lookup2D(Block):
         z = self.z
         y[0][:] = ((1 - tx) * (1 - ty) * z[i, j] + tx * (1 - ty) * z[i + 1, j]
                    + (1 - tx) * ty * z[i, j + 1] + tx * ty * z[i + 1, j + 1])
+
+    kernel_functions = {"cell_right": _SEARCH["cell_right"],
+                        "lookup2_value": "blocksim.blocks.table_kernels:lookup2_value"}
+
+    def kernel(self, k):
+        # numba: as Lookup1D's, over both axes
+        if k.dialect != "numba" or k.what not in ("output", "witness"):
+            return False
+        if self.extrapolation == "error":
+            k.fail("extrapolation 'error' (raises from the method)")
+        cell, z, axes = k.memory(0), k.memory(1), (k.memory(2), k.memory(3))
+        w = self.width
+        for i in range(w):
+            vs = [k.u(p, i if self.inputs[p] == w else 0) for p in ("in1", "in2")]
+            cells = [f"{cell}[{a}, {i}]" for a in range(2)]
+            if k.what == "witness":
+                for a, ax in enumerate(axes):
+                    _cell_witness_lines(k, "right", vs[a], f"{ax}[0, {cells[a]}]",
+                                        f"{ax}[1, {cells[a]}]", k.w(2 * a * w + i),
+                                        k.w(2 * a * w + w + i))
+                continue
+            if not k.locked:
+                cells = [k.local("c"), k.local("c")]
+                for a, ax in enumerate(axes):
+                    k.line(f"{cells[a]} = cell_right({ax}[1], {vs[a]})")
+            k.line(f"{k.y('out', i)} = lookup2_value({z}, {axes[0]}, {axes[1]}, "
+                   f"{cells[0]}, {cells[1]}, {vs[0]}, {vs[1]})")
+        return True
+
+    def kernel_pack(self, work, room):
+        # the cells, the table and per axis one array of rows per cell (numba's
+        # calls take few arguments)
+        return (work.k, self._z, self._rows[0], self._rows[1])

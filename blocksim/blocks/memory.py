@@ -85,3 +85,47 @@ class Memory(Block):
                 work.prev[:] = np.broadcast_to(self.initial, work.prev.shape)
             work.t = t
         work.last[:] = u[0]
+
+    def kernel(self, k):
+        # numba: one packed array [t, last..., prev...] (t NaN: none yet)
+        if k.dialect != "numba" or k.what not in ("output", "step"):
+            return False
+        mem = k.memory(0)
+        w = self.inputs["in"]
+        tm = f"{mem}[0]"
+
+        def last(i):
+            return f"{mem}[{1 + i}]"
+
+        def prev(i):
+            return f"{mem}[{1 + w + i}]"
+
+        if k.what == "output":
+            before = k.local("bf")
+            k.line(f"{before} = {tm} != {tm} or {k.t} <= {tm}")
+            for i in range(w):
+                k.line(f"{k.y('out', i)} = {prev(i)} if {before} else {last(i)}")
+            return True
+        fresh, later = k.local("fr"), k.local("lt")
+        k.line(f"{fresh} = {tm} != {tm}")
+        k.line(f"{later} = {fresh} or {k.t} > {tm}")
+        inits = k.param(np.broadcast_to(self.initial, (w,)))
+        for i in range(w):
+            k.line(f"{prev(i)} = ({inits[i]} if {fresh} else {last(i)}) if {later} "
+                   f"else {prev(i)}")
+        k.line(f"{tm} = {k.t} if {later} else {tm}")
+        for i in range(w):
+            k.line(f"{last(i)} = {k.u('in', i)}")
+        return True
+
+    def kernel_pack(self, work, room):
+        # one array (numba's calls take few arguments); kernel_unpack copies it back
+        return (np.concatenate([[np.nan if work.t is None else work.t], work.last,
+                                work.prev]),)
+
+    def kernel_unpack(self, work, arrays):
+        mem = arrays[0]
+        w = work.last.size
+        work.t = None if np.isnan(mem[0]) else float(mem[0])
+        work.last[:] = mem[1:1 + w]
+        work.prev[:] = mem[1 + w:]

@@ -365,6 +365,29 @@ class Quantizer(Block):
     def output(self, t, x, u, y, work):
         np.multiply(work.n, self.q, out=y[0])
 
+    kernel_functions = {"quantizer_level": "blocksim.blocks.table_kernels:quantizer_level"}
+
+    def kernel(self, k):
+        # numba: the levels are the packed memory (update_mode is the driver's)
+        if k.dialect != "numba" or k.what not in ("output", "witness"):
+            return False
+        w = self.inputs["in"]
+        qs = k.param(np.broadcast_to(self.q, (w,)))
+        levels = k.memory(0)
+        for i in range(w):
+            u, q = k.u("in", i), qs[i]
+            if k.what == "witness":
+                at_least_line(k, k.w(i), f"{u} - ({levels}[{i}] + 0.5) * {q}")
+                k.line(f"{k.w(w + i)} = ({levels}[{i}] - 0.5) * {q} - {u}")
+            elif k.locked:
+                k.line(f"{k.y('out', i)} = {levels}[{i}] * {q}")
+            else:       # the level chosen at this evaluation (output_unlocked)
+                k.line(f"{k.y('out', i)} = quantizer_level({u}, {q}) * {q}")
+        return True
+
+    def kernel_pack(self, work, room):
+        return (work.n,)
+
 
 class _Backlash:
     """Per-run memory of a Backlash: mode ``m`` and output ``y`` at the last accepted step."""
@@ -470,3 +493,38 @@ class Backlash(Block):
         m, v = work.m, self._value(u[0], work)
         work.y[:] = np.where(m > 0, np.maximum(work.y, v),
                              np.where(m < 0, np.minimum(work.y, v), v))
+
+    def kernel(self, k):
+        # numba: the held output is the packed memory, the mode locked in M
+        if k.dialect != "numba" or k.what not in ("output", "witness", "mode", "step"):
+            return False
+        w = self.inputs["in"]
+        halves = k.param(np.broadcast_to(self.half, (w,)))
+        held = k.memory(0)
+        for i in range(w):
+            v, m, h, y = k.u("in", i), k.mode(i), halves[i], f"{held}[{i}]"
+            up, down = k.local("up"), k.local("dn")
+            k.line(f"{up} = {v} - {h}")
+            k.line(f"{down} = {v} + {h}")
+            value = f"({up} if {m} > 0 else ({down} if {m} < 0 else {y}))"
+            if k.what == "output":
+                k.line(f"{k.y('out', i)} = {value}")
+            elif k.what == "witness":
+                k.line(f"{k.w(i)} = ({up} - {y}) if {m} == 0 else -1.0")
+                k.line(f"{k.w(w + i)} = ({y} - {down}) if {m} == 0 else -1.0")
+                k.line(f"{k.w(2 * w + i)} = ({down} - {y}) if {m} < 0 else "
+                       f"(({y} - {up}) if {m} > 0 else -1.0)")
+            elif k.what == "mode":
+                k.line(f"{m} = 1 if (({m} > 0 and {up} >= {y}) or {up} > {y}) else "
+                       f"(-1 if (({m} < 0 and {down} <= {y}) or {down} < {y}) else 0)")
+            else:       # np.maximum / np.minimum: a NaN propagates
+                s = k.local("v")
+                k.line(f"{s} = {value}")
+                nan = f"({s} != {s} or {y} != {y})"
+                k.line(f"{y} = (math.nan if {nan} else ({y} if {y} >= {s} else {s})) "
+                       f"if {m} > 0 else ((math.nan if {nan} else ({y} if {y} <= {s} else "
+                       f"{s})) if {m} < 0 else {s})")
+        return True
+
+    def kernel_pack(self, work, room):
+        return (work.y,)

@@ -291,6 +291,18 @@ class Pulse(Block):
     def output(self, t, x, u, y, work):
         y[0][:] = self.amplitude if self._high(t) else 0.0
 
+    kernel_functions = {"pulse_high": "blocksim.blocks.table_kernels:pulse_high"}
+
+    def kernel(self, k):
+        if k.what != "output":
+            return False
+        high = k.local("hi")
+        args = ", ".join(k.param(v) for v in (self.phase_delay, self.period, self.width))
+        k.line(f"{high} = pulse_high({k.t}, {args})")
+        for i, a in enumerate(k.param(self.amplitude)):
+            k.line(f"{k.y('out', i)} = {a} if {high} else 0.0")
+        return True
+
 
 @register
 class Clock(Block):
@@ -570,6 +582,24 @@ class FromTable(Block):
             return
         i = int(np.searchsorted(tt, t, side="right")) - 1
         y[0][:] = self._segment(i, t)
+
+    kernel_functions = {"table_value": "blocksim.blocks.table_kernels:table_value"}
+
+    def kernel(self, k):
+        # numba: the table is packed memory (its size is not in the source)
+        if k.dialect != "numba" or k.what != "output":
+            return False
+        tv = k.memory(0)
+        ext = ("hold", "linear", "zero").index(self.extrapolation)
+        for i in range(self.outputs["out"]):
+            k.line(f"{k.y('out', i)} = table_value({tv}, {ext}, {k.t}, {i})")
+        return True
+
+    def kernel_pack(self, work, room):
+        # the times and the values in one array (numba's calls take few arguments)
+        if getattr(self, "_tv", None) is None:
+            self._tv = np.ascontiguousarray(np.column_stack([self.time, self.values]))
+        return (self._tv,)
 
 
 class NoiseMemory:

@@ -53,6 +53,11 @@ PY_UNROLL_LIMIT = 64
 """The same for plain Python: past it numpy's product of the interpreted context
 is faster than scalar code, and the plan stays interpreted."""
 
+MAX_MEMORY_ARRAYS = 22
+"""Most packed memory arrays (``Block.kernel_pack``) of a numba plan: the loop's
+calls pass them with 8 other arguments, and CPython compiles a call of more
+than 30 arguments to ``CALL_FUNCTION_EX``, which numba refuses."""
+
 DIALECTS = ("python", "numba")
 
 
@@ -334,6 +339,10 @@ class _Generator:
         self.params = saved
         if self.dialect == "numba" and not self.ns:
             raise Unsupported("no continuous states (nothing worth compiling)")
+        if self.dialect == "numba" and self.n_memory > MAX_MEMORY_ARRAYS:
+            raise Unsupported(f"{self.n_memory} packed memory arrays (more than "
+                              f"{MAX_MEMORY_ARRAYS}: a generated call would pass more than "
+                              f"30 arguments, which numba does not compile)")
         if self.dialect == "numba" and self.fallbacks:
             names = ", ".join(sorted(self.fallbacks))
             raise Unsupported(f"no numba kernel for {names}")
