@@ -280,13 +280,11 @@ def more_kernel_blocks():
                "mem", "lash", "lash2"]
     for name in scalars:
         d.name_signal(name, f"{name}.out")
-    # every signal integrated (states: numba compiles only plans with some)
-    d.add("sum", "Sum", signs="+" * len(scalars))
-    for j, name in enumerate(scalars):
-        d.connect(f"{name}.out", f"sum.in{j + 1}")
-    d.add("area", "Integrator")
-    d.connect("sum.out", "area.in")
-    d.name_signal("area", "area.out")
+    # every signal integrated alone (states: numba compiles only plans with some; a
+    # sum's round-off would move an adaptive solver's steps)
+    for name in scalars:
+        d.add(f"int_{name}", "Integrator")
+        d.connect(f"{name}.out", f"int_{name}.in")
     return d
 
 
