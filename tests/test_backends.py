@@ -307,7 +307,9 @@ def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
     types = {type(b).type_name for b in plan.diagram.blocks.values()}
     assert set(MORE_BLOCKS) <= types
     opts = dict(solver=solver, t_final=1.5, zero_crossings=location)
-    opts.update(dict(dt=1e-3) if solver == "rk4" else dict(rtol=1e-8, atol=1e-10))
+    # (coarse: the run is compared with the interpreted one, not with a truth; the
+    # sample times are off the rk4 grid, so the loop splits steps at the hits too)
+    opts.update(dict(dt=4e-3) if solver == "rk4" else dict(rtol=1e-6, atol=1e-8))
     ref = blocksim.simulate(more_kernel_blocks(), backend="interpreted", **opts)
     gen = blocksim.simulate(more_kernel_blocks(), backend="numba", **opts)
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]
