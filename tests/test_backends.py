@@ -229,7 +229,8 @@ def more_kernel_blocks():
     chirp), a Quantizer, Lookup1D tables (linear with linear extrapolation, "next" and
     "nearest"), a Lookup2D (clip), FromTables (a jump, held and linearly extended ends;
     zero outside), DiscreteIntegrators (trapezoidal with limits, forward and backward
-    Euler), a Memory and a Backlash of a triangle and of two cosines, all integrated."""
+    Euler), a Memory, a Backlash of a triangle and of two cosines and RateLimiters of a
+    sine and of pulses, all integrated."""
     d = blocksim.Diagram("more_kernels")
     d.add("sine", "Sine", amplitude=1.3, frequency=5.0, phase=0.2)
     d.add("cos", "Sine", amplitude=[0.8, 1.1], frequency=3.0, phase=1.0, bias=0.1)
@@ -275,9 +276,16 @@ def more_kernel_blocks():
     d.add("lash2", "Backlash", deadband=[0.3, 0.0], initial=[0.0, 0.2])
     d.connect("triangle.out", "lash.in")
     d.connect("cos.out", "lash2.in")
+    # rate limiters: a sine steeper than the rates (entering by the secant rule, leaving
+    # located) and pulses (jumps: ramps from the jump), one with infinite rates
+    d.add("rl", "RateLimiter", rising=2.0, falling=-3.0)
+    d.add("rl2", "RateLimiter", rising=[20.0, float("inf")], falling=[-float("inf"), -10.0],
+          initial=[0.2, -0.1])
+    d.connect("sine.out", "rl.in")
+    d.connect("pulse.out", "rl2.in")
     scalars = ["pulse", "square", "sawtooth", "triangle", "chirp", "quant", "lut",
                "lut_next", "lut_near", "lut2", "table", "table0", "dint", "dint_f", "dint_b",
-               "mem", "lash", "lash2"]
+               "mem", "lash", "lash2", "rl", "rl2"]
     for name in scalars:
         d.name_signal(name, f"{name}.out")
     # every signal integrated alone (states: numba compiles only plans with some; a
@@ -289,17 +297,19 @@ def more_kernel_blocks():
 
 
 MORE_BLOCKS = ("Pulse", "SignalGenerator", "Quantizer", "Lookup1D", "Lookup2D", "FromTable",
-               "DiscreteIntegrator", "Memory", "Backlash")
+               "DiscreteIntegrator", "Memory", "Backlash", "RateLimiter")
 
 
 @KERNEL_GROUP
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
-@pytest.mark.parametrize("solver", ["rk4", "RK45"])
-@pytest.mark.parametrize("location", [True, False], ids=["location_on", "location_off"])
+@pytest.mark.parametrize("solver, location", [("rk4", True), ("RK45", False)],
+                         ids=["rk4-location_on", "RK45-location_off"])
 def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
     """Pulse, SignalGenerator, Quantizer, the lookup tables, FromTable,
-    DiscreteIntegrator, Memory and Backlash on numba (their kernels, no method
-    called), against the interpreted run."""
+    DiscreteIntegrator, Memory, Backlash and RateLimiter on numba (their kernels, no
+    method called), against the interpreted run: the generated loop with its
+    crossings (every pass locked), and scipy's steps over the unlocked outputs
+    (each case compiles a module of its own, seconds each)."""
     d = more_kernel_blocks()
     plan = blocksim.compile_diagram(d)
     rep = backends.report(plan, method="rk4")
@@ -316,7 +326,8 @@ def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
     assert ref.warnings == gen.warnings
     if location:
         kinds = {e[1] for e in ref.events}
-        assert {"quant", "lut", "lut_next", "lut_near", "lut2", "lash", "lash2"} <= kinds, kinds
+        assert {"quant", "lut", "lut_next", "lut_near", "lut2", "lash", "lash2", "rl",
+                "rl2"} <= kinds, kinds
     assert_same(ref, gen, tol=1e-11)
 
 

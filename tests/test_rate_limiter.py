@@ -218,31 +218,18 @@ def two_limiters():
     return d
 
 
-BACKEND_OPTS = ({"solver": "rk4", "dt": 1e-3}, {"solver": "RK45"})
-
-
-@pytest.fixture(scope="module")
-def interpreted_runs():
-    """The interpreted references of both back end tests, computed once (their
-    xdist group keeps them on one worker)."""
-    d = two_limiters()
-    return {(zc, k): blocksim.simulate(d, t_final=4.0, zero_crossings=zc,
-                                       backend="interpreted", **opts)
-            for zc in (True, False) for k, opts in enumerate(BACKEND_OPTS)}
-
-
-@pytest.mark.xdist_group("rate_limiter_backends")
-@pytest.mark.parametrize("backend", ["python", "numba"])
-def test_backends_give_the_interpreted_run(backend, interpreted_runs):
-    # the numba kernel (rate_limiter_kernel) and the python module's method calls
-    if backend == "numba":
-        pytest.importorskip("numba")
+def test_the_python_backend_gives_the_interpreted_run():
+    # the generated python module calls the block's methods; the numba kernel
+    # (rate_limiter_kernel) is tested in tests/test_backends.py's more_kernel_blocks
+    # plan (one numba compile for every kernel there)
     d = two_limiters()
     for zc in (True, False):
-        for k, opts in enumerate(BACKEND_OPTS):
-            ref = interpreted_runs[zc, k]
-            gen = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend=backend, **opts)
-            assert gen.complete and gen.stats["backend"] == backend, gen.warnings
+        for opts in ({"solver": "rk4", "dt": 1e-3}, {"solver": "RK45"}):
+            ref = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend="interpreted",
+                                    **opts)
+            gen = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend="python",
+                                    **opts)
+            assert gen.complete and gen.stats["backend"] == "python", gen.warnings
             assert_same(ref, gen)
             assert [e[1:] for e in gen.events] == [e[1:] for e in ref.events]
             np.testing.assert_allclose([e[0] for e in gen.events],

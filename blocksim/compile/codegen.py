@@ -23,8 +23,9 @@ the values kernels asked for: they never enter the source as text, so one
 source, and one numba compilation, serves every parameter set of a
 structure); ``M`` the int8 vector of the blocks' locked modes (the
 ``work.m`` arrays of the blocks are views of it); ``A`` stands for the
-memory arrays of the numba kernels (:meth:`Block.kernel_pack`), passed as
-separate arguments ``A0, A1, ...``.
+memory arrays of the numba kernels (:meth:`Block.kernel_pack`), passed to
+the entry points as separate arguments ``A0, A1, ...`` and between the
+generated functions as one tuple (see :data:`ENTRY_POINTS`).
 
 Fused linear operations become one sum of products per row. A block writes
 its own lines through :meth:`Block.kernel` and a :class:`KernelWriter`; a
@@ -53,10 +54,12 @@ PY_UNROLL_LIMIT = 64
 """The same for plain Python: past it numpy's product of the interpreted context
 is faster than scalar code, and the plan stays interpreted."""
 
-MAX_MEMORY_ARRAYS = 22
-"""Most packed memory arrays (``Block.kernel_pack``) of a numba plan: the loop's
-calls pass them with 8 other arguments, and CPython compiles a call of more
-than 30 arguments to ``CALL_FUNCTION_EX``, which numba refuses."""
+ENTRY_POINTS = ("rhs", "advance", "locate")
+"""The numba module's functions called from Python: they take the memory
+arrays one by one (numba types an array argument in well under a
+microsecond, a tuple of them in tens); the functions they call take them as
+one tuple ``AA`` (a call of more than 30 arguments compiles to
+``CALL_FUNCTION_EX``, which numba refuses)."""
 
 DIALECTS = ("python", "numba")
 
@@ -339,10 +342,6 @@ class _Generator:
         self.params = saved
         if self.dialect == "numba" and not self.ns:
             raise Unsupported("no continuous states (nothing worth compiling)")
-        if self.dialect == "numba" and self.n_memory > MAX_MEMORY_ARRAYS:
-            raise Unsupported(f"{self.n_memory} packed memory arrays (more than "
-                              f"{MAX_MEMORY_ARRAYS}: a generated call would pass more than "
-                              f"30 arguments, which numba does not compile)")
         if self.dialect == "numba" and self.fallbacks:
             names = ", ".join(sorted(self.fallbacks))
             raise Unsupported(f"no numba kernel for {names}")
@@ -1175,10 +1174,7 @@ class _Generator:
                     if self.ctx.n_witnesses:
                         parts += self.locate(method) + [""]
         no_advance = None if self.has_advance else self.no_advance
-        # The memory arrays are separate arguments A0, A1, ...: numba types an
-        # array argument in well under a microsecond, a tuple of them in tens.
-        args = "P, M" + "".join(f", A{j}" for j in range(self.n_memory))
-        text = "\n".join(parts).replace("P, M, A)", args + ")").replace("P, M, A,", args + ",")
+        text = _memory_arguments("\n".join(parts), self.n_memory)
         return Source(text + "\n", np.array(self.params, dtype=float),
                       dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
                       no_advance, self.packers,
@@ -1198,6 +1194,34 @@ class _Generator:
         if self.no_crossing is not None or not self.sample_index:
             return []
         return self._update_function() + [""]
+
+
+def _memory_arguments(text, n):
+    """``text`` with the memory arrays ``A`` spelled out (see :data:`ENTRY_POINTS`).
+
+    ``P, M, A`` becomes ``P, M, A0, ..., A<n-1>`` in the signatures of the
+    entry points, whose body starts ``AA = (A0, ...)``, and ``P, M, AA``
+    everywhere else, each other function unpacking ``A0 = AA[0]``, ... first.
+    Without arrays: ``P, M``.
+    """
+    if not n:
+        return text.replace("P, M, A)", "P, M)").replace("P, M, A,", "P, M,")
+    names = ", ".join(f"A{j}" for j in range(n))
+    out = []
+    for line in text.split("\n"):
+        head = line.lstrip()
+        if head.startswith("def ") and ("P, M, A)" in line or "P, M, A," in line):
+            indent = line[:len(line) - len(head)] + "    "
+            if head[4:].split("(", 1)[0] in ENTRY_POINTS:
+                out.append(line.replace("P, M, A)", f"P, M, {names})")
+                           .replace("P, M, A,", f"P, M, {names},"))
+                out.append(f"{indent}AA = ({names},)")
+            else:
+                out.append(line.replace("P, M, A)", "P, M, AA)").replace("P, M, A,", "P, M, AA,"))
+                out += [f"{indent}A{j} = AA[{j}]" for j in range(n)]
+            continue
+        out.append(line.replace("P, M, A)", "P, M, AA)").replace("P, M, A,", "P, M, AA,"))
+    return "\n".join(out)
 
 
 def _constant(block):
