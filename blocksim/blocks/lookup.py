@@ -119,7 +119,7 @@ _SEARCH = {"cell_right": "blocksim.blocks.table_kernels:cell_right",
 
 def _axis_rows(x, cells, seg, clamp):
     """An axis of Lookup2D per cell, packed: bottom, top, segment, clamp, ``x[seg]``,
-    ``x[seg + 1]`` (numba's calls take few arguments: one array per axis)."""
+    ``x[seg + 1]`` (one array per axis)."""
     return np.ascontiguousarray(np.vstack([cells.lo, cells.hi, seg, clamp, x[seg],
                                            x[seg + 1]]).astype(float))
 
@@ -257,7 +257,7 @@ class Lookup1D(Block):
 
     def kernel_pack(self, work, room):
         # the cell, and per cell the piece and its bounds (rows: intercept, slope,
-        # bottom, top); numba's calls take few arguments
+        # bottom, top)
         return (work.k, self._rows)
 
 
@@ -395,6 +395,5 @@ class Lookup2D(Block):
         return True
 
     def kernel_pack(self, work, room):
-        # the cells, the table and per axis one array of rows per cell (numba's
-        # calls take few arguments)
+        # the cells, the table and per axis one array of rows per cell
         return (work.k, self._z, self._rows[0], self._rows[1])

@@ -119,7 +119,7 @@ class Memory(Block):
         return True
 
     def kernel_pack(self, work, room):
-        # one array (numba's calls take few arguments); kernel_unpack copies it back
+        # one array; kernel_unpack copies it back
         return (np.concatenate([[np.nan if work.t is None else work.t], work.last,
                                 work.prev]),)
 

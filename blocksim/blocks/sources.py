@@ -596,7 +596,7 @@ class FromTable(Block):
         return True
 
     def kernel_pack(self, work, room):
-        # the times and the values in one array (numba's calls take few arguments)
+        # the times and the values in one array
         if getattr(self, "_tv", None) is None:
             self._tv = np.ascontiguousarray(np.column_stack([self.time, self.values]))
         return (self._tv,)
