@@ -309,7 +309,8 @@ def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
     DiscreteIntegrator, Memory, Backlash and RateLimiter on numba (their kernels, no
     method called), against the interpreted run: the generated loop with its
     crossings (every pass locked), and scipy's steps over the unlocked outputs
-    (each case compiles a module of its own, seconds each)."""
+    (each case compiles a module of its own, seconds each). The plan packs 27
+    memory arrays: more than a call of 30 arguments could pass one by one."""
     d = more_kernel_blocks()
     plan = blocksim.compile_diagram(d)
     rep = backends.report(plan, method="rk4")
