@@ -42,3 +42,26 @@ def second_order(wn=2.0, zeta=0.3):
     d.connect("u.out", "g.in")
     d.name_signal("y", "g.out")
     return d
+
+
+def pid_loop(kp=2.0, ki=1.0, kd=0.5, tf=0.01):
+    """A PID (filtered derivative) around 1 / (s^2 + 2 s + 3), reference r.out, output G.out."""
+    d = blocksim.Diagram("pid")
+    d.add("r", "Step", time=0.0)
+    d.add("e", "Sum", signs="+-")
+    d.add("P", "Gain", K=kp)
+    d.add("I", "Integrator")
+    d.add("Ki", "Gain", K=ki)
+    d.add("D", "TransferFunction", num=[kd, 0], den=[tf, 1])
+    d.add("u", "Sum", signs="+++")
+    d.add("G", "TransferFunction", num=[1], den=[1, 2, 3])
+    d.connect("r.out", "e.in1")
+    d.connect("G.out", "e.in2")
+    for k in ("P", "Ki", "D"):
+        d.connect("e.out", f"{k}.in")
+    d.connect("Ki.out", "I.in")
+    d.connect("P.out", "u.in1")
+    d.connect("I.out", "u.in2")
+    d.connect("D.out", "u.in3")
+    d.connect("u.out", "G.in")
+    return d

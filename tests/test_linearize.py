@@ -6,6 +6,7 @@ import pytest
 import blocksim
 from blocksim import DiagramError
 from blocksim.linear_system import LinearSystem
+from helpers import pid_loop
 
 W = np.logspace(-2, 3, 40)
 
@@ -17,31 +18,9 @@ def _same_poles(a, b, rtol=1e-7):
     np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol)
 
 
-def _pid_loop(kp=2.0, ki=1.0, kd=0.5, tf=0.01):
-    d = blocksim.Diagram("pid")
-    d.add("r", "Step", time=0.0)
-    d.add("e", "Sum", signs="+-")
-    d.add("P", "Gain", K=kp)
-    d.add("I", "Integrator")
-    d.add("Ki", "Gain", K=ki)
-    d.add("D", "TransferFunction", num=[kd, 0], den=[tf, 1])
-    d.add("u", "Sum", signs="+++")
-    d.add("G", "TransferFunction", num=[1], den=[1, 2, 3])
-    d.connect("r.out", "e.in1")
-    d.connect("G.out", "e.in2")
-    for k in ("P", "Ki", "D"):
-        d.connect("e.out", f"{k}.in")
-    d.connect("Ki.out", "I.in")
-    d.connect("P.out", "u.in1")
-    d.connect("I.out", "u.in2")
-    d.connect("D.out", "u.in3")
-    d.connect("u.out", "G.in")
-    return d
-
-
 def test_pid_on_second_order_plant_matches_control_feedback():
     control = pytest.importorskip("control")
-    lin = blocksim.linearize(_pid_loop(), inputs=["r.out"], outputs=["G.out"])
+    lin = blocksim.linearize(pid_loop(), inputs=["r.out"], outputs=["G.out"])
     s = control.tf("s")
     K = 2.0 + 1.0 / s + 0.5 * s / (0.01 * s + 1)
     G = 1 / (s ** 2 + 2 * s + 3)
@@ -51,7 +30,7 @@ def test_pid_on_second_order_plant_matches_control_feedback():
     np.testing.assert_allclose(lin.dc_gain(), [[1.0]], rtol=1e-9)
     _same_poles(lin.zeros(), control.ss(cl).zeros(), rtol=1e-6)
     # The loop opened at the plant input: -G_{u->u} = L = K G.
-    L = -blocksim.linearize(_pid_loop(), ["u.out"], ["u.out"], openings=["u.out"])
+    L = -blocksim.linearize(pid_loop(), ["u.out"], ["u.out"], openings=["u.out"])
     np.testing.assert_allclose(L.frequency_response(W)[0, 0], (K * G)(1j * W), rtol=1e-9)
 
 
@@ -184,7 +163,7 @@ def test_rejections_are_one_clear_message():
     d.connect("r.out", "z.in")
     with pytest.raises(DiagramError, match="'z'.*discrete"):
         blocksim.linearize(d, ["r.out"], ["z.out"])
-    d = _pid_loop()
+    d = pid_loop()
     with pytest.raises(DiagramError, match="'G.ot' is not an output port.*did you mean 'G.out'"):
         blocksim.linearize(d, ["r.out"], ["G.ot"])
     with pytest.raises(DiagramError, match="x has 3 elements"):
@@ -262,7 +241,7 @@ def test_rohrs_linearization_predicts_a_small_step(with_h):
 
 
 def test_linear_system_npz_round_trip_and_control(tmp_path):
-    lin = blocksim.linearize(_pid_loop(), ["r.out"], ["G.out"])
+    lin = blocksim.linearize(pid_loop(), ["r.out"], ["G.out"])
     lin.to_npz(tmp_path / "m.npz")
     back = LinearSystem.from_npz(tmp_path / "m.npz")
     for k in "ABCD":

@@ -13,6 +13,7 @@ import pytest
 from scipy import signal
 
 import blocksim
+from helpers import pid_loop
 
 control = pytest.importorskip("control")
 
@@ -35,31 +36,9 @@ def _gain(k, inp, out, name):
     return control.ss([], [], [], [[k]], inputs=inp, outputs=out, name=name)
 
 
-def _pid_loop(kp=2.0, ki=1.0, kd=0.5, tf=0.01):
-    d = blocksim.Diagram("pid")
-    d.add("r", "Step", time=0.0)
-    d.add("e", "Sum", signs="+-")
-    d.add("P", "Gain", K=kp)
-    d.add("I", "Integrator")
-    d.add("Ki", "Gain", K=ki)
-    d.add("D", "TransferFunction", num=[kd, 0], den=[tf, 1])
-    d.add("u", "Sum", signs="+++")
-    d.add("G", "TransferFunction", num=[1], den=[1, 2, 3])
-    d.connect("r.out", "e.in1")
-    d.connect("G.out", "e.in2")
-    for k in ("P", "Ki", "D"):
-        d.connect("e.out", f"{k}.in")
-    d.connect("Ki.out", "I.in")
-    d.connect("P.out", "u.in1")
-    d.connect("I.out", "u.in2")
-    d.connect("D.out", "u.in3")
-    d.connect("u.out", "G.in")
-    return d
-
-
 def test_pid_loop_matrices_equal_interconnect_to_rounding():
     kp, ki, kd, tf = 2.0, 1.0, 0.5, 0.01
-    lin = blocksim.linearize(_pid_loop(kp, ki, kd, tf), ["r.out"], ["G.out"])
+    lin = blocksim.linearize(pid_loop(kp, ki, kd, tf), ["r.out"], ["G.out"])
     assert lin.state_names == ["D", "G[0]", "G[1]", "I"]
     # the same states in the same order: D, G, I
     parts = [_tf([kd, 0], [tf, 1], "e", "ud", "D"), _tf([1], [1, 2, 3], "u", "y", "G"),
@@ -177,6 +156,6 @@ def test_the_linear_parts_are_never_differenced(monkeypatch):
     d, eq = _rohrs(-2.0)
     blocksim.linearize(d, ["r.out"], ["plant.y"], x=eq)
     assert seen == ["Saturation"]
-    blocksim.linearize(_pid_loop(), ["r.out"], ["G.out"])
+    blocksim.linearize(pid_loop(), ["r.out"], ["G.out"])
     assert seen == ["Saturation"]
 
