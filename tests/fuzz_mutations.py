@@ -15,6 +15,7 @@ no Python warning.
 
 from __future__ import annotations
 
+import functools
 import glob
 import os
 import re
@@ -44,6 +45,7 @@ PAGES = sorted(glob.glob(os.path.join(ROOT, "docs", "*.md")))
 _YAML_FENCE = re.compile(r"^```yaml\n(.*?)^```", re.M | re.S)
 
 
+@functools.lru_cache(maxsize=None)
 def siblings():
     """``{file name: text}`` of the files the documented diagrams include.
 
@@ -51,8 +53,10 @@ def siblings():
     files; :func:`check_one` writes them beside each mutant, so that a
     documented diagram using a subsystem loads as it does in its page.
     """
-    files = {os.path.basename(p): open(p, encoding="utf-8").read()
-             for p in glob.glob(os.path.join(ROOT, "docs", "tutorial", "*.yaml"))}
+    files = {}
+    for path in glob.glob(os.path.join(ROOT, "docs", "tutorial", "*.yaml")):
+        with open(path, encoding="utf-8") as f:
+            files[os.path.basename(path)] = f.read()
     for page in PAGES:
         with open(page, encoding="utf-8") as f:
             for m in _YAML_FENCE.finditer(f.read()):
@@ -159,15 +163,6 @@ def mutated(draw, docs):
 MAX_MESSAGE = 2100
 
 
-_SIBLINGS = []
-
-
-def _siblings():
-    if not _SIBLINGS:
-        _SIBLINGS.append(siblings())
-    return _SIBLINGS[0]
-
-
 def check_one(text, folder, *, name="mutant.yaml", run=False):
     """Write ``text`` in ``folder`` and check it like ``blocksim check`` does.
 
@@ -190,7 +185,7 @@ def check_one(text, folder, *, name="mutant.yaml", run=False):
     from blocksim.errors import BlocksimError
     from blocksim.simulate import simulation_options
 
-    for other, content in _siblings().items():
+    for other, content in siblings().items():
         if other != name and not os.path.exists(os.path.join(folder, other)):
             with open(os.path.join(folder, other), "w", encoding="utf-8") as f:
                 f.write(content)
