@@ -5,7 +5,8 @@ alone, the solver steps, the sample hits of the discrete blocks and the bytes
 of the log, and refuses with a :class:`~blocksim.errors.LimitError` giving
 the numbers and the options that bound them. The block breakpoints are
 counted as they are generated (:func:`take_breakpoints`), never more than the
-budget plus one.
+budget plus one. An adaptive run's steps, which no option bounds in advance,
+are forecast as it goes once they settle (:class:`StepForecast`).
 """
 
 from __future__ import annotations
