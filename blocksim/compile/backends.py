@@ -35,7 +35,7 @@ import weakref
 import numpy as np
 
 from ..errors import OptionError
-from .codegen import Unsupported, generate
+from .codegen import Unsupported, generate, parameter_globals
 from .runtime import Context
 
 __all__ = ["BACKENDS", "GeneratedContext", "check_backend", "choose", "new_context", "report",
@@ -505,7 +505,7 @@ def _load(src):
         if code is None:
             code = compile(src.text, f"<blocksim plan {key}>", "exec")
             _LOADED[key] = code
-        ns = {"__name__": f"blocksim_plan_{key}"}
+        ns = {"__name__": f"blocksim_plan_{key}", **parameter_globals(src.params.tolist())}
         exec(code, ns)   # the generated module: no diagram text reaches it (see codegen)
         return ns
     mod = _LOADED.get(("numba", key))

@@ -40,12 +40,15 @@ text of a diagram file reaches it.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from ..model import PortRef
 from . import loop_kernels
 
-__all__ = ["Unsupported", "KernelWriter", "Source", "generate", "UNROLL_LIMIT"]
+__all__ = ["Unsupported", "KernelWriter", "Source", "generate", "parameter_globals",
+           "UNROLL_LIMIT"]
 
 UNROLL_LIMIT = 4000
 """Most nonzero entries of a fused product written out as products (numba)."""
@@ -62,6 +65,18 @@ one tuple ``AA`` (a call of more than 30 arguments compiles to
 ``CALL_FUNCTION_EX``, which numba refuses)."""
 
 DIALECTS = ("python", "numba")
+
+_ASSIGN = re.compile(r"^([A-Za-z_]\w*) = (.+)$")
+_NAME = re.compile(r"[A-Za-z_]\w*")
+
+PARAM_PREFIX = "p"
+"""The python module's name of ``P[k]`` is ``p<k>``, a global bound when the module is
+loaded (:func:`parameter_globals`): no value enters the source."""
+
+
+def parameter_globals(params):
+    """``{"p<k>": P[k]}``: the globals a python module of parameters ``params`` reads."""
+    return {f"{PARAM_PREFIX}{k}": v for k, v in enumerate(params)}
 
 
 class Unsupported(Exception):
@@ -282,8 +297,12 @@ class _Generator:
         self.n_memory = k
 
     def param(self, v):
+        """Source of the run's parameter ``v``: ``P[k]`` (numba), or the name ``p<k>``
+        (python: a global of the module, bound to ``P[k]`` when it is loaded, which
+        CPython reads several times faster than an item of a list)."""
         self.params.append(v)
-        return f"P[{len(self.params) - 1}]"
+        k = len(self.params) - 1
+        return f"P[{k}]" if self.dialect == "numba" else f"{PARAM_PREFIX}{k}"
 
     def fresh(self, stem):
         self.n_fresh += 1
@@ -304,6 +323,12 @@ class _Generator:
         else:
             why = "no kernel"
         if ok:
+            # a signal the kernel asked for and did not write into a line is not read
+            # (so the function does not load it from buf)
+            asked = fn.needed - mark[1]
+            if asked:
+                used = set(_NAME.findall("\n".join(k.lines)))
+                fn.needed = mark[1] | {j for j in asked if f"s{j}" in used}
             return k.lines
         fn.defined, fn.needed, fn.dx_written = mark[0], mark[1], mark[2]
         del self.params[mark[3]:]
@@ -531,11 +556,48 @@ class _Generator:
             b = self.blocks[st.block]
             if _constant(b):
                 continue          # computed once by the context, read from buf
+            before = (set(fn.defined), set(fn.needed))
             kern = self._kernel(fn, st.block, "output")
-            lines += kern if kern is not None else self._call(fn, st.block, "output")
+            if kern is None:
+                lines += self._call(fn, st.block, "output")
+                continue
+            if len(st.ports) < len(b.outputs):
+                kern = self._stage_lines(fn, kern, st.ports, before)
+            lines += kern
         for name, j in pending.items():
             lines += self._sample_lines(fn, name, j)
         return lines
+
+    def _stage_lines(self, fn, lines, ports, before):
+        """The lines of a block's output kernel that compute ``ports`` only.
+
+        A block whose outputs fall into several stages (its feedthrough differs
+        per port) is written once per stage; its kernel writes every output,
+        each stage keeps what its own ports need (backward liveness over the
+        kernel's assignments). What is dropped would be computed again in its
+        own stage, so the values do not change; the dropped reads of signals
+        not current yet leave ``fn.needed``. Kernels with other statements than
+        plain assignments are kept whole.
+        """
+        parsed = [_ASSIGN.match(ln) for ln in lines]
+        if not all(parsed):
+            return lines
+        defined0, needed0 = before
+        sl = self.plan.signal_slices
+        live = {f"s{k}" for p in ports for k in range(sl[p].start, sl[p].stop)}
+        kept = []
+        for m in reversed(parsed):
+            target, expr = m.group(1), m.group(2)
+            if target not in live:
+                continue
+            kept.append(m.group(0))
+            live.discard(target)
+            live.update(_NAME.findall(expr))
+        kept.reverse()
+        used = set(_NAME.findall("\n".join(kept)))
+        fn.defined = defined0 | {k for k in fn.defined - defined0 if f"s{k}" in used}
+        fn.needed = needed0 | {k for k in fn.needed - needed0 if f"s{k}" in used}
+        return kept
 
     def _sample_lines(self, fn, name, j):
         if not self.blocks[name].has_hook("on_sample"):
