@@ -219,6 +219,7 @@ class GeneratedContext(Context):
         plan = self.plan
         wviews = {name: self.w[sl] for name, sl in self.witness_slices.items()}
         ns["DXA"] = self.dx
+        ns["BUF"] = self.buf     # (the array the blocks' views belong to)
         for i, name in enumerate(plan.called):
             b = self.blocks[name]
             x, u, y, dx = self._views[name]

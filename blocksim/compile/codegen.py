@@ -195,9 +195,14 @@ class KernelWriter:
 
 
 class _Function:
-    """Lines of one generated function and the locals it defines or needs."""
+    """Lines of one generated function and the locals it defines or needs.
 
-    def __init__(self, gen):
+    ``lists`` (python dialect): the function's ``buf`` is the loop's list of
+    floats (True), the context's array (False) or either (``"either"``).
+    """
+
+    def __init__(self, gen, lists=False):
+        self.lists = lists
         self.defined = set()      # signals computed in this function
         self.needed = set()       # signals read from buf at the top
         self.x_read = set()       # states read
@@ -275,6 +280,9 @@ class _Generator:
         self.sample_index = {n: j for j, n in enumerate(plan.sampled)}
         self._ticks = None
         self.no_crossing = None
+        #: python dialect: the loop keeps ``buf`` and the witnesses in lists (set
+        #: once the fallbacks are known, see :meth:`module`)
+        self.lists = False
         self.mode_start, k = {}, 0
         for name in plan.called:
             work = ctx.works.get(name)
@@ -430,7 +438,7 @@ class _Generator:
         the context's order: the body of ``_modes``, which the loop calls (a
         function of its own: numba's compile time grows faster than the lines
         of one big function)."""
-        fn = _Function(self)
+        fn = _Function(self, lists=self.lists)
         body = []
         for name in self.ctx.witness_slices:        # (every block with modes, in order)
             if name in self.fallbacks or name not in self.mode_start:
@@ -452,7 +460,7 @@ class _Generator:
             if self.dialect == "numba":
                 load += [f"x{j} = buf[{j}]" for j in sorted(fn.x_read)]
             else:
-                load = ([] if fn.needed else ["_b = buf.tolist()"]) + load \
+                load = ([] if fn.needed else [f"_b = {_listed(fn)}"]) + load \
                     + [f"x{j} = _b[{j}]" for j in sorted(fn.x_read)]
         return load + body
 
@@ -474,13 +482,22 @@ class _Generator:
 
     def _flush_inputs(self, fn, name):
         """Lines writing the inputs of block ``name`` computed in ``fn`` into ``buf``
-        (before a call of its methods, which read its views of ``buf``)."""
+        (before a call of its methods, which read its views of ``buf``).
+
+        Where ``buf`` is the loop's list (``fn.lists``), every input element goes
+        into the context's array ``BUF`` the views belong to: those computed in
+        ``fn`` from their locals, the others from the list.
+        """
         plan = self.plan
         lines = []
         for p in self.blocks[name].inputs:
             sl = plan.signal_slices[plan.drivers[PortRef(name, p)]]
-            lines += [f"buf[{self.ns + k}] = s{k}" for k in range(sl.start, sl.stop)
-                      if k in fn.defined]
+            for k in range(sl.start, sl.stop):
+                j = self.ns + k
+                if fn.lists is True:
+                    lines.append(f"BUF[{j}] = " + (f"s{k}" if k in fn.defined else f"buf[{j}]"))
+                elif k in fn.defined:
+                    lines.append(f"buf[{j}] = s{k}")
         return lines
 
     # -- passes -------------------------------------------------------------------
@@ -520,6 +537,7 @@ class _Generator:
         by the python back end when it loads the module.
         """
         plan, block = self.plan, self.blocks[name]
+        assert fn.lists is False, "a plan with fallbacks keeps its signals in the array"
         lines = self._flush_inputs(fn, name)
         i = self.fallback_index(name)
         if what == "output":
@@ -639,7 +657,7 @@ class _Generator:
                     + [f"s{k} = buf[{ns + k}]" for k in need])
         lines = []
         if need or (load_x and states == "buf"):
-            lines.append("_b = buf.tolist()")
+            lines.append(f"_b = {_listed(fn)}")
         if load_x:
             lines.append(f"{names} = _b[:{ns}]" if states == "buf"
                          else f"{names} = {states}.tolist()")
@@ -648,7 +666,7 @@ class _Generator:
     def function(self, kind):
         """Source lines of generated function ``kind``."""
         ns = self.ns
-        fn = _Function(self)
+        fn = _Function(self, lists="either" if kind == "witness" and self.lists else False)
         head = []
         if kind == "outputs":
             body = self._output_pass(fn)
@@ -697,7 +715,7 @@ class _Generator:
         """
         ns = self.ns
         numba = self.dialect == "numba"
-        fn = _Function(self)
+        fn = _Function(self, lists=self.lists)
         hits = self.no_crossing is None and bool(self.sample_index)
         body = self._output_pass(fn, hits) + self._deriv_pass(fn)
         if numba:
@@ -723,7 +741,7 @@ class _Generator:
     def _update_function(self):
         """``_upd(t, buf, P, M, A, TK, HF)``: ``on_update`` of the flagged blocks
         (signals current in ``buf``), then their ticks advance."""
-        fn = _Function(self)
+        fn = _Function(self, lists=self.lists)
         body = []
         for name, j in self.sample_index.items():
             lines = self._hit_lines(fn, name, "update") \
@@ -799,10 +817,17 @@ class _Generator:
                          + ["return 0"], internal=True)
 
     def _hook_lines(self):
-        """Python dialect: the ``on_step`` hooks of the accepted step (fallback calls)."""
+        """Python dialect: the ``on_step`` hooks of the accepted step (calls of the
+        blocks' methods; where the loop keeps its signals in a list, the block's
+        states and inputs go into the array its views belong to first)."""
         lines = []
+        plan = self.plan
         for name in self.ctx.on_step_blocks:
             i = self.plan.called.index(name)
+            if self.lists:
+                sx = plan.state_slices[name]
+                lines += [f"BUF[{j}] = buf[{j}]" for j in range(sx.start, sx.stop)]
+                lines += self._flush_inputs(_Function(self, lists=True), name)
             lines.append(f"H{i}(t, X{i}, U{i}, K{i})")
         return lines
 
@@ -893,10 +918,12 @@ class _Generator:
             take_k1 = ["k1 = k1n"]
             store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
                      + (["MA[:] = M"] if events else []))
-            finite = "math.isfinite(_sum(buf))"
+            finite = "math.isfinite(sum(buf))" if self.lists else "math.isfinite(_sum(buf))"
+            if self.lists:
+                load += ["LIL = LI.tolist()", "take = itemgetter(*LIL) if LIL else _nothing"]
             log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
                     "    LT[row] = t if every else out_t[k_out]",
-                    "    LD[row] = buf[LI]",
+                    "    LD[row] = take(buf)" if self.lists else "    LD[row] = buf[LI]",
                     "    row += 1", "    if not every:", "        k_out += 1"])
             keep_w = [f"for i in range({nw}):", "    wp[i] = w[i]"] if nw else []
 
@@ -955,10 +982,10 @@ class _Generator:
                         "nbp = nbp0", "nev = 0"]
                 + (["loc = 0", "la = lb = fa = fb = width = 0.0", "side = since = lit = 0",
                     "sg = WB[0]"] if events else [])
-                + self._next_boundary()
-                + ["while steps < max_n:",
-                   "    if status == 7:",
-                   "        break"]
+                + self._next_boundary())
+        loop = (["while steps < max_n:",
+                 "    if status == 7:",
+                 "        break"]
                 + (["    if loc == 0:"] if events else ["    if True:"])
                 + ["        tg = grid0 + n * dt",
                    "        bound = False",
@@ -994,13 +1021,28 @@ class _Generator:
                 + ["    else:",
                    "        n += 1"]
                 + ["        " + ln for ln in hooks]
-                + ["    " + ln for ln in log + keep_w + take_k1]
-                + store
-                + ["return t, n, steps, row, k_out, status, nb, nev, ib, nbp"])
+                + ["    " + ln for ln in log + keep_w + take_k1])
+        body += self._listed_loop(loop, ["buf", "w", "wp"]) + store \
+            + ["return t, n, steps, row, k_out, status, nb, nev, ib, nbp"]
         sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
                "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
                "BR, BD, RW, RS, EVT, EW, EM, BB, WB, TI)")
         return self._def(sig, body)
+
+    def _listed_loop(self, lines, arrays):
+        """``lines`` over Python lists of the ``arrays`` (python dialect, no fallback:
+        :attr:`lists`), written back into the arrays however the lines end; else
+        ``lines`` as they are."""
+        if not self.lists:
+            return lines
+        kept = ", ".join(a.upper() for a in arrays)
+        names = ", ".join(arrays)
+        return ([f"{kept} = {names}",
+                 f"{names} = " + ", ".join(f"{a}.tolist()" for a in arrays),
+                 "try:"]
+                + ["    " + ln for ln in lines]
+                + ["finally:"]
+                + [f"    {a.upper()}[:] = {a}" for a in arrays])
 
     def _query_lines(self):
         """The head of a pass of the loop that locates a crossing (``loc`` 1: the
@@ -1172,11 +1214,15 @@ class _Generator:
                 + ["    a, b, fa, fb, side, since, width = illinois_update(",
                    "        hit, g, tc, a, b, fa, fb, side, since, width)"]
                 + at("b", "xbt") + ([] if numba else ["xb[:] = xbt"]) + ["return b"])
+        body = body[:len(head)] + self._listed_loop(body[len(head):], ["buf", "w"])
         return self._def("locate(ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb, "
                          "P, M, A, TK, HZ)", body)
 
     def module(self, method=None):
         self.probe()
+        # plain Python keeps the loop's signals in a list where no block's
+        # methods read them from the array in between (no fallback)
+        self.lists = self.dialect == "python" and not self.fallbacks
         self._tick_table()      # (first: no kernel's failure takes its entries back)
         parts = [f'"""Generated by blocksim for one plan ({self.dialect} back end)."""',
                  "import math"]
@@ -1184,7 +1230,8 @@ class _Generator:
         if jit:
             parts += ["import numpy as np", "from numba import njit"]
         else:
-            parts += ["import numpy as np", "_sum = np.add.reduce"]
+            parts += ["from operator import itemgetter", "import numpy as np",
+                      "_sum = np.add.reduce", "", "", "def _nothing(b):", "    return 0.0", ""]
         # the helpers of emitted expressions (blocksim.expr.emit_runtime)
         parts += ["from blocksim.expr.emit_runtime import runtime_namespace as _rtn",
                   f"globals().update(_rtn(jit={jit}))",
@@ -1284,6 +1331,13 @@ def _memory_arguments(text, n):
             continue
         out.append(line.replace("P, M, A)", "P, M, AA)").replace("P, M, A,", "P, M, AA,"))
     return "\n".join(out)
+
+
+def _listed(fn):
+    """Source of ``buf`` as a list of floats in a python function ``fn``."""
+    if fn.lists == "either":
+        return "buf if buf.__class__ is list else buf.tolist()"
+    return "buf" if fn.lists else "buf.tolist()"
 
 
 def _constant(block):
