@@ -424,6 +424,14 @@ def test_delay_extrapolates_when_dt_exceeds_tau():
     # Fixed step dt > tau: t - tau lies beyond the newest point; linear extrapolation.
     res = blocksim.simulate(sine_delay(0.01), t_final=1.0, solver="rk4", dt=0.02)
     assert delay_error(res, 0.01) < 0.02
+    # ... and the summary says so (the same words on every back end)
+    note = ("dl: the delayed value was extrapolated past the newest accepted point (a fixed "
+            "step longer than the delay 0.01 s): first order in the step there; choose dt "
+            "<= the delay")
+    assert res.warnings == [note]
+    assert blocksim.simulate(sine_delay(0.01), t_final=1.0, solver="rk4", dt=0.02,
+                             backend="python").warnings == [note]
+    assert blocksim.simulate(sine_delay(0.01), t_final=1.0, solver="rk4", dt=0.01).warnings == []
 
 
 def test_delay_history_stays_bounded_and_exact():
@@ -444,6 +452,42 @@ def test_delay_history_stays_bounded_and_exact():
     a = blocksim.simulate(sine_delay(0.1234, buffer=8), t_final=2.0, solver="rk4", dt=1e-3)
     b = blocksim.simulate(sine_delay(0.1234, buffer=10 ** 5), t_final=2.0, solver="rk4", dt=1e-3)
     assert np.array_equal(a["y"], b["y"])
+
+
+@pytest.mark.parametrize("order", [1, 3, 5, 7])
+def test_delay_scalar_lookup_equals_the_array_lookup(order):
+    """``value_at`` (the python back end's Delay) takes a width-1 history in Python
+    floats: bit for bit what ``output`` computes over the arrays, on uneven steps,
+    across jumps of the input (two points at one time), on the points themselves
+    and extrapolated past the newest one."""
+    rng = np.random.default_rng(order)
+    blk = Delay(delay=0.05, order=order, buffer=8)
+    blk.configure({"in": 1}, {"out": 1})
+    work = blk.start(0.0)
+    t, queries, scalar_paths = 0.0, 0, 0
+    for i in range(600):
+        t += float(rng.uniform(2e-4, 4e-3))
+        blk.on_step(t, None, (np.array([math.sin(7 * t)]),), work)
+        if i % 97 == 50:       # a jump: the same time again with another value
+            blk.on_step(t, None, (np.array([math.sin(7 * t) + 1.0]),), work)
+        if t < 0.06:
+            continue
+        jump_q = work.jump_times[-1] + 0.05 if work.jump_times else t
+        for q in (t - float(rng.uniform(0.0, 0.05)), t + 0.05 + float(rng.uniform(1e-4, 2e-3)),
+                  float(work.t[work.n // 2]) + 0.05,
+                  jump_q, math.nextafter(jump_q, 0.0)):
+            out = np.empty(1)
+            k = work.k
+            blk._lookup(q, out, work)
+            work.k = k
+            v = blk._scalar_lookup(q, work)
+            queries += 1
+            if v is not None:
+                scalar_paths += 1
+                assert v == out[0], (q, v, out[0])
+    assert queries > 2000
+    assert scalar_paths == queries if order in (1, 3) else 0 < scalar_paths < queries
+    assert work.extrapolations > 0
 
 
 @pytest.mark.parametrize("params,param", [

@@ -64,7 +64,9 @@ falling edge logs only those).
 rule on the step (a rate limiter starts limiting where the input's mean slope
 over the step reaches the rate, a backlash releases where the input comes back
 past its value at the last step: the instant of the slope itself is not seen);
-the run reports those switches as not located.
+the run reports those switches as not located. What else a block cannot
+guarantee it says through :meth:`Block.run_notes`, which the run's summary
+prints (a delay extrapolating past its newest accepted point).
 
 Batches (ensembles)
 -------------------
@@ -719,6 +721,21 @@ class Block:
         self.output(t, x, u, y, work)
         for m, k in zip(modes, kept):
             m[...] = k
+
+    def run_notes(self, work):
+        """What the run's summary says of this block's run: where its answer is
+        only approximate (a list of sentences; none by default).
+
+        Parameters
+        ----------
+        work : object
+            The block's per-run memory at the end of the run.
+
+        Returns
+        -------
+        list of str
+        """
+        return []
 
     def unlocked_outputs(self):
         """Whether with zero-crossing location off :meth:`output_unlocked` computes

@@ -95,8 +95,9 @@ class Delay(Block):
     The block sets ``max_step = tau``, so an adaptive solver never asks for
     ``t - tau`` beyond the newest accepted point. Only a fixed step
     ``dt > tau`` can; the value is then extrapolated linearly from the last
-    two points (counted in ``work.extrapolations``), a first-order estimate:
-    choose ``dt <= tau``.
+    two points (counted in ``work.extrapolations``), a first-order estimate
+    (held, order zero, where the newest point is a jump of the input: the
+    only point on its side): choose ``dt <= tau``.
 
     Under an adaptive solver the points are the solver's accepted steps,
     and the delay takes part in the step control: after every step it bounds
@@ -323,16 +324,28 @@ class Delay(Block):
             v_new[:n] = work.v[:n]
             work.t, work.v = t_new, v_new
 
+    def run_notes(self, work):
+        # (not how many: the compiled kernel counts every query, the methods each
+        # distinct one)
+        if not getattr(work, "extrapolations", 0):
+            return []
+        return [f"the delayed value was extrapolated past the newest accepted point (a "
+                f"fixed step longer than the delay {self.tau:g} s): first order in the "
+                "step there; choose dt <= the delay"]
+
     def value_at(self, t, work, i):
         """Element ``i`` of the output at ``t`` (a float; what :meth:`output` writes)."""
         if t < work.t_switch:
             return float(work.initial[i])
         key = (t, work.n, len(work.jumps))
         if key != work.memo_key:
-            out = np.empty(work.initial.size)
-            self._lookup(t, out, work)
+            v = self._scalar_lookup(t, work) if work.v.shape[1:] == (1,) else None
+            if v is None:
+                out = np.empty(work.initial.size)
+                self._lookup(t, out, work)
+                v = out.item(0) if out.size == 1 else out
             work.memo_key = key
-            work.memo = out.item(0) if out.size == 1 else out
+            work.memo = v
         m = work.memo
         return m if type(m) is float else float(m[i])   # (width 1: a float)
 
@@ -355,6 +368,79 @@ class Delay(Block):
         work.memo_key = key
         work.memo = out.item(0) if out.size == 1 else out.copy()
 
+    def _scalar_lookup(self, t, work):
+        """:meth:`_lookup` of a width-1 history in Python floats (the same
+        arithmetic), or None where it takes the array path (a barycentric stencil).
+        """
+        T, V, n = work.t, work.v, work.n
+        at, val = T.item, V.item
+        q = float(t) - self.tau
+        if work.jumps:
+            jt = work.jump_times
+            i = bisect_right(jt, q)
+            snap = 1e-12 * max(1.0, abs(q))
+            for c in (i - 1, i):
+                if 0 <= c < len(jt) and abs(jt[c] - q) <= snap:
+                    j = work.jumps[c]
+                    return val(j, 0) if t >= jt[c] + self.tau else val(j - 1, 0)
+        last = n - 1
+        t_last = at(last)
+        if q >= t_last:
+            if n == 1 or q - t_last <= 1e-9 * (t_last - at(last - 1)):
+                return val(last, 0)
+            work.extrapolations += 1
+            if t_last <= at(last - 1):      # the newest point is a jump: held
+                return val(last, 0)
+            a = (q - at(last - 1)) / (t_last - at(last - 1))
+            return val(last, 0) * a + (1.0 - a) * val(last - 1, 0)
+        if q <= at(0):
+            return val(0, 0)
+        k = min(work.k, last - 1)
+        steps = 0
+        while at(k) > q:
+            k -= 1
+            steps += 1
+            if steps > 8:
+                k = bisect_right(T, q, 0, n) - 1
+                break
+        while at(k + 1) <= q:
+            k += 1
+            steps += 1
+            if steps > 8:
+                k = bisect_right(T, q, 0, n) - 1
+                break
+        work.k = k
+        tk = at(k)
+        h = at(k + 1) - tk
+        s = q - tk
+        if s <= 1e-9 * h:
+            return val(k, 0)
+        if h - s <= 1e-9 * h:
+            return val(k + 1, 0)
+        lo, hi = 0, n
+        for i in work.jumps:
+            if i <= k:
+                lo = i
+            else:
+                hi = i
+                break
+        m = min(self.n_points, hi - lo)
+        if m == 1:
+            return val(k, 0)
+        j0 = min(max(k - self._below, lo), hi - m)
+        if m == 2:
+            a = s / h
+            return val(k + 1, 0) * a + (1.0 - a) * val(k, 0)
+        if m != 4:
+            return None
+        a, b, c, e = at(j0), at(j0 + 1), at(j0 + 2), at(j0 + 3)
+        qa, qb, qc, qe = q - a, q - b, q - c, q - e
+        w0 = qb * qc * qe / ((a - b) * (a - c) * (a - e))
+        w1 = qa * qc * qe / ((b - a) * (b - c) * (b - e))
+        w2 = qa * qb * qe / ((c - a) * (c - b) * (c - e))
+        w3 = qa * qb * qc / ((e - a) * (e - b) * (e - c))
+        return w0 * val(j0, 0) + w1 * val(j0 + 1, 0) + w2 * val(j0 + 2, 0) + w3 * val(j0 + 3, 0)
+
     def _lookup(self, t, out, work):
         """The history at ``t - tau`` into ``out`` (see the class notes)."""
         y = (out,)
@@ -376,6 +462,9 @@ class Delay(Block):
         t_last = at(last)
         if q >= t_last:
             if n == 1 or q - t_last <= 1e-9 * (t_last - at(last - 1)):
+                y[0][:] = V[last]
+            elif t_last <= at(last - 1):    # past a jump at the newest point: held
+                work.extrapolations += 1
                 y[0][:] = V[last]
             else:  # only a fixed step dt > tau gets here
                 work.extrapolations += 1

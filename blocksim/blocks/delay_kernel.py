@@ -48,6 +48,8 @@ def delay_value(T, V, meta, J, JT, t, tau, order, i):
         if n == 1 or q - t_last <= 1e-9 * (t_last - T[last - 1]):
             return V[last, i]
         meta[1] += 1        # extrapolated: only a fixed step dt > tau gets here
+        if t_last <= T[last - 1]:       # the newest point is a jump: held
+            return V[last, i]
         a = (q - T[last - 1]) / (t_last - T[last - 1])
         return V[last, i] * a + (1.0 - a) * V[last - 1, i]
     if q <= T[0]:

@@ -877,6 +877,9 @@ class Run:
                             "entering its limit, a backlash releasing at the input's turning "
                             "point): accuracy there is first order in the step in time "
                             "(second order in the output)")
+        for name in plan.called:
+            block = plan.diagram.blocks[name]
+            warnings += [f"{name}: {note}" for note in block.run_notes(self.ctx.works.get(name))]
         if self.plan.step_bounded and opts.solver == "LSODA" and self.step_bound < math.inf:
             warnings.append("LSODA applies a delay's step bound only when it restarts (at "
                             "breakpoints); the delayed signal may be less accurate than rtol")
