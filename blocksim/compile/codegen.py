@@ -18,10 +18,14 @@ hits' ``on_update``), ``advance`` (the loop, through sample hits and
 breakpoints: :meth:`_Generator.advance`) and ``locate`` (a crossing inside the
 last step: :meth:`_Generator.locate`); numba writes ``_f``'s stages over arrays
 and compiles only these (the python module serves the driver's other calls).
+The python module's loop keeps ``buf`` and the witnesses in lists of floats
+while it runs (where no block is called through its methods), writing them
+back into the context's arrays however it ends.
 ``P`` is the float vector of the run's parameters (fused matrix entries and
 the values kernels asked for: they never enter the source as text, so one
 source, and one numba compilation, serves every parameter set of a
-structure); ``M`` the int8 vector of the blocks' locked modes (the
+structure; the python module reads ``P[k]`` as its global ``p<k>``, bound
+when it is loaded); ``M`` the int8 vector of the blocks' locked modes (the
 ``work.m`` arrays of the blocks are views of it); ``A`` stands for the
 memory arrays of the numba kernels (:meth:`Block.kernel_pack`), passed to
 the entry points as separate arguments ``A0, A1, ...`` and between the
