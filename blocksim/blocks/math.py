@@ -211,12 +211,40 @@ class Product(Block):
         y[0][:] = acc
 
     def kernel(self, k):
-        if k.what != "output" or len(self.ops) == 1 or "/" in self.ops:
-            return False     # (a quotient: numpy's inf at 0 is the method's)
+        """Products and quotients, both dialects: the method's operations in its order
+        (``1 op1 u1 op2 u2 ...``, a leading ``1 *`` left out: it is exact; one input:
+        ``u[0]``'s elements multiplied in order, as ``numpy.prod``), numpy's values for
+        a zero divisor (inf, -inf or nan: numba's float division under numpy's error
+        model, in Python ``a / b if b else _rt_div0(a, b)``)."""
+        if k.what != "output":
+            return False
+
+        def quotient(a, b):
+            if k.dialect == "numba":
+                return f"{a} / {b}"
+            return f"({a} / {b} if {b} else _rt_div0({a}, {b}))"
+
+        if len(self.ops) == 1:
+            w = self.inputs["in1"]
+            acc = k.local("p")
+            k.line(f"{acc} = {k.u('in1', 0)}")
+            for i in range(1, w):
+                k.line(f"{acc} = {acc} * {k.u('in1', i)}")
+            k.line(f"{k.y('out')} = {acc if self.ops == '*' else quotient('1.0', acc)}")
+            return True
         ports = [f"in{j + 1}" for j in range(len(self.ops))]
         for i in range(self.outputs["out"]):
             factors = [k.u(p, 0 if self.inputs[p] == 1 else i) for p in ports]
-            k.line(f"{k.y('out', i)} = {' * '.join(factors)}")
+            if "/" not in self.ops:
+                k.line(f"{k.y('out', i)} = {' * '.join(factors)}")
+                continue
+            acc = k.local("q")
+            for j, (op, v) in enumerate(zip(self.ops, factors)):
+                if op == "*":
+                    k.line(f"{acc} = {v}" if j == 0 else f"{acc} = {acc} * {v}")
+                else:
+                    k.line(f"{acc} = {quotient('1.0' if j == 0 else acc, v)}")
+            k.line(f"{k.y('out', i)} = {acc}")
         return True
 
 
