@@ -25,17 +25,18 @@ _ANTI_WINDUP = ("none", "back_calculation", "clamping")
 class _PIDModes:
     """Per-run memory of a PID.
 
-    ``m``: saturation mode per element (+1 upper, -1 lower, 0 linear);
-    ``clamp``: integration stopped (clamping anti-windup). For the discrete
-    controller also the integral ``i``, the filter state ``f`` and the values
-    of the last hit (``f_new``, ``v`` unsaturated and ``y`` held output).
+    ``m``: the modes, int8: the saturation mode per element (+1 upper, -1
+    lower, 0 linear), then with clamping anti-windup (``clamping``) the clamp
+    flag per element (1: integration stopped), so that all of them are the
+    generated back ends' mode vector. For the discrete controller also the
+    integral ``i``, the filter state ``f`` and the values of the last hit
+    (``f_new``, ``v`` unsaturated and ``y`` held output).
     """
 
-    __slots__ = ("m", "clamp", "i", "f", "f_new", "v", "y")
+    __slots__ = ("m", "i", "f", "f_new", "v", "y")
 
-    def __init__(self, w):
-        self.m = np.zeros(w, dtype=np.int8)
-        self.clamp = np.zeros(w, dtype=bool)
+    def __init__(self, w, clamping=False):
+        self.m = np.zeros(2 * w if clamping else w, dtype=np.int8)
         self.i = np.zeros(w)
         self.f = np.zeros(w)
         self.f_new = np.zeros(w)
@@ -239,7 +240,7 @@ class PID(LinearBlock):
 
     # -- continuous, limited -------------------------------------------------------
     def start(self, t0):
-        work = _PIDModes(self.width)
+        work = _PIDModes(self.width, clamping=self.anti_windup == "clamping")
         if self.discrete:
             work.y[:] = min(max(0.0, self.lower), self.upper)
         return work
@@ -259,19 +260,19 @@ class PID(LinearBlock):
         w[n:2 * n] = self.lower - v
         if self.anti_windup == "clamping":
             push = self.I * (u[0] - u[1])
-            w[2 * n:] = np.where(work.m != 0, work.m * push, -1.0)
+            m = work.m[:n]
+            w[2 * n:] = np.where(m != 0, m * push, -1.0)
 
     def update_mode(self, t, x, u, work):
         if self.discrete or self._model is not None:
             return False
         v = self._unsaturated(x, u)
-        work.m[:] = np.where(v > self.upper, 1, np.where(v < self.lower, -1, 0))
-        if self.anti_windup == "clamping":
-            work.clamp[:] = (work.m != 0) & (work.m * self.I * (u[0] - u[1]) > 0)
+        n = self.width
+        m = work.m[:n]
+        m[:] = np.where(v > self.upper, 1, np.where(v < self.lower, -1, 0))
+        if self.anti_windup == "clamping":    # the clamp flags, after the saturation modes
+            work.m[n:] = (m != 0) & (m * self.I * (u[0] - u[1]) > 0)
         return False
-
-    def mode_arrays(self, work):
-        return (work.m, work.clamp)
 
     def output_unlocked(self, t, x, u, y, work):
         # the branch chosen here is kept: the derivative integrates the branch of
@@ -286,7 +287,7 @@ class PID(LinearBlock):
         elif self._model is not None:
             super().output(t, x, u, y, work)
         else:
-            m = work.m
+            m = work.m[:self.width]
             y[0][:] = np.where(m > 0, self.upper, np.where(m < 0, self.lower,
                                                            self._unsaturated(x, u)))
 
@@ -298,24 +299,30 @@ class PID(LinearBlock):
         n = self.width
         di = self.I * (r - y)
         if self.anti_windup == "back_calculation":
-            m = work.m
+            m = work.m[:n]
             v = self._unsaturated(x, u)
             sat = np.where(m > 0, self.upper, np.where(m < 0, self.lower, v))
             di = di + self.Kb * (sat - v)
         elif self.anti_windup == "clamping":
-            di = np.where(work.clamp, 0.0, di)
+            di = np.where(work.m[n:] != 0, 0.0, di)
         dx[:n] = di
         if self.has_filter:
             dx[n:] = self.N * (self.c * r - y - x[n:])
 
     def kernel(self, k):
-        """The continuous PID with limits (anti-windup none or back-calculation)."""
+        """The continuous PID with limits, every anti-windup scheme (both dialects).
+
+        With clamping, the clamp flags are modes ``k.mode(n + i)`` after the
+        saturation modes (``work.m[n:]``), chosen in the ``"mode"`` pass as
+        :meth:`update_mode` chooses them; with the modes unlocked (location
+        off) the output, the derivative and the clamp witness take the branch
+        of their own evaluation, as :meth:`output_unlocked` leaves it for them.
+        """
         if self.discrete or self._model is not None or k.what not in (
                 "output", "derivative", "witness", "mode"):
             return False
-        if self.anti_windup == "clamping":
-            k.fail("clamping anti-windup (its clamp flags are not modes)")
         n = self.width
+        clamping = self.anti_windup == "clamping"
         P, b, I = k.param(self.P), k.param(self.b), k.param(self.I)
         lo, hi = k.param(self.lower), k.param(self.upper)
         if self.has_filter:
@@ -327,13 +334,25 @@ class PID(LinearBlock):
             k.line(f"{v} = {P} * ({b} * {r} - {y}) + {k.x(i)}")
             if self.has_filter:
                 k.line(f"{v} = {v} + {D} * {N} * ({c} * {r} - {y} - {k.x(n + i)})")
+            m = k.mode(i)
+            chosen = f"(1 if {v} > {hi} else (-1 if {v} < {lo} else 0))"   # NaN: 0
+            if clamping and k.what != "output":
+                # (unlocked: the mode of this evaluation, as output_unlocked sets it)
+                mi = m if k.locked or k.what == "mode" else k.local("m")
+                if mi != m:
+                    k.line(f"{mi} = {chosen}")
             if k.what == "witness":
                 k.line(f"{k.w(i)} = {v} - {hi}")
                 k.line(f"{k.w(n + i)} = {lo} - {v}")
+                if clamping:          # m * push where saturated, else inactive
+                    k.line(f"{k.w(2 * n + i)} = {mi} * ({I} * ({r} - {y})) if {mi} != 0 "
+                           f"else -1.0")
                 continue
-            m = k.mode(i)
-            if k.what == "mode":      # as update_mode (NaN: 0)
-                k.line(f"{m} = 1 if {v} > {hi} else (-1 if {v} < {lo} else 0)")
+            if k.what == "mode":      # as update_mode
+                k.line(f"{m} = {chosen}")
+                if clamping:          # (m * I) * (r - y) > 0, in update_mode's order
+                    k.line(f"{k.mode(n + i)} = 1 if {m} != 0 and {m} * {I} * ({r} - {y}) "
+                           f"> 0.0 else 0")
                 continue
             sat = (f"({hi} if {m} > 0 else ({lo} if {m} < 0 else {v}))" if k.locked else
                    f"({hi} if {v} > {hi} else ({lo} if {v} < {lo} else {v}))")
@@ -343,6 +362,10 @@ class PID(LinearBlock):
             di = f"{I} * ({r} - {y})"
             if self.anti_windup == "back_calculation":
                 di = f"{di} + {k.param(self.Kb)} * ({sat} - {v})"
+            elif clamping:
+                held = (f"{k.mode(n + i)} != 0" if k.locked else
+                        f"{mi} != 0 and {mi} * {I} * ({r} - {y}) > 0.0")
+                di = f"0.0 if {held} else {di}"
             k.line(f"{k.dx(i)} = {di}")
             if self.has_filter:
                 k.line(f"{k.dx(n + i)} = {N} * ({c} * {r} - {y} - {k.x(n + i)})")
