@@ -215,10 +215,15 @@ class GeneratedContext(Context):
         """Bind what the python module's calls of block methods name: for block
         number ``i`` its methods ``O<i>`` (output), ``D<i>``, ``G<i>``, ``H<i>``
         (on_step), ``S<i>``, ``UP<i>`` (sample hits), its views ``X<i>``, ``U<i>``,
-        ``Y<i>``, ``DX<i>``, ``WV<i>``, its work ``K<i>`` and the block ``B<i>``."""
+        ``Y<i>``, ``DX<i>``, ``WV<i>``, its work ``K<i>`` and the block ``B<i>``;
+        ``LOC(exc, i, t, what)`` locates an exception of block ``i``'s method."""
+        from .runtime import located_error
+
         plan = self.plan
         wviews = {name: self.w[sl] for name, sl in self.witness_slices.items()}
         ns["DXA"] = self.dx
+        called = list(plan.called)
+        ns["LOC"] = lambda exc, i, t, what: located_error(exc, called[i], t, what)
         for i, name in enumerate(plan.called):
             b = self.blocks[name]
             x, u, y, dx = self._views[name]

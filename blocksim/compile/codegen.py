@@ -491,21 +491,28 @@ class _Generator:
         The globals ``O<i>``, ``D<i>``, ``G<i>`` (the block's output,
         derivative and witness methods) and ``X<i>``, ``U<i>``, ``Y<i>``,
         ``DX<i>``, ``K<i>``, ``WV<i>`` (its views and work), ``H<i>`` (its
-        ``on_step``) and ``DXA`` (the context's derivative vector) are bound
-        by the python back end when it loads the module.
+        ``on_step``), ``DXA`` (the context's derivative vector) and ``LOC``
+        are bound by the python back end when it loads the module. An
+        exception of the output or derivative method is located there, at
+        the block (``LOC``: as the interpreted context's blame locates it),
+        as the evaluation inside the fixed-step loop cannot be repeated.
         """
         plan, block = self.plan, self.blocks[name]
         lines = self._flush_inputs(fn, name)
         i = self.fallback_index(name)
+
+        def located(call):
+            return ["try:", f"    {call}", "except Exception as _e:",
+                    f"    raise LOC(_e, {i}, t, {what!r}) from _e"]
         if what == "output":
-            lines.append(f"O{i}(t, X{i}, U{i}, Y{i}, K{i})")
+            lines += located(f"O{i}(t, X{i}, U{i}, Y{i}, K{i})")
             for p in block.outputs:
                 sl = plan.signal_slices[PortRef(name, p)]
                 for k in range(sl.start, sl.stop):
                     lines.append(f"s{k} = buf.item({self.ns + k})")
                     fn.defined.add(k)
         elif what == "derivative":
-            lines.append(f"D{i}(t, X{i}, U{i}, DX{i}, K{i})")
+            lines += located(f"D{i}(t, X{i}, U{i}, DX{i}, K{i})")
             sl = plan.state_slices[name]
             for k in range(sl.start, sl.stop):      # DXA: the context's dx
                 lines.append(f"d{k} = DXA.item({k})")
