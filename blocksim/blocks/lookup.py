@@ -235,13 +235,16 @@ class Lookup1D(Block):
 
     def kernel(self, k):
         # numba: the cells are the packed memory (update_mode is the driver's), the
-        # affine pieces and the cells' bounds packed arrays
+        # affine pieces and the cells' bounds packed arrays; extrapolation "error":
+        # NaN outside the table, where the method raises (see KernelWriter.error_as_nan)
         if k.dialect != "numba" or k.what not in ("output", "witness"):
             return False
-        if self.extrapolation == "error":
-            k.fail("extrapolation 'error' (raises from the method)")
         cell, tab = k.memory(0), k.memory(1)
         w, side = self.inputs["in"], self.cells.side
+        bounds = None
+        if self.extrapolation == "error" and k.what == "output":
+            k.error_as_nan()
+            bounds = (k.param(self.x[0]), k.param(self.x[-1]))
         for i in range(w):
             v = k.u("in", i)
             c = f"{cell}[{i}]"
@@ -252,7 +255,10 @@ class Lookup1D(Block):
             if not k.locked:        # the cell chosen at this evaluation
                 c = k.local("c")
                 k.line(f"{c} = {_search(side)}({tab}[3], {v})")
-            k.line(f"{k.y('out', i)} = {tab}[0, {c}] + {tab}[1, {c}] * {v}")
+            value = f"{tab}[0, {c}] + {tab}[1, {c}] * {v}"
+            if bounds is not None:       # (the method's test: NaN is inside)
+                value = f"math.nan if {v} < {bounds[0]} or {v} > {bounds[1]} else {value}"
+            k.line(f"{k.y('out', i)} = {value}")
         return True
 
     def kernel_pack(self, work, room):
@@ -373,10 +379,12 @@ class Lookup2D(Block):
         # numba: as Lookup1D's, over both axes
         if k.dialect != "numba" or k.what not in ("output", "witness"):
             return False
-        if self.extrapolation == "error":
-            k.fail("extrapolation 'error' (raises from the method)")
         cell, z, axes = k.memory(0), k.memory(1), (k.memory(2), k.memory(3))
         w = self.width
+        bounds = None
+        if self.extrapolation == "error" and k.what == "output":
+            k.error_as_nan()
+            bounds = [(k.param(a[0]), k.param(a[-1])) for a in (self.x, self.y)]
         for i in range(w):
             vs = [k.u(p, i if self.inputs[p] == w else 0) for p in ("in1", "in2")]
             cells = [f"{cell}[{a}, {i}]" for a in range(2)]
@@ -390,8 +398,13 @@ class Lookup2D(Block):
                 cells = [k.local("c"), k.local("c")]
                 for a, ax in enumerate(axes):
                     k.line(f"{cells[a]} = cell_right({ax}[1], {vs[a]})")
-            k.line(f"{k.y('out', i)} = lookup2_value({z}, {axes[0]}, {axes[1]}, "
-                   f"{cells[0]}, {cells[1]}, {vs[0]}, {vs[1]})")
+            value = (f"lookup2_value({z}, {axes[0]}, {axes[1]}, {cells[0]}, {cells[1]}, "
+                     f"{vs[0]}, {vs[1]})")
+            if bounds is not None:
+                outside = " or ".join(f"{v} < {lo} or {v} > {hi}"
+                                      for v, (lo, hi) in zip(vs, bounds))
+                value = f"math.nan if {outside} else {value}"
+            k.line(f"{k.y('out', i)} = {value}")
         return True
 
     def kernel_pack(self, work, room):

@@ -150,6 +150,8 @@ class GeneratedContext(Context):
         self.source = src
         self.backend = dialect
         self.fallbacks = src.fallbacks
+        #: numba kernels write NaN where their blocks' methods raise (see check_finite)
+        self._nan_errors = dialect == "numba" and bool(src.nan_errors)
         # One mode vector M; every block's work.m becomes a view of it.
         self.M = np.zeros(max(src.n_modes, 1), dtype=np.int8)
         for name, k in src.mode_start.items():
@@ -432,7 +434,31 @@ class GeneratedContext(Context):
             self._g_rhs(float(t), self.x, self.buf, self.dx, self._P_rhs, self.M, *A)
         except Exception as exc:
             raise self._blame(t, exc) from exc
+        if self._rhs_packs and self._nan_errors and not math.isfinite(self._sum(self.buf)):
+            # (numba's _f stores every signal) a NaN may stand for a method's error
+            self._methods_again(t, restore=True)
         return self.dx
+
+    def check_finite(self, t):
+        """As :meth:`Context.check_finite`; where numba's kernels write NaN for their
+        methods' errors (``Source.nan_errors``), a non-finite value is first
+        evaluated again through the blocks' methods, which raise the error
+        (located at its block) where one stands behind it."""
+        if self._nan_errors and not math.isfinite(self._sum(self.buf)):
+            self._methods_again(t)
+        super().check_finite(t)
+
+    def _methods_again(self, t, restore=False):
+        """The output pass at ``t`` through the blocks' methods, on the current states
+        and modes: an error a kernel's NaN stood for is raised, located (the
+        signals are put back with ``restore``)."""
+        kept = self.buf.copy() if restore else None
+        try:
+            Context._outputs(self, t)
+        except Exception as exc:
+            raise self._blame(t, exc) from exc
+        if restore:
+            self.buf[:] = kept
 
     def outputs_left(self, t, y):
         self.x[:] = y

@@ -31,7 +31,13 @@ Fused linear operations become one sum of products per row. A block writes
 its own lines through :meth:`Block.kernel` and a :class:`KernelWriter`; a
 block without a kernel is called through its Python methods on the
 context's views (python back end only: numba needs a kernel for every
-block, see :attr:`Source.fallbacks`).
+block, see :attr:`Source.fallbacks`). A kernel may stand for its method's
+exception with a NaN output (:meth:`KernelWriter.error_as_nan`): the numba
+loop then hands every step with a non-finite signal at a stage to the
+driver, whose evaluation through the python module (where the method is
+called) raises it, and the context evaluates the methods again where numba's
+RHS or a point has a non-finite value (see
+:meth:`~blocksim.compile.backends.GeneratedContext.check_finite`).
 
 Only this module writes source, from the plan's layout, the kernels'
 templates and the validated expression trees of :mod:`blocksim.expr`; no
@@ -178,6 +184,21 @@ class KernelWriter:
         """Raise :class:`Unsupported` (the block falls back to its methods)."""
         raise Unsupported(reason)
 
+    def error_as_nan(self):
+        """Declare that the kernel writes NaN where the block's method raises.
+
+        The numba kernel of a method that raises (an input outside a table)
+        writes NaN into the output instead; the block is listed in
+        :attr:`Source.nan_errors`. The numba loop then stops at a stage with a
+        non-finite signal too (not only at a point: its status 4), and the
+        driver takes that step through the python module, whose call of the
+        method raises its error; numba's RHS, and a point with a non-finite
+        signal, are evaluated again through the methods by the context
+        before a non-finite value is reported. The run thus fails with the
+        method's error, located at the block, as the interpreted run does.
+        """
+        self._gen.nan_errors.add(self._name)
+
 
 class _Function:
     """Lines of one generated function and the locals it defines or needs."""
@@ -205,6 +226,9 @@ class Source:
         The parameter vector ``P`` of this run.
     fallbacks : dict of str to str
         Block -> why it is called through its Python methods.
+    nan_errors : list of str
+        Blocks whose kernels write NaN where their methods raise
+        (:meth:`KernelWriter.error_as_nan`).
     dialect : {"python", "numba"}
     n_modes : int
         Length of the mode vector ``M``.
@@ -233,8 +257,9 @@ class Source:
 
     def __init__(self, text, params, fallbacks, dialect, n_modes, mode_start,
                  no_advance=None, packers=(), no_crossing=None, loop_replays=False,
-                 no_loop_events="no fixed-step loop", ticks=None):
+                 no_loop_events="no fixed-step loop", ticks=None, nan_errors=()):
         self.text, self.params, self.fallbacks = text, params, fallbacks
+        self.nan_errors = sorted(nan_errors)
         self.dialect, self.n_modes, self.mode_start = dialect, n_modes, mode_start
         self.no_advance = no_advance
         self.has_advance = no_advance is None
@@ -269,6 +294,7 @@ class _Generator:
                 k += m.size
         self.n_modes = k
         self.fallbacks = {}
+        self.nan_errors = set()
         # numba: the memory arrays of blocks with a compiled form of their memory
         self.memory_start, self.packers, k = {}, [], 0
         if dialect == "numba":
@@ -308,6 +334,7 @@ class _Generator:
         fn.defined, fn.needed, fn.dx_written = mark[0], mark[1], mark[2]
         del self.params[mark[3]:]
         self.fallbacks[name] = why
+        self.nan_errors.discard(name)
         return None
 
     def probe(self):
@@ -692,12 +719,15 @@ class _Generator:
             deco = [f"@njit(cache=True, error_model='numpy'{extra})"]
         return deco + [f"def {sig}:"] + ["    " + ln for ln in lines]
 
-    def _step_lines(self, method):
+    def _step_lines(self, method, checked=False):
         """Statements computing ``xn`` (the state at ``t + h``) from ``x`` and ``k1``.
 
         The last stage is evaluated at ``tl`` (``t + h``, or the left limit
         of a breakpoint the step ends on). python: tuples; numba: arrays
         (``xs`` the stage state), the same arithmetic element by element.
+        ``checked`` (numba, inside the loop): a stage with a non-finite signal
+        ends the loop with status 4 (where a kernel writes NaN for its
+        method's error, :attr:`nan_errors`).
         """
         ns = self.ns
         r = range(ns)
@@ -708,12 +738,14 @@ class _Generator:
         if self.dialect == "numba":
             # (the element loops are loop_kernels' functions: compiled once, not per plan)
             f = "P, M, A, buf, TK, HZ"
+            check = ["if not all_finite(buf):", "    status = 4", "    break"] if checked \
+                else []
             if method == "heun":
-                return ["axpy(xs, k1, h, x)", f"_f(tl, xs, {f}, k2)",
+                return ["axpy(xs, k1, h, x)", f"_f(tl, xs, {f}, k2)", *check,
                         "heun_sum(xn, x, k1, k2, h)"]
-            return ["axpy(xs, k1, hh, x)", f"_f(t + hh, xs, {f}, k2)",
-                    "axpy(xs, k2, hh, x)", f"_f(t + hh, xs, {f}, k3)",
-                    "axpy(xs, k3, h, x)", f"_f(tl, xs, {f}, k4)", "h6 = h / 6.0",
+            return ["axpy(xs, k1, hh, x)", f"_f(t + hh, xs, {f}, k2)", *check,
+                    "axpy(xs, k2, hh, x)", f"_f(t + hh, xs, {f}, k3)", *check,
+                    "axpy(xs, k3, h, x)", f"_f(tl, xs, {f}, k4)", *check, "h6 = h / 6.0",
                     "rk4_sum(xn, x, k1, k2, k3, k4, h6)"]
         f = "P, M, A, buf, False, TK, HZ"
         if method == "heun":
@@ -924,7 +956,8 @@ class _Generator:
                    "    tl = t + h",
                    "    if bound and tl >= se:",
                    "        tl = sm"]
-                + ["    " + ln for ln in self._step_lines(method)]
+                + ["    " + ln for ln in self._step_lines(method, checked=numba and bool(
+                    self.nan_errors))]
                 + ["    " + call_f("sm if bound else te", "HZ")]
                 + (["    witness(te, buf, w, P, M, A)"] if nw else [])
                 + crossing
@@ -1186,7 +1219,7 @@ class _Generator:
                       dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
                       no_advance, self.packers,
                       self.no_crossing if self.has_advance else no_advance,
-                      self.loop_replays, self.no_loop_events, self._ticks)
+                      self.loop_replays, self.no_loop_events, self._ticks, self.nan_errors)
 
     def _advance(self, method):
         """``advance``, handling its own crossings where it can (one loop per
