@@ -8,6 +8,7 @@ errors are checked too.
 from __future__ import annotations
 
 import glob
+import math
 import os
 import re
 
@@ -17,7 +18,8 @@ import pytest
 import blocksim
 from blocksim.compile import backends
 from blocksim.compile.codegen import generate
-from blocksim.errors import NonFiniteError, OptionError
+from blocksim.errors import NonFiniteError, OptionError, SimulationError
+from blocksim.model import PortRef
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DIAGRAMS = sorted(glob.glob(os.path.join(ROOT, "diagrams", "*.yaml"))
@@ -227,10 +229,14 @@ def more_kernel_blocks():
     """The kernels of sources with breakpoints, tables, discrete and step-memory blocks,
     in one plan: a Pulse and a SignalGenerator of each waveform (jumps, corners and a
     chirp), a Quantizer, Lookup1D tables (linear with linear extrapolation, "next" and
-    "nearest"), a Lookup2D (clip), FromTables (a jump, held and linearly extended ends;
-    zero outside), DiscreteIntegrators (trapezoidal with limits, forward and backward
-    Euler), a Memory, a Backlash of a triangle and of two cosines and RateLimiters of a
-    sine and of pulses, all integrated."""
+    "nearest", and one with extrapolation error whose input stays inside), Lookup2Ds
+    (clip, and error with the inputs inside), FromTables (a jump, held and linearly
+    extended ends; zero outside), DiscreteIntegrators (trapezoidal with limits, forward
+    and backward Euler), a Memory, a Backlash of a triangle and of two cosines,
+    RateLimiters of a sine and of pulses, Products with quotients (by a varying
+    divisor of width 2, broadcast, and a single input's reciprocal) and a PID with
+    clamping anti-windup (saturated for part of the run, its integral held while the
+    error pushes further out, released while still saturated), all integrated."""
     d = blocksim.Diagram("more_kernels")
     d.add("sine", "Sine", amplitude=1.3, frequency=5.0, phase=0.2)
     d.add("cos", "Sine", amplitude=[0.8, 1.1], frequency=3.0, phase=1.0, bias=0.1)
@@ -283,9 +289,30 @@ def more_kernel_blocks():
           initial=[0.2, -0.1])
     d.connect("sine.out", "rl.in")
     d.connect("pulse.out", "rl2.in")
+    # extrapolation error, the inputs inside the tables (|sine| <= 1.3, cos in [-1, 1.2])
+    d.add("lut_err", "Lookup1D", x=[-1.5, -0.2, 0.3, 1.5], y=[0.5, -0.4, 0.2, 1.5],
+          extrapolation="error")
+    d.add("lut2_err", "Lookup2D", x=[-1.5, 0.0, 1.5], y=[-1.2, 0.5, 1.3],
+          z=[[0.0, 1.0, 2.0], [1.0, -1.0, 0.5], [2.0, 0.0, 3.0]], extrapolation="error")
+    d.connect("sine.out", "lut_err.in")
+    d.connect("sine.out", "lut2_err.in1")
+    d.connect("cos.out", "lut2_err.in2")
+    # quotients: sine / den (den in [1.0, 2.0] and [1.7, 2.3]) and 1 / (den1 den2)
+    d.add("den", "Sine", amplitude=[0.5, 0.3], frequency=3.0, bias=[1.5, 2.0])
+    d.add("quot", "Product", inputs="*/")
+    d.add("recip", "Product", inputs="/")
+    d.connect("sine.out", "quot.in1")
+    d.connect("den.out", "quot.in2")
+    d.connect("den.out", "recip.in1")
+    # clamping: b = 0, so that P = -Kp y saturates the output while the error r - y
+    # changes sign (the clamp released and set again while saturated)
+    d.add("pidc", "PID", Kp=2.0, Ki=1.0, Kd=0.05, N=30.0, b=0.0, lower=-0.8, upper=0.8,
+          anti_windup="clamping")
+    d.connect("sine.out", "pidc.r")
+    d.connect("triangle.out", "pidc.y")
     scalars = ["pulse", "square", "sawtooth", "triangle", "chirp", "quant", "lut",
                "lut_next", "lut_near", "lut2", "table", "table0", "dint", "dint_f", "dint_b",
-               "mem", "lash", "lash2", "rl", "rl2"]
+               "mem", "lash", "lash2", "rl", "rl2", "lut_err", "lut2_err", "quot", "recip"]
     for name in scalars:
         d.name_signal(name, f"{name}.out")
     # every signal integrated alone (states: numba compiles only plans with some; a
@@ -293,11 +320,12 @@ def more_kernel_blocks():
     for name in scalars:
         d.add(f"int_{name}", "Integrator")
         d.connect(f"{name}.out", f"int_{name}.in")
+    d.name_signal("pidc", "pidc.u")
     return d
 
 
 MORE_BLOCKS = ("Pulse", "SignalGenerator", "Quantizer", "Lookup1D", "Lookup2D", "FromTable",
-               "DiscreteIntegrator", "Memory", "Backlash", "RateLimiter")
+               "DiscreteIntegrator", "Memory", "Backlash", "RateLimiter", "Product", "PID")
 
 
 @KERNEL_GROUP
@@ -305,18 +333,21 @@ MORE_BLOCKS = ("Pulse", "SignalGenerator", "Quantizer", "Lookup1D", "Lookup2D", 
 @pytest.mark.parametrize("solver, location", [("rk4", True), ("RK45", False)],
                          ids=["rk4-location_on", "RK45-location_off"])
 def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
-    """Pulse, SignalGenerator, Quantizer, the lookup tables, FromTable,
-    DiscreteIntegrator, Memory, Backlash and RateLimiter on numba (their kernels, no
-    method called), against the interpreted run: the generated loop with its
-    crossings (every pass locked), and scipy's steps over the unlocked outputs
-    (each case compiles a module of its own, seconds each). The plan packs 27
-    memory arrays: more than a call of 30 arguments could pass one by one."""
+    """Pulse, SignalGenerator, Quantizer, the lookup tables (extrapolation error
+    included), FromTable, DiscreteIntegrator, Memory, Backlash, RateLimiter, Product
+    quotients and a PID with clamping on numba (their kernels, no method called),
+    against the interpreted run: the generated loop with its crossings (every pass
+    locked), and scipy's steps over the unlocked outputs (each case compiles a module
+    of its own, seconds each). The plan packs 33 memory arrays: more than a call of 30
+    arguments could pass one by one."""
     d = more_kernel_blocks()
     plan = blocksim.compile_diagram(d)
     rep = backends.report(plan, method="rk4")
     assert rep["numba"]["ok"], rep["numba"]
     types = {type(b).type_name for b in plan.diagram.blocks.values()}
     assert set(MORE_BLOCKS) <= types
+    src = generate(plan, plan.new_context(0.0), "numba", method="rk4")
+    assert src.nan_errors == ["lut2_err", "lut_err"] and not src.fallbacks
     opts = dict(solver=solver, t_final=1.5, zero_crossings=location)
     # (coarse: the run is compared with the interpreted one, not with a truth; the
     # sample times are off the rk4 grid, so the loop splits steps at the hits too)
@@ -328,8 +359,81 @@ def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
     if location:
         kinds = {e[1] for e in ref.events}
         assert {"quant", "lut", "lut_next", "lut_near", "lut2", "lash", "lash2", "rl",
-                "rl2"} <= kinds, kinds
+                "rl2", "lut_err", "lut2_err", "pidc"} <= kinds, kinds
+    # the PID clamps: saturated for part of the run, its integral held (exactly) over
+    # some saturated steps and moving over others (the error pulling back)
+    saturated = np.abs(np.asarray(ref["pidc"])) >= 0.8
+    held = np.diff(ref.states[:, ref.state_names.index("pidc[0]")]) == 0.0
+    steps = saturated[1:] & saturated[:-1]
+    assert 0.2 < saturated.mean() < 0.8, saturated.mean()
+    assert (steps & held).sum() > 20 and (steps & ~held).sum() > 20
     assert_same(ref, gen, tol=1e-11)
+
+
+def lookup_error_plan(table):
+    """A table with extrapolation error whose input leaves it, and an integrated clock.
+
+    ``"1d"``: a Lookup1D of a sine that is zero at every point of the rk4 grid
+    ``dt = 0.01`` and +-1 at the steps' midpoints: only a stage leaves the table
+    ``[-0.5, 0.5]``, and its output feeds no state. ``"2d"``: a Lookup2D whose first
+    input, a sine, leaves ``x`` in ``[-1.2, 1]`` near t = 0.137; its output integrated."""
+    d = blocksim.Diagram(f"lookup_error_{table}")
+    d.add("clock", "Clock")
+    d.add("int", "Integrator")
+    d.connect("clock.out", "int.in")
+    if table == "1d":
+        d.add("fast", "Sine", amplitude=1.0, frequency=math.pi / 0.01)
+        d.add("lut", "Lookup1D", x=[-0.5, 0.0, 0.5], y=[1.0, 0.0, 2.0], extrapolation="error")
+        d.connect("fast.out", "lut.in")
+        d.name_signal("lut", "lut.out")
+        return d
+    d.add("sine", "Sine", amplitude=1.3, frequency=5.0, phase=0.2)
+    d.add("c", "Constant", value=0.2)
+    d.add("lut", "Lookup2D", x=[-1.2, 0.0, 1.0], y=[-0.5, 0.5, 1.0],
+          z=[[0.0, 1.0, 2.0], [1.0, -1.0, 0.5], [2.0, 0.0, 3.0]], extrapolation="error")
+    d.connect("sine.out", "lut.in1")
+    d.connect("c.out", "lut.in2")
+    d.add("int_lut", "Integrator")
+    d.connect("lut.out", "int_lut.in")
+    return d
+
+
+@pytest.mark.parametrize("table, opts", [("1d", dict(solver="rk4", dt=0.01)),
+                                         ("2d", dict(solver="RK45"))], ids=["1d-rk4", "2d-RK45"])
+def test_a_table_left_fails_alike_on_every_back_end(table, opts):
+    """Extrapolation error: the interpreted method's located error on every back end, at
+    the same evaluation (numba's kernel writes NaN there; its loop hands the stage's
+    step to the driver, its RHS is evaluated again through the methods). Each case
+    compiles a tiny module (seconds)."""
+    errors = {}
+    for backend in ["interpreted", "python"] + (["numba"] if HAS_NUMBA else []):
+        with pytest.raises(SimulationError) as info:
+            blocksim.simulate(lookup_error_plan(table), backend=backend, t_final=0.5, **opts)
+        err = info.value
+        assert err.result.stats["backend"] == backend
+        errors[backend] = (type(err), str(err), err.block, float(err.time))
+    assert len(set(errors.values())) == 1, errors
+    kind, message, block, time = errors["interpreted"]
+    assert kind is SimulationError and block == "lut"
+    assert "outside the table's x range" in message
+    if table == "1d":
+        assert time == 0.005 and "input 1 is outside" in message    # the first midpoint
+    if not HAS_NUMBA or table != "1d":
+        return
+    # a NaN the numba kernel wrote at a point: the methods evaluated again raise the
+    # error; a NaN of another origin is still reported as non-finite
+    plan = blocksim.compile_diagram(lookup_error_plan(table))
+    ctx, why = backends.new_context(plan, 0.0, True, ["numba"], "rk4")
+    assert ctx.backend == "numba", why
+    lut = plan.signal_slices[PortRef("lut", "out")]
+    ctx.s[lut] = np.nan
+    with pytest.raises(SimulationError, match="outside the table") as info:
+        ctx.check_finite(0.005)
+    assert not isinstance(info.value, NonFiniteError) and info.value.block == "lut"
+    ctx.x[:] = np.nan
+    with pytest.raises(NonFiniteError) as info:
+        ctx.check_finite(0.01)
+    assert info.value.block == "int"
 
 
 def test_source_depends_on_structure_not_values():

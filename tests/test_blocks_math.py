@@ -265,16 +265,27 @@ def test_routing_validation():
         blocksim.compile_diagram(wired("Mux", inputs=[3, 2]))
 
 
-def test_product_division_by_zero_is_reported_as_non_finite():
+@pytest.mark.parametrize("backend", ["interpreted", "python"])
+def test_product_division_by_zero_is_reported_as_non_finite(backend):
+    """numpy's inf at a zero divisor, reported with the block: the python kernel's
+    quotient (no ZeroDivisionError) gives the interpreted method's error."""
+    from blocksim.compile import backends
+
     d = blocksim.Diagram()
     d.add("a", "Constant", value=1.0)
     d.add("b", "FromExpression", expression="0.5 - t")
     d.add("p", "Product", inputs="*/")
     d.connect("a.out", "p.in1")
     d.connect("b.out", "p.in2")
+    d.add("i", "Integrator")
+    d.connect("p.out", "i.in")
+    assert "p" not in backends.report(blocksim.compile_diagram(d), method="rk4")[
+        "python"]["fallbacks"]
     with pytest.raises(blocksim.NonFiniteError) as err:
-        run(d, 1.0, dt=0.25)
-    assert err.value.block == "p"
+        run(d, 1.0, dt=0.25, backend=backend)
+    assert err.value.result.stats["backend"] == backend
+    assert (err.value.block, err.value.port, err.value.time) == ("p", "out", 0.5)
+    assert "non-finite value inf at t = 0.5" in str(err.value)
 
 
 @pytest.mark.parametrize("typ,params", [("Sum", {"signs": 10 ** 8}), ("Scope", {"inputs": 10 ** 8}),
