@@ -796,7 +796,9 @@ class Block:
         :meth:`on_sample` and :meth:`on_update` compute, the hit's number
         being ``k.tick``; without them a plan with sample hits runs on numba
         with its loop stopping at every hit (the python back end calls the
-        methods).
+        methods). Where the method raises (an input outside a table), the
+        kernel writes NaN into the output instead and calls
+        ``k.error_as_nan()``: the run then fails with the method's error.
 
         Parameters
         ----------
