@@ -178,6 +178,34 @@ def test_switches_not_located_are_counted_per_run_and_reported(path, backend):
     assert not located.stats["warnings"] and not located.unlocated.any()
 
 
+@pytest.mark.parametrize("backend", ["auto", "python"])
+def test_a_blocks_note_of_its_run_reaches_the_ensemble_summary(tmp_path, backend):
+    """A delay extrapolating past its newest point (dt > tau) in one run: the
+    ensemble's summary says it, once, batched (auto) or each run alone (python)."""
+    path = tmp_path / "delay.yaml"
+    path.write_text("""\
+blocksim: 1
+parameters: {tau: 0.01}
+simulation: {solver: rk4, dt: 0.02, t_final: 1, output_interval: 0.1}
+blocks:
+  u: {type: Sine, frequency: 1}
+  dl: {type: Delay, delay: tau}
+  i: {type: Integrator}
+connections:
+  - u.out -> dl.in
+  - dl.out -> i.in
+signals: {z: i.out}
+""")
+    note = ("dl: the delayed value was extrapolated past the newest accepted point (a fixed "
+            "step longer than the delay 0.01 s): first order in the step there; choose dt "
+            "<= the delay")
+    ens = blocksim.simulate_ensemble(str(path), [{"tau": 0.01}, {"tau": 0.01}, {"tau": 0.05}],
+                                     backend=backend)
+    assert ens.stats["warnings"] == [note]
+    assert blocksim.simulate_ensemble(str(path), [{"tau": 0.05}, {"tau": 0.04}],
+                                      backend=backend).stats["warnings"] == []
+
+
 def test_runs_of_different_structure_get_their_own_plan(path):
     runs = [{"order": 1}, {"order": 2}, {"order": 1, "k": 3.0}]
     ens = blocksim.simulate_ensemble(path, runs, zero_crossings=False)

@@ -149,6 +149,13 @@ class LoopedBlock:
     def start(self, t0):
         return [b.start(t0) for b in self.runs]
 
+    def run_notes(self, works):
+        """The notes of the runs (``works``: theirs, in run order), each once."""
+        notes = []
+        for b, work in zip(self.runs, works):
+            notes += [n for n in b.run_notes(work) if n not in notes]
+        return notes
+
     def _r(self, arr):
         """The rows of a batch view (cached: the context passes the same arrays)."""
         key = id(arr)

@@ -96,7 +96,8 @@ class BatchOutput:
         end of each run alone) -> number of runs.
     notes : list of str
         Distinct warnings of the runs other than the unlocated switches (a
-        back end that did not apply, ...).
+        back end that did not apply, a block's :meth:`~blocksim.blocks.base.Block.run_notes`,
+        ...).
     """
 
     t: np.ndarray
@@ -252,7 +253,7 @@ def _run_alone(diagram, i, comp, opts, signals, out):
         return
     out.steps += run.stats["steps"]
     out.ran(run.stats["backend"])
-    for text in run.backend_notes:
+    for text in run.backend_notes + run.block_notes():
         out.note(text)
     located, unlocated = _counts(run.events, 1, lambda owner: 0)
     out.put([i], res.t, {name: res[name][None] for name, _ in logged}, located, unlocated)
@@ -291,6 +292,8 @@ def _run_group(plan, diagrams, index, opts, signals, out):
             continue
         out.batches += 1
         out.steps += run.stats["steps"]
+        for text in run.block_notes():
+            out.note(text)
         t, data = run.rec.columns()
         m = len(alive)
         per = data.reshape(data.shape[0], m, -1)        # (T, M, k): run-major log

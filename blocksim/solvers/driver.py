@@ -849,6 +849,15 @@ class Run:
             self.rec.add(t_out, ctx.buf)
         self.k_out = k1
 
+    def block_notes(self):
+        """What the blocks say of the run (:meth:`Block.run_notes`), each after its
+        block's name: where their answer is only approximate."""
+        ctx, notes = self.ctx, []
+        for name in self.plan.called:
+            notes += [f"{name}: {note}"
+                      for note in ctx.blocks[name].run_notes(ctx.works.get(name))]
+        return notes
+
     def _result(self, error):
         plan, opts = self.plan, self.opts
         t, data = self.rec.columns()           # views: the log is not copied
@@ -877,9 +886,7 @@ class Run:
                             "entering its limit, a backlash releasing at the input's turning "
                             "point): accuracy there is first order in the step in time "
                             "(second order in the output)")
-        for name in plan.called:
-            block = plan.diagram.blocks[name]
-            warnings += [f"{name}: {note}" for note in block.run_notes(self.ctx.works.get(name))]
+        warnings += self.block_notes()
         if self.plan.step_bounded and opts.solver == "LSODA" and self.step_bound < math.inf:
             warnings.append("LSODA applies a delay's step bound only when it restarts (at "
                             "breakpoints); the delayed signal may be less accurate than rtol")
