@@ -324,14 +324,18 @@ class _Generator:
         self.nan_errors = set()
         # numba: the memory arrays of blocks with a compiled form of their memory
         self.memory_start, self.packers, k = {}, [], 0
+        #: numba: ``(dtype name, ndim)`` of each memory array (the frame's views)
+        self.memory_types = []
         if dialect == "numba":
             for name in plan.called:
                 b = self.blocks[name]
                 if b.has_hook("kernel_pack"):
-                    n = len(b.kernel_pack(ctx.works[name], 0))
+                    arrays = b.kernel_pack(ctx.works[name], 0)
                     self.memory_start[name] = k
                     self.packers.append(name)
-                    k += n
+                    k += len(arrays)
+                    for a in arrays:
+                        self.memory_types.append(_memory_type(name, a))
         self.n_memory = k
 
     def param(self, v):
@@ -757,7 +761,7 @@ class _Generator:
         hits = self.no_crossing is None and bool(self.sample_index)
         body = self._output_pass(fn, hits) + self._deriv_pass(fn)
         if numba:
-            head = [f"x{i} = X[{i}]" for i in range(ns)]
+            head = self._frame_views() + [f"x{i} = X[{i}]" for i in range(ns)]
         else:
             head = [", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "") + " = X"]
         if self.fallbacks:
@@ -769,12 +773,41 @@ class _Generator:
             # (always stored: a store flag would be a literal at each call, and
             # numba would compile _f once for True and once for False)
             ret = [f"D[{i}] = d{i}" for i in range(ns)] + ["return 0"]
-            sig = "_f(t, X, P, M, A, buf, TK, HF, D)"
+            sig = "_f(t, X, D, F)"
         else:
             store = ["if store:"] + ["    " + ln for ln in store]
             ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
             sig = "_f(t, X, P, M, A, buf, store, TK, HF)"
         return self._def(sig, head + body + store + ret, internal=True)
+
+    def _frame_function(self):
+        """numba: ``_frame(buf, P, M, A, TK, H)``, the int64 vector of the addresses
+        and sizes of the arrays ``_f`` reads (``H`` its hit flags), so that a call
+        of ``_f`` passes one array instead of every array's fields (a quarter of a
+        Rohrs step's time): ``[buf, size, P, size, M, size, TK, size, H, size]``,
+        then per memory array its address and two dimensions."""
+        n = len(self.memory_types)
+        lines = [f"F = np.empty({_FRAME_HEAD + 3 * n}, np.int64)"]
+        for j, a in enumerate(("buf", "P", "M", "TK", "H")):
+            lines += [f"F[{2 * j}] = {a}.ctypes.data", f"F[{2 * j + 1}] = {a}.size"]
+        for j, (_, ndim) in enumerate(self.memory_types):
+            o = _FRAME_HEAD + 3 * j
+            lines += [f"F[{o}] = A{j}.ctypes.data", f"F[{o + 1}] = A{j}.shape[0]",
+                      f"F[{o + 2}] = " + (f"A{j}.shape[1]" if ndim == 2 else "1")]
+        return self._def("_frame(buf, P, M, A, TK, H)", lines + ["return F"], internal=True)
+
+    def _frame_views(self):
+        """The first lines of numba's ``_f``: its arrays, views of the frame ``F``."""
+        lines = []
+        for j, (a, dtype) in enumerate((("buf", "float64"), ("P", "float64"), ("M", "int8"),
+                                        ("TK", "int64"), ("HF", "int8"))):
+            lines.append(f"{a} = carray(frame_pointer(F[{2 * j}]), (F[{2 * j + 1}],), "
+                         f"np.{dtype})")
+        for j, (dtype, ndim) in enumerate(self.memory_types):
+            o = _FRAME_HEAD + 3 * j
+            shape = f"(F[{o + 1}],)" if ndim == 1 else f"(F[{o + 1}], F[{o + 2}])"
+            lines.append(f"A{j} = carray(frame_pointer(F[{o}]), {shape}, np.{dtype})")
+        return lines
 
     def _update_function(self):
         """``_upd(t, buf, P, M, A, TK, HF)``: ``on_update`` of the flagged blocks
@@ -791,7 +824,7 @@ class _Generator:
     def _wrappers(self):
         """numba: ``rhs`` over ``_f``."""
         return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF)",
-                         ["_f(t, y, P, M, A, buf, TK, HF, dx)", "return 0"])
+                         ["FR1 = _frame(buf, P, M, A, TK, HF)", "_f(t, y, dx, FR1)", "return 0"])
 
     def _def(self, sig, lines, internal=False):
         """A function ``def sig:`` of ``lines`` (jitted, cached, numpy's float
@@ -821,15 +854,15 @@ class _Generator:
                     [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"])
         if self.dialect == "numba":
             # (the element loops are loop_kernels' functions: compiled once, not per plan)
-            f = "P, M, A, buf, TK, HZ"
+            f = "FR0"
             check = ["if not all_finite(buf):", "    status = 4", "    break"] if checked \
                 else []
             if method == "heun":
-                return ["axpy(xs, k1, h, x)", f"_f(tl, xs, {f}, k2)", *check,
+                return ["axpy(xs, k1, h, x)", f"_f(tl, xs, k2, {f})", *check,
                         "heun_sum(xn, x, k1, k2, h)"]
-            return ["axpy(xs, k1, hh, x)", f"_f(t + hh, xs, {f}, k2)", *check,
-                    "axpy(xs, k2, hh, x)", f"_f(t + hh, xs, {f}, k3)", *check,
-                    "axpy(xs, k3, h, x)", f"_f(tl, xs, {f}, k4)", *check, "h6 = h / 6.0",
+            return ["axpy(xs, k1, hh, x)", f"_f(t + hh, xs, k2, {f})", *check,
+                    "axpy(xs, k2, hh, x)", f"_f(t + hh, xs, k3, {f})", *check,
+                    "axpy(xs, k3, h, x)", f"_f(tl, xs, k4, {f})", *check, "h6 = h / 6.0",
                     "rk4_sum(xn, x, k1, k2, k3, k4, h6)"]
         f = "P, M, A, buf, False, TK, HZ"
         if method == "heun":
@@ -935,7 +968,8 @@ class _Generator:
         if numba:
             # the stage arrays are the rows of the context's WK (allocating them
             # here would cost numba's array-allocation code in every plan's compile)
-            load = ["x = WK[0]", "k1 = WK[1]", "xn = WK[2]", "k1n = WK[3]", "xs = WK[4]",
+            load = ["FR0 = _frame(buf, P, M, A, TK, HZ)", "FR1 = _frame(buf, P, M, A, TK, HF)",
+                    "x = WK[0]", "k1 = WK[1]", "xn = WK[2]", "k1n = WK[3]", "xs = WK[4]",
                     "k2 = WK[5]", "k3 = WK[6]", "k4 = WK[7]",
                     "for i in range(x.size):", "    x[i] = y_arr[i]", "    k1[i] = k1_arr[i]"]
             ev = "P, M, A, buf, TK, {flags}, k1n"
@@ -971,6 +1005,8 @@ class _Generator:
             keep_w = [f"for i in range({nw}):", "    wp[i] = w[i]"] if nw else []
 
         def call_f(t, flags, state="xn"):
+            if numba:      # (the frame of the hit flags HF, or of none: HZ)
+                return f"_f({t}, {state}, k1n, {'FR1' if flags == 'HF' else 'FR0'})"
             f = f"_f({t}, {state}, {ev.format(flags=flags)})"
             return f if numba else f"k1n = {f}"
 
@@ -1127,7 +1163,7 @@ class _Generator:
         if numba:
             same = ["same = same_signals(buf, BB)"]
             keep = ["copy_into(BB, buf)"]
-            settle_f = "_f(t, x, P, M, A, buf, TK, HZ, k1)"
+            settle_f = "_f(t, x, k1, FR0)"
             accept = ["x, xn = xn, x"]
         else:
             same = ["eq = buf == BB",
@@ -1224,13 +1260,14 @@ class _Generator:
             return [f"g = masked_max(mask, sg, {wv}, {nw})"]
 
         def at(tq, xv):     # outputs_left and the witnesses at tq
-            f = f"_f(tc_l, {xv}, P, M, A, buf, TK, HZ, dd)" if numba else \
+            f = f"_f(tc_l, {xv}, dd, FR0)" if numba else \
                 f"_f(tc_l, {xv}, P, M, A, buf, True, TK, HZ)"
             return ["tc_l = tq_l = " + tq, "if tq_l >= se:", "    tc_l = sm", f,
                     "witness(tq_l, buf, w, P, M, A)"]
 
         if numba:
-            head = ["x = xa", "k1 = k1a", "xn = np.empty(xa.size)", "xs = np.empty(xa.size)",
+            head = ["FR0 = _frame(buf, P, M, A, TK, HZ)",
+                    "x = xa", "k1 = k1a", "xn = np.empty(xa.size)", "xs = np.empty(xa.size)",
                     "k2 = np.empty(xa.size)", "k3 = np.empty(xa.size)",
                     "k4 = np.empty(xa.size)", "dd = np.empty(xa.size)",
                     "xc = np.empty(xa.size)", "xbt = xb", f"sg = np.empty({nw})"]
@@ -1272,7 +1309,8 @@ class _Generator:
                  "import math"]
         jit = self.dialect == "numba"
         if jit:
-            parts += ["import numpy as np", "from numba import njit"]
+            parts += ["import numpy as np", "from numba import carray, njit",
+                      "from blocksim.compile.loop_jit import frame_pointer"]
         else:
             parts += ["from operator import itemgetter", "import numpy as np",
                       "_sum = np.add.reduce", "", "", "def _nothing(b):", "    return 0.0", ""]
@@ -1299,8 +1337,8 @@ class _Generator:
             # per function): the fixed-step loop and what it calls, and the RHS
             # (an adaptive solver's, or the steps onto breakpoints and the
             # location of crossings). The python module serves the rest.
-            parts += self._state_function() + [""] + self.function("witness") + [""] \
-                + self._wrappers() + [""]
+            parts += self._frame_function() + [""] + self._state_function() + [""] \
+                + self.function("witness") + [""] + self._wrappers() + [""]
             if method is not None:
                 try:
                     if self.ctx.on_step_blocks:
@@ -1375,6 +1413,20 @@ def _memory_arguments(text, n):
             continue
         out.append(line.replace("P, M, A)", "P, M, AA)").replace("P, M, A,", "P, M, AA,"))
     return "\n".join(out)
+
+
+_FRAME_HEAD = 10
+"""Entries of a frame before its memory arrays (see :meth:`_Generator._frame_function`)."""
+
+
+def _memory_type(name, a):
+    """``(dtype name, ndim)`` of a memory array of block ``name``, which numba's ``_f``
+    views through its address: C-contiguous, one or two dimensions."""
+    a = np.asarray(a)
+    if a.ndim not in (1, 2) or not a.flags.c_contiguous:
+        raise Unsupported(f"block {name!r} packs a memory array that is not a C-contiguous "
+                          f"vector or matrix (shape {a.shape})")
+    return a.dtype.name, a.ndim
 
 
 def _listed(fn):

@@ -11,11 +11,23 @@ from __future__ import annotations
 
 import types as _types
 
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
 
 from . import loop_kernels as _k
 
-__all__ = list(_k.__all__)
+__all__ = list(_k.__all__) + ["frame_pointer"]
+
+
+@intrinsic
+def frame_pointer(typingctx, address):
+    """The int64 ``address`` of an array's data as a pointer (``numba.carray`` views it):
+    how the generated ``_f`` reads the arrays of its frame (codegen's ``_frame``)."""
+    sig = types.voidptr(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.voidptr))
+    return sig, codegen
 
 _jit = njit(cache=True, error_model="numpy", no_cpython_wrapper=True)
 _namespace = dict(vars(_k))
