@@ -184,9 +184,17 @@ class GeneratedContext(Context):
                 self._rhs_packs = True
             else:
                 self._P_rhs = self.P
-        self._g_advance = mod.get("advance") if src.has_advance else None
-        self._nb_locate = mod.get("locate") if dialect == "numba" and src.has_advance \
-            else None
+        if dialect == "numba":
+            # the plan's passes; the loop and the location are loop_generic's, compiled
+            # once for every plan
+            from . import loop_generic
+
+            self._passes = tuple(mod[n] for n in ("_f", "witness", "_step", "_modes", "_upd"))
+            self._g_advance = loop_generic.advance if src.has_advance else None
+            self._nb_locate = loop_generic.locate if src.has_advance else None
+        else:
+            self._g_advance = mod.get("advance") if src.has_advance else None
+            self._nb_locate = None
         self._n_located = 0
         if py is None:     # the interpreted passes, where numba does not serve
             base = super()
@@ -204,7 +212,8 @@ class GeneratedContext(Context):
         self._TK = np.zeros(len(plan.sampled), dtype=np.int64)
         self._HF = np.zeros(len(plan.sampled), dtype=np.int8)
         self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
-        self._rhs_tail = (self._TK, self._HZ)
+        self._rhs_tail = (self._TK, self._HZ) + (
+            (self._passes[0],) if dialect == "numba" else ())
         self._BT = np.empty(0)
         self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
         #: The loop schedules the replays through the delays itself / handles its
@@ -295,10 +304,16 @@ class GeneratedContext(Context):
         if self._BT.size < max_n + 1:
             self._BT = np.empty(max_n + 1)
         BP, BR, BD, RW, RS, EVT, EW, EM, BB, WB = self._loop_args(pending, max_n, max_events)
+        if self.backend == "numba":     # loop_generic's, over the plan's passes
+            head = (_METHOD_ID[self.method], *self.source.loop_flags, *self._passes,
+                    self._frame(self._HZ, A), self._frame(self._HF, A))
+            A = ()
+        else:
+            head = ()
         try:
             # (every scalar of one type: numba compiles once per combination)
             t, n, steps, row, k_out, status, nb, nev, ib, nbp = self._g_advance(
-                float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
+                *head, float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
                 float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
                 times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
@@ -387,15 +402,44 @@ class GeneratedContext(Context):
         else:
             fn, P, packs = self._nb_locate, self._P_loop, self._pack(0)
         try:
-            t = fn(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b, mask, float(tol),
-                   float(self.seg_end), float(self.seg_end_minus), self.buf, self.w, xb,
-                   P, self.M, *_flat(packs), self._TK, self._HZ)
+            if fn is self._nb_locate:     # loop_generic's, over the plan's passes
+                f, wit = self._passes[:2]
+                t = fn(_METHOD_ID[self.method], self.n_witnesses, f, wit,
+                       self._frame(self._HZ, _flat(packs)), float(t_a), solver.y_old,
+                       solver.k1, float(t_b), w_a, w_b, mask, float(tol), float(self.seg_end),
+                       float(self.seg_end_minus), self.buf, self.w, xb)
+            else:
+                t = fn(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b, mask,
+                       float(tol), float(self.seg_end), float(self.seg_end_minus), self.buf,
+                       self.w, xb, P, self.M, *_flat(packs), self._TK, self._HZ)
         except Exception as exc:
             raise self._blame(t_a, exc) from exc
         finally:
             for (block, work), arrays in zip(self._packers, packs):
                 block.kernel_unpack(work, arrays)
         return t, xb
+
+    def _frame(self, H, arrays):
+        """The frame of the numba passes (``codegen._Generator._frame_function``): the
+        addresses and sizes of the context's arrays, ``H`` the hit flags, then the
+        packed memory ``arrays`` (their address and two dimensions, checked
+        against the types the passes were written for)."""
+        types = self.source.memory_types
+        F = np.empty(12 + 3 * len(types), dtype=np.int64)
+        for j, a in enumerate((self.buf, self._P_loop, self.M, self._TK, H, self.w)):
+            F[2 * j], F[2 * j + 1] = a.ctypes.data, a.size
+        if len(arrays) != len(types):
+            raise RuntimeError(f"internal error: {len(arrays)} memory arrays packed, "
+                               f"{len(types)} expected by the numba passes")
+        for j, (a, (dtype, ndim)) in enumerate(zip(arrays, types)):
+            if a.dtype.name != dtype or a.ndim != ndim or not a.flags.c_contiguous:
+                raise RuntimeError(f"internal error: memory array {j} is {a.dtype} "
+                                   f"{a.shape}, the numba passes read {dtype} of {ndim} "
+                                   "dimensions, C-contiguous")
+            o = 12 + 3 * j
+            F[o], F[o + 1] = a.ctypes.data, a.shape[0]
+            F[o + 2] = a.shape[1] if ndim == 2 else 1
+        return F
 
     def flagged_hits(self):
         """``[(block, tick)]``: the sample hits of the point where :meth:`advance`
@@ -512,7 +556,7 @@ def is_cached(src):
     """Whether numba's compilation of the module ``src`` is in the disk cache."""
     folder = cache_dir()
     return os.path.exists(os.path.join(folder, f"plan_{_key(src.text)}.py")) and (
-        _in_cache(src, "advance") or _in_cache(src, "rhs"))
+        _in_cache(src, "_f"))
 
 
 def _in_cache(src, function):
@@ -526,6 +570,9 @@ def _in_cache(src, function):
 
 
 _EMPTY = np.zeros(0)
+
+_METHOD_ID = {"euler": 0, "heun": 1, "rk4": 2}
+"""``loop_generic``'s number of each fixed-step method."""
 _LOADED = {}
 
 

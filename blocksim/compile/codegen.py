@@ -728,6 +728,8 @@ class _Generator:
             body = self._witness_pass(fn)
             tail = []
             sig = "witness(t, buf, w, P, M, A)"
+            if self.dialect == "numba":
+                return self._pass("witness", self._load(fn, "buf") + body)
         head += self._load(fn, "y" if kind == "rhs" else "buf")
         # (numba's witness is called from its loop only)
         return self._def(sig, head + body + tail + ["return 0"], internal=kind == "witness")
@@ -761,7 +763,10 @@ class _Generator:
         hits = self.no_crossing is None and bool(self.sample_index)
         body = self._output_pass(fn, hits) + self._deriv_pass(fn)
         if numba:
-            head = self._frame_views() + [f"x{i} = X[{i}]" for i in range(ns)]
+            head = (self._frame_views()
+                    + [f"X = carray(frame_pointer(xa), ({ns},), np.float64)",
+                       f"D = carray(frame_pointer(da), ({ns},), np.float64)"]
+                    + [f"x{i} = X[{i}]" for i in range(ns)])
         else:
             head = [", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "") + " = X"]
         if self.fallbacks:
@@ -773,7 +778,7 @@ class _Generator:
             # (always stored: a store flag would be a literal at each call, and
             # numba would compile _f once for True and once for False)
             ret = [f"D[{i}] = d{i}" for i in range(ns)] + ["return 0"]
-            sig = "_f(t, X, D, F)"
+            return self._def("_f(t, xa, da, fa)", head + body + store + ret, cfunc=_F_SIG)
         else:
             store = ["if store:"] + ["    " + ln for ln in store]
             ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
@@ -781,26 +786,28 @@ class _Generator:
         return self._def(sig, head + body + store + ret, internal=True)
 
     def _frame_function(self):
-        """numba: ``_frame(buf, P, M, A, TK, H)``, the int64 vector of the addresses
-        and sizes of the arrays ``_f`` reads (``H`` its hit flags), so that a call
-        of ``_f`` passes one array instead of every array's fields (a quarter of a
-        Rohrs step's time): ``[buf, size, P, size, M, size, TK, size, H, size]``,
-        then per memory array its address and two dimensions."""
+        """numba: ``_frame(buf, P, M, A, TK, H, w)``, the frame of the passes: the
+        int64 vector of the addresses and sizes of the arrays they read (``H`` the
+        hit flags, ``w`` the witnesses), ``[buf, size, P, size, M, size, TK,
+        size, H, size, w, size]``, then per memory array its address and two
+        dimensions (:func:`blocksim.compile.backends.frame` builds the same in
+        Python for the loop)."""
         n = len(self.memory_types)
         lines = [f"F = np.empty({_FRAME_HEAD + 3 * n}, np.int64)"]
-        for j, a in enumerate(("buf", "P", "M", "TK", "H")):
+        for j, a in enumerate(("buf", "P", "M", "TK", "H", "w")):
             lines += [f"F[{2 * j}] = {a}.ctypes.data", f"F[{2 * j + 1}] = {a}.size"]
         for j, (_, ndim) in enumerate(self.memory_types):
             o = _FRAME_HEAD + 3 * j
             lines += [f"F[{o}] = A{j}.ctypes.data", f"F[{o + 1}] = A{j}.shape[0]",
                       f"F[{o + 2}] = " + (f"A{j}.shape[1]" if ndim == 2 else "1")]
-        return self._def("_frame(buf, P, M, A, TK, H)", lines + ["return F"], internal=True)
+        return self._def("_frame(buf, P, M, A, TK, H, w)", lines + ["return F"], internal=True)
 
     def _frame_views(self):
-        """The first lines of numba's ``_f``: its arrays, views of the frame ``F``."""
-        lines = []
+        """The first lines of a numba pass: its arrays, views of the frame at ``fa``."""
+        lines = [f"F = carray(frame_pointer(fa), ({_FRAME_HEAD + 3 * len(self.memory_types)},), "
+                 "np.int64)"]
         for j, (a, dtype) in enumerate((("buf", "float64"), ("P", "float64"), ("M", "int8"),
-                                        ("TK", "int64"), ("HF", "int8"))):
+                                        ("TK", "int64"), ("HF", "int8"), ("w", "float64"))):
             lines.append(f"{a} = carray(frame_pointer(F[{2 * j}]), (F[{2 * j + 1}],), "
                          f"np.{dtype})")
         for j, (dtype, ndim) in enumerate(self.memory_types):
@@ -818,20 +825,32 @@ class _Generator:
             lines = self._hit_lines(fn, name, "update") \
                 if self.blocks[name].has_hook("on_update") else []
             body += [f"if HF[{j}]:"] + ["    " + ln for ln in lines] + [f"    TK[{j}] += 1"]
+        if self.dialect == "numba":
+            return self._pass("_upd", self._load(fn) + body)
         return self._def("_upd(t, buf, P, M, A, TK, HF)", self._load(fn) + body + ["return 0"],
                          internal=True)
 
     def _wrappers(self):
         """numba: ``rhs`` over ``_f``."""
-        return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF)",
-                         ["FR1 = _frame(buf, P, M, A, TK, HF)", "_f(t, y, dx, FR1)", "return 0"])
+        return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF, f)",
+                         ["FR1 = _frame(buf, P, M, A, TK, HF, buf)",
+                          "f(t, y.ctypes.data, dx.ctypes.data, FR1.ctypes.data)", "return 0"])
 
-    def _def(self, sig, lines, internal=False):
+    def _pass(self, name, lines):
+        """numba: the pass ``name(t, fa)`` of ``lines`` over its frame (a ``cfunc``)."""
+        head = self._frame_views() if lines else []
+        return self._def(f"{name}(t, fa)", head + lines + ["return 0"], cfunc=_PASS_SIG)
+
+    def _def(self, sig, lines, internal=False, cfunc=None):
         """A function ``def sig:`` of ``lines`` (jitted, cached, numpy's float
         semantics in the numba dialect; ``internal``: called from compiled code
-        only, so numba builds no Python entry point for it)."""
+        only, so numba builds no Python entry point for it; ``cfunc``: a numba
+        ``cfunc`` of that signature, which the loop of
+        :mod:`~blocksim.compile.loop_generic` takes as an argument)."""
         deco = []
-        if self.dialect == "numba":
+        if cfunc is not None:
+            deco = [f"@cfunc({cfunc!r}, cache=True, error_model='numpy')"]
+        elif self.dialect == "numba":
             extra = ", no_cpython_wrapper=True" if internal else ""
             deco = [f"@njit(cache=True, error_model='numpy'{extra})"]
         return deco + [f"def {sig}:"] + ["    " + ln for ln in lines]
@@ -889,8 +908,7 @@ class _Generator:
             if kern is None:
                 raise Unsupported(f"block {name!r} has step memory and no numba kernel")
             body += kern
-        return self._def("_step(t, buf, P, M, A)", self._load(fn) + body
-                         + ["return 0"], internal=True)
+        return self._pass("_step", self._load(fn) + body)
 
     def _hook_lines(self):
         """Python dialect: the ``on_step`` hooks of the accepted step (calls of the
@@ -1309,7 +1327,7 @@ class _Generator:
                  "import math"]
         jit = self.dialect == "numba"
         if jit:
-            parts += ["import numpy as np", "from numba import carray, njit",
+            parts += ["import numpy as np", "from numba import carray, cfunc, njit",
                       "from blocksim.compile.loop_jit import frame_pointer"]
         else:
             parts += ["from operator import itemgetter", "import numpy as np",
@@ -1337,18 +1355,24 @@ class _Generator:
             # per function): the fixed-step loop and what it calls, and the RHS
             # (an adaptive solver's, or the steps onto breakpoints and the
             # location of crossings). The python module serves the rest.
+            # The passes only: the loop and the location of crossings are
+            # loop_generic's, compiled once for every plan.
             parts += self._frame_function() + [""] + self._state_function() + [""] \
                 + self.function("witness") + [""] + self._wrappers() + [""]
+            step = upd = modes = None
             if method is not None:
                 try:
                     if self.ctx.on_step_blocks:
-                        parts += self._step_function() + [""]
-                    parts += self._update_functions() + self._advance(method) + [""]
+                        step = self._step_function()
+                    if self.no_crossing is None and self.sample_index:
+                        upd = self._update_function()
+                    if self.no_loop_events is None:
+                        modes = self._pass("_modes", self._mode_lines())
                     self.has_advance = True
-                    if self.ctx.n_witnesses:
-                        parts += self.locate(method) + [""]
                 except Unsupported as exc:
                     self.no_advance = str(exc)
+            for name, part in (("_step", step), ("_upd", upd), ("_modes", modes)):
+                parts += (part or self._pass(name, [])) + [""]
         else:
             for kind in ("outputs", "rhs", "derivs", "witness"):
                 parts += self.function(kind) + [""]
@@ -1366,11 +1390,19 @@ class _Generator:
                         parts += self.locate(method) + [""]
         no_advance = None if self.has_advance else self.no_advance
         text = _memory_arguments("\n".join(parts), self.n_memory)
-        return Source(text + "\n", np.array(self.params, dtype=float),
-                      dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
-                      no_advance, self.packers,
-                      self.no_crossing if self.has_advance else no_advance,
-                      self.loop_replays, self.no_loop_events, self._ticks, self.nan_errors)
+        src = Source(text + "\n", np.array(self.params, dtype=float),
+                     dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
+                     no_advance, self.packers,
+                     self.no_crossing if self.has_advance else no_advance,
+                     self.loop_replays, self.no_loop_events, self._ticks, self.nan_errors)
+        src.memory_types = list(self.memory_types)
+        # (numba: what loop_generic's loop is told of the plan)
+        src.loop_flags = (self.ctx.n_witnesses, int(self.no_loop_events is None),
+                          int(self.no_crossing is None), int(bool(self.ctx.on_step_blocks)),
+                          int(self.no_crossing is None and bool(self.sample_index)),
+                          int(bool(self.loop_replays)), len(self.ctx.witness_slices) + 1,
+                          int(bool(self.nan_errors)))
+        return src
 
     def _advance(self, method):
         """``advance``, handling its own crossings where it can (one loop per
@@ -1415,7 +1447,13 @@ def _memory_arguments(text, n):
     return "\n".join(out)
 
 
-_FRAME_HEAD = 10
+_FRAME_HEAD = 12
+
+_F_SIG = "int64(float64, uint64, uint64, uint64)"
+"""numba's ``_f(t, x, d, frame)``: the addresses of the state, the derivative and the frame."""
+
+_PASS_SIG = "int64(float64, uint64)"
+"""numba's other passes, ``g(t, frame)``."""
 """Entries of a frame before its memory arrays (see :meth:`_Generator._frame_function`)."""
 
 

@@ -21,9 +21,9 @@ __all__ = list(_k.__all__) + ["frame_pointer"]
 
 @intrinsic
 def frame_pointer(typingctx, address):
-    """The int64 ``address`` of an array's data as a pointer (``numba.carray`` views it):
+    """The integer ``address`` of an array's data as a pointer (``numba.carray`` views it):
     how the generated ``_f`` reads the arrays of its frame (codegen's ``_frame``)."""
-    sig = types.voidptr(types.int64)
+    sig = types.voidptr(address)
 
     def codegen(context, builder, signature, args):
         return builder.inttoptr(args[0], context.get_value_type(types.voidptr))

@@ -1,0 +1,327 @@
+"""The numba fixed-step loop and crossing location, compiled once for every plan.
+
+A plan's numba module holds its passes only (:mod:`.codegen`): ``_f`` (the
+derivative at a state, every signal on the way), ``witness``, ``_step`` (the
+``on_step`` kernels), ``_modes`` (the mode choice) and ``_upd`` (the sample
+hits' ``on_update``), numba ``cfunc`` s over addresses: ``_f(t, x, d, frame)``
+and ``g(t, frame)``, where ``frame`` is the address of an int64 vector of the
+addresses and sizes of the arrays they read (:func:`blocksim.compile.backends.frame`).
+The loop below takes them as arguments (numba types them
+``FunctionType``), so it compiles once, is cached beside the package, and
+serves every plan: a new plan compiles its passes only.
+
+The plan's features the generated loop was written for are arguments here
+(``method`` 0 euler, 1 heun, 2 rk4; ``nw`` witnesses; ``events``: the loop
+takes its crossings itself; ``cross``: it passes sample hits and
+breakpoints; ``hooks``: ``on_step`` kernels; ``hits``: ``on_update`` at
+sample hits; ``replays``: it schedules the delays' replays; ``settle``: most
+evaluations until the modes settle; ``checked``: a stage with a non-finite
+signal ends the loop, status 4). The arithmetic is the generated loop's,
+step for step (see :meth:`blocksim.compile.codegen._Generator.advance` and
+``locate``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .loop_jit import (all_finite, any_changed, axpy, copy_into, event_replays, heun_sum,
+                       hit_flags, illinois_point, illinois_update, log_point, masked_changed,
+                       masked_max, next_stop, record_event, replays, rk4_sum, same_signals,
+                       start_location)
+
+__all__ = ["advance", "locate"]
+
+_jit = njit(cache=True, error_model="numpy")
+
+
+@_jit
+def _stages(method, f, t, h, tl, x, k1, xn, xs, k2, k3, k4, fa, buf, checked):
+    """``xn``: the state at ``t + h`` from ``x`` and ``k1`` (the last stage at ``tl``).
+    Returns False where ``checked`` and a stage left a non-finite signal."""
+    xp, k2p, k3p, k4p = xs.ctypes.data, k2.ctypes.data, k3.ctypes.data, k4.ctypes.data
+    if method == 0:
+        axpy(xn, k1, h, x)
+        return True
+    if method == 1:
+        axpy(xs, k1, h, x)
+        f(tl, xp, k2p, fa)
+        if checked and not all_finite(buf):
+            return False
+        heun_sum(xn, x, k1, k2, h)
+        return True
+    hh = 0.5 * h
+    axpy(xs, k1, hh, x)
+    f(t + hh, xp, k2p, fa)
+    if checked and not all_finite(buf):
+        return False
+    axpy(xs, k2, hh, x)
+    f(t + hh, xp, k3p, fa)
+    if checked and not all_finite(buf):
+        return False
+    axpy(xs, k3, h, x)
+    f(tl, xp, k4p, fa)
+    if checked and not all_finite(buf):
+        return False
+    h6 = h / 6.0
+    rk4_sum(xn, x, k1, k2, k3, k4, h6)
+    return True
+
+
+@_jit
+def _next(cross, t_stop, P, TK, TI, BP, ib, nbp):
+    return next_stop(t_stop, P, TK, TI, BP, ib, nbp) if cross else t_stop
+
+
+@_jit
+def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
+            f, wit, stp, mds, upd, FR0, FR1,
+            t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, M,
+            out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin,
+            BR, BD, RW, RS, EVT, EW, EM, BB, WB, TI):
+    """Plain fixed steps through sample hits and breakpoints: what the generated
+    ``advance`` does (same arguments and returns, see ``codegen``), for any plan."""
+    fa0 = FR0.ctypes.data
+    fa1 = FR1.ctypes.data
+    x = WK[0]
+    k1 = WK[1]
+    xn = WK[2]
+    k1n = WK[3]
+    xs = WK[4]
+    k2 = WK[5]
+    k3 = WK[6]
+    k4 = WK[7]
+    for i in range(x.size):
+        x[i] = y_arr[i]
+        k1[i] = k1_arr[i]
+    steps = 0
+    status = 0
+    n_out = out_t.size
+    nb = 0
+    ib = 0
+    nbp = nbp0
+    nev = 0
+    loc = 0
+    la = lb = fa = fb = width = 0.0
+    side = since = lit = 0
+    sg = WB[0]
+    se = _next(cross, t_stop, P, TK, TI, BP, ib, nbp)
+    sm = np.nextafter(se, -math.inf)
+    while steps < max_n:
+        if status == 7:
+            break
+        if loc == 0:
+            tg = grid0 + n * dt
+            bound = False
+            if tg >= se - snap:
+                if se >= t_stop - snap:
+                    status = 1
+                    break
+                te = se
+                bound = True
+            else:
+                te = tg
+            if not every and k_out < n_out and out_t[k_out] < te - snap:
+                status = 2
+                break
+        else:
+            bound = False
+            if loc == 1:
+                te, since, width = illinois_point(la, lb, fa, fb, since, width, snap)
+            else:
+                te = lb
+        h = te - t
+        tl = t + h
+        if bound and tl >= se:
+            tl = sm
+        if not _stages(method, f, t, h, tl, x, k1, xn, xs, k2, k3, k4, fa0, buf, checked):
+            status = 4
+            break
+        f(sm if bound else te, xn.ctypes.data, k1n.ctypes.data, fa0)
+        if nw:
+            wit(te, fa0)
+        if events:
+            if loc == 1:
+                g = masked_max(EM, sg, w, nw)
+                hit = masked_changed(EM, w, wp, nw)
+                la, lb, fa, fb, side, since, width = illinois_update(
+                    hit, g, te, la, lb, fa, fb, side, since, width)
+                lit += 1
+                if lb - la <= snap or lit >= 200:
+                    loc = 2
+                continue
+            if loc == 2:
+                loc = 0
+                if lb >= se - snap:
+                    status = 3
+                    break
+                record_event(EW, nev, w, wp, nw)
+                EVT[nev] = te
+                nev += 1
+                steps += 1
+                t = te
+                x, xn = xn, x
+                if hooks:
+                    stp(t, fa0)
+                it = 0
+                while True:
+                    copy_into(BB, buf)
+                    mds(t, fa0)
+                    f(t, x.ctypes.data, k1.ctypes.data, fa0)
+                    it += 1
+                    same = same_signals(buf, BB)
+                    if same or it == settle:
+                        break
+                if hooks:
+                    stp(t, fa0)
+                if not all_finite(buf):
+                    status = 6
+                    break
+                row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
+                wit(t, fa0)
+                copy_into(wp, w)
+                nbp, full = event_replays(EW, nev - 1, nw, RW, t, tfin, BP, BD, BR, ib, nbp)
+                if full:
+                    status = 7
+                n = int(math.floor((t - grid0 + snap) / dt)) + 1
+                se = _next(cross, t_stop, P, TK, TI, BP, ib, nbp)
+                sm = np.nextafter(se, -math.inf)
+                continue
+            if any_changed(w, wp, nw):
+                if nev >= EVT.size:
+                    status = 3
+                    break
+                fa, fb = start_location(EM, sg, w, wp, nw)
+                la = t
+                lb = te
+                side = 0
+                since = 0
+                lit = 0
+                width = lb - la
+                loc = 2 if lb - la <= snap else 1
+                continue
+        elif any_changed(w, wp, nw):
+            status = 3
+            break
+        if not all_finite(buf):
+            status = 4
+            break
+        t = te
+        x, xn = xn, x
+        steps += 1
+        if bound:
+            if hooks:
+                stp(t, fa0)
+            hit_flags(HF, P, TK, TI, t, snap)
+            f(t, x.ctypes.data, k1n.ctypes.data, fa1)
+            if nw:
+                wit(t, fa0)
+            if any_changed(w, wp, nw):
+                status = 5
+            if not all_finite(buf):
+                status = 5
+            if status == 5:
+                n = int(math.floor((t - grid0 + snap) / dt)) + 1
+                break
+            if hooks:
+                stp(t, fa0)
+            if hits:
+                upd(t, fa1)
+            if replay and hits:
+                for j in range(HF.size):
+                    if HF[j]:
+                        nbp, full = replays(RS, j, t, tfin, BP, BD, BR, ib, nbp)
+                        if full:
+                            status = 7
+            BT[nb] = t
+            nb += 1
+            while ib < nbp and BP[ib] <= t + snap:
+                if replay:
+                    nbp, full = replays(BR, ib, t, tfin, BP, BD, BR, ib, nbp)
+                    if full:
+                        status = 7
+                ib += 1
+            n = int(math.floor((t - grid0 + snap) / dt)) + 1
+            se = _next(cross, t_stop, P, TK, TI, BP, ib, nbp)
+            sm = np.nextafter(se, -math.inf)
+        else:
+            n += 1
+            if hooks:
+                stp(t, fa0)
+        row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
+        copy_into(wp, w)
+        k1, k1n = k1n, k1
+    for i in range(x.size):
+        y_arr[i] = x[i]
+        k1_arr[i] = k1[i]
+    return t, n, steps, row, k_out, status, nb, nev, ib, nbp
+
+
+@_jit
+def _at(f, wit, tq, xv, dd, se, sm, fa):
+    """The left limits of the signals and the witnesses at ``tq`` from the state ``xv``."""
+    tc = tq
+    if tq >= se:
+        tc = sm
+    f(tc, xv.ctypes.data, dd.ctypes.data, fa)
+    wit(tq, fa)
+
+
+@_jit
+def locate(method, nw, f, wit, FR0, ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb):
+    """A crossing of the witnesses ``mask`` in the last step ``(ta, tb]``, taken again
+    shorter: what the generated ``locate`` does (Illinois with bisections, see
+    ``codegen``), for any plan. Returns the bracket's right end; ``xb`` gets the
+    state there, ``buf`` and ``w`` its signals (left limits) and witnesses."""
+    fa0 = FR0.ctypes.data
+    x = xa
+    k1 = k1a
+    xn = np.empty(xa.size)
+    xs = np.empty(xa.size)
+    k2 = np.empty(xa.size)
+    k3 = np.empty(xa.size)
+    k4 = np.empty(xa.size)
+    dd = np.empty(xa.size)
+    xc = np.empty(xa.size)
+    xbt = xb
+    sg = np.empty(nw)
+    for i in range(nw):
+        sg[i] = -1.0 if wa[i] > 0.0 else 1.0
+    a = ta
+    b = tb
+    fa = masked_max(mask, sg, wa, nw)
+    fb = masked_max(mask, sg, wb, nw)
+    h = tb - ta
+    tl = ta + h
+    if tl >= se:
+        tl = sm
+    _stages(method, f, ta, h, tl, x, k1, xn, xs, k2, k3, k4, fa0, buf, False)
+    for i in range(xa.size):
+        xbt[i] = xn[i]
+    side = 0
+    since = 0
+    width = b - a
+    for _it in range(200):
+        if b - a <= tol:
+            break
+        tc, since, width = illinois_point(a, b, fa, fb, since, width, tol)
+        h = tc - ta
+        tl = ta + h
+        if tl >= se:
+            tl = sm
+        _stages(method, f, ta, h, tl, x, k1, xn, xs, k2, k3, k4, fa0, buf, False)
+        for i in range(xa.size):
+            xc[i] = xn[i]
+        _at(f, wit, tc, xc, dd, se, sm, fa0)
+        g = masked_max(mask, sg, w, nw)
+        hit = masked_changed(mask, w, wa, nw)
+        if hit:
+            for i in range(xa.size):
+                xbt[i] = xc[i]
+        a, b, fa, fb, side, since, width = illinois_update(
+            hit, g, tc, a, b, fa, fb, side, since, width)
+    _at(f, wit, b, xbt, dd, se, sm, fa0)
+    return b
