@@ -436,6 +436,26 @@ def test_a_table_left_fails_alike_on_every_back_end(table, opts):
     assert info.value.block == "int"
 
 
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+def test_one_numba_loop_serves_every_plan():
+    """numba compiles a plan's passes only: the fixed-step loop is loop_generic's, one
+    compilation for plans of other structures, memory and methods (a plan's module
+    has no loop of its own)."""
+    from blocksim.compile import loop_generic
+
+    for name, solver in (("rohrs", "rk4"), ("nonlinear", "heun"), ("two_cart", "euler")):
+        d = blocksim.load(os.path.join(ROOT, "diagrams", f"{name}.yaml"))
+        res = blocksim.simulate(d, backend="numba", solver=solver, dt=1e-3, t_final=0.3)
+        assert res.stats["backend"] == "numba", res.stats["warnings"]
+        plan = blocksim.compile_diagram(blocksim.load(os.path.join(ROOT, "diagrams",
+                                                                   f"{name}.yaml")))
+        ctx = plan.new_context(0.0)
+        text = generate(plan, ctx, "numba", method=solver).text
+        assert "def advance" not in text and "def locate" not in text
+        assert "@cfunc" in text
+    assert len(loop_generic.advance.signatures) == 1
+
+
 def test_source_depends_on_structure_not_values():
     """Parameters enter through P: another theta gives the same source."""
     path = os.path.join(ROOT, "diagrams", "rohrs.yaml")

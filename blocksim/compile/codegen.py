@@ -16,11 +16,22 @@ and, for the fixed-step methods, ``_f`` (the derivative at a state, every
 signal on the way; sample hits flagged in ``HF`` taken first), ``_upd`` (the
 hits' ``on_update``), ``advance`` (the loop, through sample hits and
 breakpoints: :meth:`_Generator.advance`) and ``locate`` (a crossing inside the
-last step: :meth:`_Generator.locate`); numba writes ``_f``'s stages over arrays
-and compiles only these (the python module serves the driver's other calls).
-The python module's loop keeps ``buf`` and the witnesses in lists of floats
-while it runs (where no block is called through its methods), writing them
-back into the context's arrays however it ends.
+last step: :meth:`_Generator.locate`). The python module's loop keeps
+``buf`` and the witnesses in lists of floats while it runs (where no block
+is called through its methods), writing them back into the context's arrays
+however it ends.
+
+numba compiles only what runs many times, and of that only what depends on
+the plan: its passes ``_f(t, x, d, fa)``, ``witness``, ``_step`` (the
+``on_step`` kernels), ``_modes`` (the mode choice) and ``_upd``, each
+``g(t, fa)``, are numba ``cfunc`` s over addresses: ``fa`` is the address of
+the int64 frame of the arrays they read (:meth:`_Generator._frame_function`).
+The fixed-step loop and the location of crossings, the same for every plan,
+are :mod:`blocksim.compile.loop_generic`'s, compiled once and cached beside
+the package; they take the passes as arguments. The RHS of an adaptive
+solver is the plan's ``rhs``, over ``_f``; the python module serves the
+driver's other calls.
+
 ``P`` is the float vector of the run's parameters (fused matrix entries and
 the values kernels asked for: they never enter the source as text, so one
 source, and one numba compilation, serves every parameter set of a
@@ -29,7 +40,8 @@ when it is loaded); ``M`` the int8 vector of the blocks' locked modes (the
 ``work.m`` arrays of the blocks are views of it); ``A`` stands for the
 memory arrays of the numba kernels (:meth:`Block.kernel_pack`), passed to
 the entry points as separate arguments ``A0, A1, ...`` and between the
-generated functions as one tuple (see :data:`ENTRY_POINTS`).
+generated functions as one tuple (see :data:`ENTRY_POINTS`); the passes
+view them through the frame.
 
 Fused linear operations become one sum of products per row. A block writes
 its own lines through :meth:`Block.kernel` and a :class:`KernelWriter`; a
@@ -68,7 +80,7 @@ PY_UNROLL_LIMIT = 64
 is faster than scalar code, and the plan stays interpreted."""
 
 ENTRY_POINTS = ("rhs", "advance", "locate")
-"""The numba module's functions called from Python: they take the memory
+"""The functions called from Python (numba: ``rhs``): they take the memory
 arrays one by one (numba types an array argument in well under a
 microsecond, a tuple of them in tens); the functions they call take them as
 one tuple ``AA`` (a call of more than 30 arguments compiles to
@@ -855,34 +867,19 @@ class _Generator:
             deco = [f"@njit(cache=True, error_model='numpy'{extra})"]
         return deco + [f"def {sig}:"] + ["    " + ln for ln in lines]
 
-    def _step_lines(self, method, checked=False):
-        """Statements computing ``xn`` (the state at ``t + h``) from ``x`` and ``k1``.
+    def _step_lines(self, method):
+        """Statements computing ``xn`` (the state at ``t + h``) from ``x`` and ``k1``,
+        over tuples (the python loop; numba's is ``loop_generic._stages``, the
+        same arithmetic element by element).
 
         The last stage is evaluated at ``tl`` (``t + h``, or the left limit
-        of a breakpoint the step ends on). python: tuples; numba: arrays
-        (``xs`` the stage state), the same arithmetic element by element.
-        ``checked`` (numba, inside the loop): a stage with a non-finite signal
-        ends the loop with status 4 (where a kernel writes NaN for its
-        method's error, :attr:`nan_errors`).
+        of a breakpoint the step ends on).
         """
         ns = self.ns
         r = range(ns)
         if ns == 0 or method == "euler":
             # (euler has no stages; without states no stage would integrate anything)
-            return (["axpy(xn, k1, h, x)"] if self.dialect == "numba" else
-                    [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"])
-        if self.dialect == "numba":
-            # (the element loops are loop_kernels' functions: compiled once, not per plan)
-            f = "FR0"
-            check = ["if not all_finite(buf):", "    status = 4", "    break"] if checked \
-                else []
-            if method == "heun":
-                return ["axpy(xs, k1, h, x)", f"_f(tl, xs, k2, {f})", *check,
-                        "heun_sum(xn, x, k1, k2, h)"]
-            return ["axpy(xs, k1, hh, x)", f"_f(t + hh, xs, k2, {f})", *check,
-                    "axpy(xs, k2, hh, x)", f"_f(t + hh, xs, k3, {f})", *check,
-                    "axpy(xs, k3, h, x)", f"_f(tl, xs, k4, {f})", *check, "h6 = h / 6.0",
-                    "rk4_sum(xn, x, k1, k2, k3, k4, h6)"]
+            return [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"]
         f = "P, M, A, buf, False, TK, HZ"
         if method == "heun":
             k2 = self._tuple([f"k1[{i}] * h + x[{i}]" for i in r])
@@ -900,7 +897,7 @@ class _Generator:
                                        f" + x[{i}]" for i in r])]
 
     def _step_function(self):
-        """numba: ``_step(t, buf, P, M, A)``, the ``on_step`` kernels at an accepted point."""
+        """numba: the pass ``_step(t, fa)``, the ``on_step`` kernels at an accepted point."""
         fn = _Function(self)
         body = []
         for name in self.ctx.on_step_blocks:
@@ -932,8 +929,7 @@ class _Generator:
         table :meth:`module` makes first)."""
         lines = (["se = next_stop(t_stop, P, TK, TI, BP, ib, nbp)"] if self.no_crossing is None
                  else ["se = t_stop"])
-        nextafter = "np.nextafter" if self.dialect == "numba" else "math.nextafter"
-        return lines + [f"sm = {nextafter}(se, -math.inf)"]
+        return lines + ["sm = math.nextafter(se, -math.inf)"]
 
     def _tick_table(self):
         """``TI``: per sampled block ``j``, the indices in ``P`` of its offset and period
@@ -950,7 +946,9 @@ class _Generator:
         return self._ticks
 
     def advance(self, method, events=False):
-        """``advance``: plain fixed steps of ``method``, through sample hits and breakpoints.
+        """``advance`` of the python module: plain fixed steps of ``method``, through
+        sample hits and breakpoints (numba's, the same for every plan, is
+        :func:`blocksim.compile.loop_generic.advance`).
 
         With ``events``, the loop also handles its located crossings itself
         (:meth:`_event_lines`; at most ``EVT.size`` of them, then it hands the
@@ -977,62 +975,38 @@ class _Generator:
         """
         ns = self.ns
         nw = self.ctx.n_witnesses
-        numba = self.dialect == "numba"
         cross = self.no_crossing is None
         events = events and self.no_loop_events is None
-        hooks = ["_step(t, buf, P, M, A)"] if numba and self.ctx.on_step_blocks \
-            else self._hook_lines()
+        hooks = self._hook_lines()
         r = range(ns)
-        if numba:
-            # the stage arrays are the rows of the context's WK (allocating them
-            # here would cost numba's array-allocation code in every plan's compile)
-            load = ["FR0 = _frame(buf, P, M, A, TK, HZ)", "FR1 = _frame(buf, P, M, A, TK, HF)",
-                    "x = WK[0]", "k1 = WK[1]", "xn = WK[2]", "k1n = WK[3]", "xs = WK[4]",
-                    "k2 = WK[5]", "k3 = WK[6]", "k4 = WK[7]",
-                    "for i in range(x.size):", "    x[i] = y_arr[i]", "    k1[i] = k1_arr[i]"]
-            ev = "P, M, A, buf, TK, {flags}, k1n"
-            accept = ["x, xn = xn, x"]
-            take_k1 = ["k1, k1n = k1n, k1"]
-            # (loops: a slice assignment brings numba's shape-mismatch error, seconds
-            # to compile)
-            store = ["for i in range(x.size):", "    y_arr[i] = x[i]", "    k1_arr[i] = k1[i]"]
-            finite = "all_finite(buf)"
-            log = ["row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)"]
-            keep_w = ["copy_into(wp, w)"] if nw else []
-        else:
-            # (modes change only at the loop's own crossings: Python ints, written
-            # back into the context's array MA at the end)
-            load = (["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())"]
-                    + (["MA = M"] if events else [])
-                    + ["M = M.tolist()",
-                       # Python floats throughout (numpy scalars are several times slower)
-                       "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
-                       "float(grid0), float(snap)"])
-            ev = "P, M, A, buf, True, TK, {flags}"
-            accept = ["x = xn"]
-            take_k1 = ["k1 = k1n"]
-            store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
-                     + (["MA[:] = M"] if events else []))
-            finite = "math.isfinite(sum(buf))" if self.lists else "math.isfinite(_sum(buf))"
-            if self.lists:
-                load += ["LIL = LI.tolist()", "take = itemgetter(*LIL) if LIL else _nothing"]
-            log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
-                    "    LT[row] = t if every else out_t[k_out]",
-                    "    LD[row] = take(buf)" if self.lists else "    LD[row] = buf[LI]",
-                    "    row += 1", "    if not every:", "        k_out += 1"])
-            keep_w = [f"for i in range({nw}):", "    wp[i] = w[i]"] if nw else []
+        # (modes change only at the loop's own crossings: Python ints, written
+        # back into the context's array MA at the end)
+        load = (["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())"]
+                + (["MA = M"] if events else [])
+                + ["M = M.tolist()",
+                   # Python floats throughout (numpy scalars are several times slower)
+                   "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
+                   "float(grid0), float(snap)"])
+        ev = "P, M, A, buf, True, TK, {flags}"
+        accept = ["x = xn"]
+        take_k1 = ["k1 = k1n"]
+        store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
+                 + (["MA[:] = M"] if events else []))
+        finite = "math.isfinite(sum(buf))" if self.lists else "math.isfinite(_sum(buf))"
+        if self.lists:
+            load += ["LIL = LI.tolist()", "take = itemgetter(*LIL) if LIL else _nothing"]
+        log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
+                "    LT[row] = t if every else out_t[k_out]",
+                "    LD[row] = take(buf)" if self.lists else "    LD[row] = buf[LI]",
+                "    row += 1", "    if not every:", "        k_out += 1"])
+        keep_w = [f"for i in range({nw}):", "    wp[i] = w[i]"] if nw else []
 
         def call_f(t, flags, state="xn"):
-            if numba:      # (the frame of the hit flags HF, or of none: HZ)
-                return f"_f({t}, {state}, k1n, {'FR1' if flags == 'HF' else 'FR0'})"
-            f = f"_f({t}, {state}, {ev.format(flags=flags)})"
-            return f if numba else f"k1n = {f}"
+            return f"k1n = _f({t}, {state}, {ev.format(flags=flags)})"
 
         def changed(status):
             if not nw:
                 return []
-            if numba:
-                return [f"if any_changed(w, wp, {nw}):", f"    status = {status}"]
             return ([f"for i in range({nw}):",
                      "    if (w[i] > 0.0) != (wp[i] > 0.0):",
                      f"        status = {status}"])
@@ -1103,8 +1077,7 @@ class _Generator:
                    "    tl = t + h",
                    "    if bound and tl >= se:",
                    "        tl = sm"]
-                + ["    " + ln for ln in self._step_lines(method, checked=numba and bool(
-                    self.nan_errors))]
+                + ["    " + ln for ln in self._step_lines(method)]
                 + ["    " + call_f("sm if bound else te", "HZ")]
                 + (["    witness(te, buf, w, P, M, A)"] if nw else [])
                 + crossing
@@ -1161,7 +1134,7 @@ class _Generator:
         changing activity in a step starts a location (``loc`` 1): each later
         pass takes the step from the accepted point again to the next point of
         the bracket, with the same arithmetic as ``locate`` (no second copy of
-        the stages: numba compiles the loop once); at the bracket's end
+        the stages); at the bracket's end
         (``loc`` 2) the point is accepted and the loop does what
         ``Context.major`` does there (the left limits and ``on_step``, the
         outputs, the modes chosen until the signals settle, ``on_step``
@@ -1176,20 +1149,13 @@ class _Generator:
         :mod:`~blocksim.compile.loop_kernels`' (in both dialects).
         """
         nw = self.ctx.n_witnesses
-        numba = self.dialect == "numba"
         n_moded = len(self.ctx.witness_slices)
-        if numba:
-            same = ["same = same_signals(buf, BB)"]
-            keep = ["copy_into(BB, buf)"]
-            settle_f = "_f(t, x, k1, FR0)"
-            accept = ["x, xn = xn, x"]
-        else:
-            same = ["eq = buf == BB",
-                    "same = bool(eq.all()) or bool(np.all(eq | (np.isnan(buf) & "
-                    "np.isnan(BB))))"]
-            keep = ["BB[:] = buf"]
-            settle_f = "k1 = _f(t, x, P, M, A, buf, True, TK, HZ)"
-            accept = ["x = xn"]
+        same = ["eq = buf == BB",
+                "same = bool(eq.all()) or bool(np.all(eq | (np.isnan(buf) & "
+                "np.isnan(BB))))"]
+        keep = ["BB[:] = buf"]
+        settle_f = "k1 = _f(t, x, P, M, A, buf, True, TK, HZ)"
+        accept = ["x = xn"]
         # modes and outputs until the signals settle (Context._settle_modes), one
         # call site of _f; the last gives k1. (The pass onto the point computed its
         # outputs with the old modes: they stand for the left limits there, which
@@ -1258,16 +1224,13 @@ class _Generator:
         iterations did not halve the bracket, until it is shorter than
         ``tol``. Returns the bracket's right end; ``xb`` gets the state there,
         ``buf`` and ``w`` its signals (left limits) and witnesses. The same
-        arithmetic as the driver's, step for step.
+        arithmetic as the driver's, step for step (numba's is ``loop_generic.locate``).
         """
         nw = self.ctx.n_witnesses
-        numba = self.dialect == "numba"
         restep = (["t = ta", "h = tq - t", "hh = 0.5 * h", "tl = t + h",
                    "if tl >= se:", "    tl = sm"] + self._step_lines(method))
 
         def copy(src, out):
-            if numba:
-                return ["for i in range(xa.size):", f"    {out}[i] = {src}[i]"]
             return [f"{out} = {src}"]
 
         def dense(tq, out):
@@ -1278,23 +1241,15 @@ class _Generator:
             return [f"g = masked_max(mask, sg, {wv}, {nw})"]
 
         def at(tq, xv):     # outputs_left and the witnesses at tq
-            f = f"_f(tc_l, {xv}, dd, FR0)" if numba else \
-                f"_f(tc_l, {xv}, P, M, A, buf, True, TK, HZ)"
-            return ["tc_l = tq_l = " + tq, "if tq_l >= se:", "    tc_l = sm", f,
+            return ["tc_l = tq_l = " + tq, "if tq_l >= se:", "    tc_l = sm",
+                    f"_f(tc_l, {xv}, P, M, A, buf, True, TK, HZ)",
                     "witness(tq_l, buf, w, P, M, A)"]
 
-        if numba:
-            head = ["FR0 = _frame(buf, P, M, A, TK, HZ)",
-                    "x = xa", "k1 = k1a", "xn = np.empty(xa.size)", "xs = np.empty(xa.size)",
-                    "k2 = np.empty(xa.size)", "k3 = np.empty(xa.size)",
-                    "k4 = np.empty(xa.size)", "dd = np.empty(xa.size)",
-                    "xc = np.empty(xa.size)", "xbt = xb", f"sg = np.empty({nw})"]
-        else:
-            head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())",
-                    "M = M.tolist() if hasattr(M, 'tolist') else M",   # (the loop's list)
-                    "ta, tb, tol, se, sm = float(ta), float(tb), float(tol), float(se), "
-                    "float(sm)", "mask = mask.tolist()", "wa = wa.tolist()",
-                    "wb = wb.tolist()", f"sg = [0.0] * {nw}"]
+        head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())",
+                "M = M.tolist() if hasattr(M, 'tolist') else M",   # (the loop's list)
+                "ta, tb, tol, se, sm = float(ta), float(tb), float(tol), float(se), "
+                "float(sm)", "mask = mask.tolist()", "wa = wa.tolist()",
+                "wb = wb.tolist()", f"sg = [0.0] * {nw}"]
         body = (head
                 + [f"for i in range({nw}):",
                    "    sg[i] = -1.0 if wa[i] > 0.0 else 1.0",
@@ -1312,7 +1267,7 @@ class _Generator:
                 + ["        " + ln for ln in copy("xc", "xbt")]
                 + ["    a, b, fa, fb, side, since, width = illinois_update(",
                    "        hit, g, tc, a, b, fa, fb, side, since, width)"]
-                + at("b", "xbt") + ([] if numba else ["xb[:] = xbt"]) + ["return b"])
+                + at("b", "xbt") + ["xb[:] = xbt", "return b"])
         body = body[:len(head)] + self._listed_loop(body[len(head):], ["buf", "w"])
         return self._def("locate(ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb, "
                          "P, M, A, TK, HZ)", body)
@@ -1405,8 +1360,8 @@ class _Generator:
         return src
 
     def _advance(self, method):
-        """``advance``, handling its own crossings where it can (one loop per
-        plan: numba compiles it once), after the ``_modes`` it calls then."""
+        """The python loop ``advance``, handling its own crossings where it can,
+        after the ``_modes`` it calls then."""
         events = self.no_loop_events is None
         modes = (self._def("_modes(t, buf, P, M, A)", self._mode_lines() + ["return 0"],
                            internal=True) + [""]) if events else []

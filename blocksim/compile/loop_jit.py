@@ -1,7 +1,7 @@
 """The pieces of :mod:`blocksim.compile.loop_kernels` jitted by numba, once per process.
 
-Imported by the generated numba modules only (so numba is imported only where
-it is used). Each function is compiled on its first call and cached on disk
+Imported by the generated numba modules and :mod:`.loop_generic` only (so numba
+is imported only where it is used). Each function is compiled on its first call and cached on disk
 with numba's cache (beside this package, or in numba's user-wide cache where
 the package is read-only): a plan's compile finds them compiled. Each is
 compiled with the jitted others as its globals, so they may call one another.
