@@ -212,8 +212,7 @@ class GeneratedContext(Context):
         self._TK = np.zeros(len(plan.sampled), dtype=np.int64)
         self._HF = np.zeros(len(plan.sampled), dtype=np.int8)
         self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
-        self._rhs_tail = (self._TK, self._HZ) + (
-            (self._passes[0],) if dialect == "numba" else ())
+        self._rhs_tail = (self._TK, self._HZ)
         self._BT = np.empty(0)
         self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
         #: The loop schedules the replays through the delays itself / handles its
@@ -420,9 +419,9 @@ class GeneratedContext(Context):
         return t, xb
 
     def _frame(self, H, arrays):
-        """The frame of the numba passes (``codegen._Generator._frame_function``): the
-        addresses and sizes of the context's arrays, ``H`` the hit flags, then the
-        packed memory ``arrays`` (their address and two dimensions, checked
+        """The frame of the numba passes (see ``codegen._Generator._frame_views``):
+        the addresses and sizes of ``[buf, P, M, TK, H, w]`` (``H`` the hit flags),
+        then of each packed memory array (its address and two dimensions, checked
         against the types the passes were written for)."""
         types = self.source.memory_types
         F = np.empty(12 + 3 * len(types), dtype=np.int64)

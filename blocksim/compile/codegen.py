@@ -25,11 +25,12 @@ numba compiles only what runs many times, and of that only what depends on
 the plan: its passes ``_f(t, x, d, fa)``, ``witness``, ``_step`` (the
 ``on_step`` kernels), ``_modes`` (the mode choice) and ``_upd``, each
 ``g(t, fa)``, are numba ``cfunc`` s over addresses: ``fa`` is the address of
-the int64 frame of the arrays they read (:meth:`_Generator._frame_function`).
+the int64 frame of the arrays they read (``GeneratedContext._frame``).
 The fixed-step loop and the location of crossings, the same for every plan,
 are :mod:`blocksim.compile.loop_generic`'s, compiled once and cached beside
 the package; they take the passes as arguments. The RHS of an adaptive
-solver is the plan's ``rhs``, over ``_f``; the python module serves the
+solver is the plan's ``rhs``, over ``_fr`` (``_f`` over arrays, compiled only
+when an adaptive solver runs on numba); the python module serves the
 driver's other calls.
 
 ``P`` is the float vector of the run's parameters (fused matrix entries and
@@ -757,24 +758,30 @@ class _Generator:
             return " + ".join(self._tuple(items[i:i + n]) for i in range(0, len(items), n))
         return "(" + ", ".join(items) + ("," if len(items) == 1 else "") + ")"
 
-    def _state_function(self):
+    def _state_function(self, arrays=False):
         """``_f``: the derivative at the state ``X``, every signal on the way.
 
         python: ``_f(t, X, P, M, A, buf, store, TK, HF)`` returns the
-        derivative tuple of the state tuple ``X``; numba: ``_f(t, X, P, M, A,
-        buf, store, TK, HF, D)`` writes it into the array ``D`` from the array
-        ``X`` (a loop over arrays compiles much faster than tuples). With
-        ``store`` the states and every signal are also written into ``buf`` (an
-        accepted point: one pass gives the outputs and ``k1``). Where the loop
-        passes sample hits, the blocks flagged in ``HF`` sample first (as
-        :meth:`Context.major` does at a hit); the stages pass no flags.
+        derivative tuple of the state tuple ``X``; numba: the pass ``_f(t, xa,
+        da, fa)`` (a ``cfunc``: the addresses of the state, the derivative and
+        the frame) writes it into the array at ``da`` from the array at ``xa``
+        (a loop over arrays compiles much faster than tuples); with ``arrays``,
+        ``_fr(t, X, P, M, A, buf, TK, HF, D)``, the same over arrays, which the
+        adaptive solver's ``rhs`` calls (a call from Python passing a ``cfunc``
+        would cost 17 us). With ``store`` (numba: always) the states and every
+        signal are also written into ``buf`` (an accepted point: one pass gives
+        the outputs and ``k1``). Where the loop passes sample hits, the blocks
+        flagged in ``HF`` sample first (as :meth:`Context.major` does at a
+        hit); the stages pass no flags.
         """
         ns = self.ns
         numba = self.dialect == "numba"
         fn = _Function(self, lists=self.lists)
         hits = self.no_crossing is None and bool(self.sample_index)
         body = self._output_pass(fn, hits) + self._deriv_pass(fn)
-        if numba:
+        if numba and arrays:
+            head = [f"x{i} = X[{i}]" for i in range(ns)]
+        elif numba:
             head = (self._frame_views()
                     + [f"X = carray(frame_pointer(xa), ({ns},), np.float64)",
                        f"D = carray(frame_pointer(da), ({ns},), np.float64)"]
@@ -790,29 +797,15 @@ class _Generator:
             # (always stored: a store flag would be a literal at each call, and
             # numba would compile _f once for True and once for False)
             ret = [f"D[{i}] = d{i}" for i in range(ns)] + ["return 0"]
+            if arrays:
+                return self._def("_fr(t, X, P, M, A, buf, TK, HF, D)", head + body + store + ret,
+                                 internal=True)
             return self._def("_f(t, xa, da, fa)", head + body + store + ret, cfunc=_F_SIG)
         else:
             store = ["if store:"] + ["    " + ln for ln in store]
             ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
             sig = "_f(t, X, P, M, A, buf, store, TK, HF)"
         return self._def(sig, head + body + store + ret, internal=True)
-
-    def _frame_function(self):
-        """numba: ``_frame(buf, P, M, A, TK, H, w)``, the frame of the passes: the
-        int64 vector of the addresses and sizes of the arrays they read (``H`` the
-        hit flags, ``w`` the witnesses), ``[buf, size, P, size, M, size, TK,
-        size, H, size, w, size]``, then per memory array its address and two
-        dimensions (:func:`blocksim.compile.backends.frame` builds the same in
-        Python for the loop)."""
-        n = len(self.memory_types)
-        lines = [f"F = np.empty({_FRAME_HEAD + 3 * n}, np.int64)"]
-        for j, a in enumerate(("buf", "P", "M", "TK", "H", "w")):
-            lines += [f"F[{2 * j}] = {a}.ctypes.data", f"F[{2 * j + 1}] = {a}.size"]
-        for j, (_, ndim) in enumerate(self.memory_types):
-            o = _FRAME_HEAD + 3 * j
-            lines += [f"F[{o}] = A{j}.ctypes.data", f"F[{o + 1}] = A{j}.shape[0]",
-                      f"F[{o + 2}] = " + (f"A{j}.shape[1]" if ndim == 2 else "1")]
-        return self._def("_frame(buf, P, M, A, TK, H, w)", lines + ["return F"], internal=True)
 
     def _frame_views(self):
         """The first lines of a numba pass: its arrays, views of the frame at ``fa``."""
@@ -843,10 +836,9 @@ class _Generator:
                          internal=True)
 
     def _wrappers(self):
-        """numba: ``rhs`` over ``_f``."""
-        return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF, f)",
-                         ["FR1 = _frame(buf, P, M, A, TK, HF, buf)",
-                          "f(t, y.ctypes.data, dx.ctypes.data, FR1.ctypes.data)", "return 0"])
+        """numba: ``rhs``, the adaptive solver's, over ``_fr``."""
+        return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF)",
+                         ["_fr(t, y, P, M, A, buf, TK, HF, dx)", "return 0"])
 
     def _pass(self, name, lines):
         """numba: the pass ``name(t, fa)`` of ``lines`` over its frame (a ``cfunc``)."""
@@ -1312,7 +1304,7 @@ class _Generator:
             # location of crossings). The python module serves the rest.
             # The passes only: the loop and the location of crossings are
             # loop_generic's, compiled once for every plan.
-            parts += self._frame_function() + [""] + self._state_function() + [""] \
+            parts += self._state_function() + [""] + self._state_function(arrays=True) + [""] \
                 + self.function("witness") + [""] + self._wrappers() + [""]
             step = upd = modes = None
             if method is not None:
@@ -1409,7 +1401,7 @@ _F_SIG = "int64(float64, uint64, uint64, uint64)"
 
 _PASS_SIG = "int64(float64, uint64)"
 """numba's other passes, ``g(t, frame)``."""
-"""Entries of a frame before its memory arrays (see :meth:`_Generator._frame_function`)."""
+"""Entries of a frame before its memory arrays (see ``GeneratedContext._frame``)."""
 
 
 def _memory_type(name, a):
