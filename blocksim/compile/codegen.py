@@ -16,11 +16,23 @@ and, for the fixed-step methods, ``_f`` (the derivative at a state, every
 signal on the way; sample hits flagged in ``HF`` taken first), ``_upd`` (the
 hits' ``on_update``), ``advance`` (the loop, through sample hits and
 breakpoints: :meth:`_Generator.advance`) and ``locate`` (a crossing inside the
-last step: :meth:`_Generator.locate`); numba writes ``_f``'s stages over arrays
-and compiles only these (the python module serves the driver's other calls).
-The python module's loop keeps ``buf`` and the witnesses in lists of floats
-while it runs (where no block is called through its methods), writing them
-back into the context's arrays however it ends.
+last step: :meth:`_Generator.locate`). The python module's loop keeps
+``buf`` and the witnesses in lists of floats while it runs (where no block
+is called through its methods), writing them back into the context's arrays
+however it ends.
+
+numba compiles only what runs many times, and of that only what depends on
+the plan: its passes ``_f(t, x, d, fa)``, ``witness``, ``_step`` (the
+``on_step`` kernels), ``_modes`` (the mode choice) and ``_upd``, each
+``g(t, fa)``, are numba ``cfunc`` s over addresses: ``fa`` is the address of
+the int64 frame of the arrays they read (``GeneratedContext._frame``).
+The fixed-step loop and the location of crossings, the same for every plan,
+are :mod:`blocksim.compile.loop_generic`'s, compiled once and cached beside
+the package; they take the passes as arguments. The RHS of an adaptive
+solver is the plan's ``rhs``, over ``_fr`` (``_f`` over arrays, compiled only
+when an adaptive solver runs on numba); the python module serves the
+driver's other calls.
+
 ``P`` is the float vector of the run's parameters (fused matrix entries and
 the values kernels asked for: they never enter the source as text, so one
 source, and one numba compilation, serves every parameter set of a
@@ -29,7 +41,8 @@ when it is loaded); ``M`` the int8 vector of the blocks' locked modes (the
 ``work.m`` arrays of the blocks are views of it); ``A`` stands for the
 memory arrays of the numba kernels (:meth:`Block.kernel_pack`), passed to
 the entry points as separate arguments ``A0, A1, ...`` and between the
-generated functions as one tuple (see :data:`ENTRY_POINTS`).
+generated functions as one tuple (see :data:`ENTRY_POINTS`); the passes
+view them through the frame.
 
 Fused linear operations become one sum of products per row. A block writes
 its own lines through :meth:`Block.kernel` and a :class:`KernelWriter`; a
@@ -68,7 +81,7 @@ PY_UNROLL_LIMIT = 64
 is faster than scalar code, and the plan stays interpreted."""
 
 ENTRY_POINTS = ("rhs", "advance", "locate")
-"""The numba module's functions called from Python: they take the memory
+"""The functions called from Python (numba: ``rhs``): they take the memory
 arrays one by one (numba types an array argument in well under a
 microsecond, a tuple of them in tens); the functions they call take them as
 one tuple ``AA`` (a call of more than 30 arguments compiles to
@@ -324,14 +337,18 @@ class _Generator:
         self.nan_errors = set()
         # numba: the memory arrays of blocks with a compiled form of their memory
         self.memory_start, self.packers, k = {}, [], 0
+        #: numba: ``(dtype name, ndim)`` of each memory array (the frame's views)
+        self.memory_types = []
         if dialect == "numba":
             for name in plan.called:
                 b = self.blocks[name]
                 if b.has_hook("kernel_pack"):
-                    n = len(b.kernel_pack(ctx.works[name], 0))
+                    arrays = b.kernel_pack(ctx.works[name], 0)
                     self.memory_start[name] = k
                     self.packers.append(name)
-                    k += n
+                    k += len(arrays)
+                    for a in arrays:
+                        self.memory_types.append(_memory_type(name, a))
         self.n_memory = k
 
     def param(self, v):
@@ -724,6 +741,8 @@ class _Generator:
             body = self._witness_pass(fn)
             tail = []
             sig = "witness(t, buf, w, P, M, A)"
+            if self.dialect == "numba":
+                return self._pass("witness", self._load(fn, "buf") + body)
         head += self._load(fn, "y" if kind == "rhs" else "buf")
         # (numba's witness is called from its loop only)
         return self._def(sig, head + body + tail + ["return 0"], internal=kind == "witness")
@@ -739,25 +758,34 @@ class _Generator:
             return " + ".join(self._tuple(items[i:i + n]) for i in range(0, len(items), n))
         return "(" + ", ".join(items) + ("," if len(items) == 1 else "") + ")"
 
-    def _state_function(self):
+    def _state_function(self, arrays=False):
         """``_f``: the derivative at the state ``X``, every signal on the way.
 
         python: ``_f(t, X, P, M, A, buf, store, TK, HF)`` returns the
-        derivative tuple of the state tuple ``X``; numba: ``_f(t, X, P, M, A,
-        buf, store, TK, HF, D)`` writes it into the array ``D`` from the array
-        ``X`` (a loop over arrays compiles much faster than tuples). With
-        ``store`` the states and every signal are also written into ``buf`` (an
-        accepted point: one pass gives the outputs and ``k1``). Where the loop
-        passes sample hits, the blocks flagged in ``HF`` sample first (as
-        :meth:`Context.major` does at a hit); the stages pass no flags.
+        derivative tuple of the state tuple ``X``; numba: the pass ``_f(t, xa,
+        da, fa)`` (a ``cfunc``: the addresses of the state, the derivative and
+        the frame) writes it into the array at ``da`` from the array at ``xa``
+        (a loop over arrays compiles much faster than tuples); with ``arrays``,
+        ``_fr(t, X, P, M, A, buf, TK, HF, D)``, the same over arrays, which the
+        adaptive solver's ``rhs`` calls (a call from Python passing a ``cfunc``
+        would cost 17 us). With ``store`` (numba: always) the states and every
+        signal are also written into ``buf`` (an accepted point: one pass gives
+        the outputs and ``k1``). Where the loop passes sample hits, the blocks
+        flagged in ``HF`` sample first (as :meth:`Context.major` does at a
+        hit); the stages pass no flags.
         """
         ns = self.ns
         numba = self.dialect == "numba"
         fn = _Function(self, lists=self.lists)
         hits = self.no_crossing is None and bool(self.sample_index)
         body = self._output_pass(fn, hits) + self._deriv_pass(fn)
-        if numba:
+        if numba and arrays:
             head = [f"x{i} = X[{i}]" for i in range(ns)]
+        elif numba:
+            head = (self._frame_views()
+                    + [f"X = carray(frame_pointer(xa), ({ns},), np.float64)",
+                       f"D = carray(frame_pointer(da), ({ns},), np.float64)"]
+                    + [f"x{i} = X[{i}]" for i in range(ns)])
         else:
             head = [", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "") + " = X"]
         if self.fallbacks:
@@ -769,12 +797,29 @@ class _Generator:
             # (always stored: a store flag would be a literal at each call, and
             # numba would compile _f once for True and once for False)
             ret = [f"D[{i}] = d{i}" for i in range(ns)] + ["return 0"]
-            sig = "_f(t, X, P, M, A, buf, TK, HF, D)"
+            if arrays:
+                return self._def("_fr(t, X, P, M, A, buf, TK, HF, D)", head + body + store + ret,
+                                 internal=True)
+            return self._def("_f(t, xa, da, fa)", head + body + store + ret, cfunc=_F_SIG)
         else:
             store = ["if store:"] + ["    " + ln for ln in store]
             ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
             sig = "_f(t, X, P, M, A, buf, store, TK, HF)"
         return self._def(sig, head + body + store + ret, internal=True)
+
+    def _frame_views(self):
+        """The first lines of a numba pass: its arrays, views of the frame at ``fa``."""
+        lines = [f"F = carray(frame_pointer(fa), ({_FRAME_HEAD + 3 * len(self.memory_types)},), "
+                 "np.int64)"]
+        for j, (a, dtype) in enumerate((("buf", "float64"), ("P", "float64"), ("M", "int8"),
+                                        ("TK", "int64"), ("HF", "int8"), ("w", "float64"))):
+            lines.append(f"{a} = carray(frame_pointer(F[{2 * j}]), (F[{2 * j + 1}],), "
+                         f"np.{dtype})")
+        for j, (dtype, ndim) in enumerate(self.memory_types):
+            o = _FRAME_HEAD + 3 * j
+            shape = f"(F[{o + 1}],)" if ndim == 1 else f"(F[{o + 1}], F[{o + 2}])"
+            lines.append(f"A{j} = carray(frame_pointer(F[{o}]), {shape}, np.{dtype})")
+        return lines
 
     def _update_function(self):
         """``_upd(t, buf, P, M, A, TK, HF)``: ``on_update`` of the flagged blocks
@@ -785,52 +830,48 @@ class _Generator:
             lines = self._hit_lines(fn, name, "update") \
                 if self.blocks[name].has_hook("on_update") else []
             body += [f"if HF[{j}]:"] + ["    " + ln for ln in lines] + [f"    TK[{j}] += 1"]
+        if self.dialect == "numba":
+            return self._pass("_upd", self._load(fn) + body)
         return self._def("_upd(t, buf, P, M, A, TK, HF)", self._load(fn) + body + ["return 0"],
                          internal=True)
 
     def _wrappers(self):
-        """numba: ``rhs`` over ``_f``."""
+        """numba: ``rhs``, the adaptive solver's, over ``_fr``."""
         return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF)",
-                         ["_f(t, y, P, M, A, buf, TK, HF, dx)", "return 0"])
+                         ["_fr(t, y, P, M, A, buf, TK, HF, dx)", "return 0"])
 
-    def _def(self, sig, lines, internal=False):
+    def _pass(self, name, lines):
+        """numba: the pass ``name(t, fa)`` of ``lines`` over its frame (a ``cfunc``)."""
+        head = self._frame_views() if lines else []
+        return self._def(f"{name}(t, fa)", head + lines + ["return 0"], cfunc=_PASS_SIG)
+
+    def _def(self, sig, lines, internal=False, cfunc=None):
         """A function ``def sig:`` of ``lines`` (jitted, cached, numpy's float
         semantics in the numba dialect; ``internal``: called from compiled code
-        only, so numba builds no Python entry point for it)."""
+        only, so numba builds no Python entry point for it; ``cfunc``: a numba
+        ``cfunc`` of that signature, which the loop of
+        :mod:`~blocksim.compile.loop_generic` takes as an argument)."""
         deco = []
-        if self.dialect == "numba":
+        if cfunc is not None:
+            deco = [f"@cfunc({cfunc!r}, cache=True, error_model='numpy')"]
+        elif self.dialect == "numba":
             extra = ", no_cpython_wrapper=True" if internal else ""
             deco = [f"@njit(cache=True, error_model='numpy'{extra})"]
         return deco + [f"def {sig}:"] + ["    " + ln for ln in lines]
 
-    def _step_lines(self, method, checked=False):
-        """Statements computing ``xn`` (the state at ``t + h``) from ``x`` and ``k1``.
+    def _step_lines(self, method):
+        """Statements computing ``xn`` (the state at ``t + h``) from ``x`` and ``k1``,
+        over tuples (the python loop; numba's is ``loop_generic._stages``, the
+        same arithmetic element by element).
 
         The last stage is evaluated at ``tl`` (``t + h``, or the left limit
-        of a breakpoint the step ends on). python: tuples; numba: arrays
-        (``xs`` the stage state), the same arithmetic element by element.
-        ``checked`` (numba, inside the loop): a stage with a non-finite signal
-        ends the loop with status 4 (where a kernel writes NaN for its
-        method's error, :attr:`nan_errors`).
+        of a breakpoint the step ends on).
         """
         ns = self.ns
         r = range(ns)
         if ns == 0 or method == "euler":
             # (euler has no stages; without states no stage would integrate anything)
-            return (["axpy(xn, k1, h, x)"] if self.dialect == "numba" else
-                    [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"])
-        if self.dialect == "numba":
-            # (the element loops are loop_kernels' functions: compiled once, not per plan)
-            f = "P, M, A, buf, TK, HZ"
-            check = ["if not all_finite(buf):", "    status = 4", "    break"] if checked \
-                else []
-            if method == "heun":
-                return ["axpy(xs, k1, h, x)", f"_f(tl, xs, {f}, k2)", *check,
-                        "heun_sum(xn, x, k1, k2, h)"]
-            return ["axpy(xs, k1, hh, x)", f"_f(t + hh, xs, {f}, k2)", *check,
-                    "axpy(xs, k2, hh, x)", f"_f(t + hh, xs, {f}, k3)", *check,
-                    "axpy(xs, k3, h, x)", f"_f(tl, xs, {f}, k4)", *check, "h6 = h / 6.0",
-                    "rk4_sum(xn, x, k1, k2, k3, k4, h6)"]
+            return [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"]
         f = "P, M, A, buf, False, TK, HZ"
         if method == "heun":
             k2 = self._tuple([f"k1[{i}] * h + x[{i}]" for i in r])
@@ -848,7 +889,7 @@ class _Generator:
                                        f" + x[{i}]" for i in r])]
 
     def _step_function(self):
-        """numba: ``_step(t, buf, P, M, A)``, the ``on_step`` kernels at an accepted point."""
+        """numba: the pass ``_step(t, fa)``, the ``on_step`` kernels at an accepted point."""
         fn = _Function(self)
         body = []
         for name in self.ctx.on_step_blocks:
@@ -856,8 +897,7 @@ class _Generator:
             if kern is None:
                 raise Unsupported(f"block {name!r} has step memory and no numba kernel")
             body += kern
-        return self._def("_step(t, buf, P, M, A)", self._load(fn) + body
-                         + ["return 0"], internal=True)
+        return self._pass("_step", self._load(fn) + body)
 
     def _hook_lines(self):
         """Python dialect: the ``on_step`` hooks of the accepted step (calls of the
@@ -881,8 +921,7 @@ class _Generator:
         table :meth:`module` makes first)."""
         lines = (["se = next_stop(t_stop, P, TK, TI, BP, ib, nbp)"] if self.no_crossing is None
                  else ["se = t_stop"])
-        nextafter = "np.nextafter" if self.dialect == "numba" else "math.nextafter"
-        return lines + [f"sm = {nextafter}(se, -math.inf)"]
+        return lines + ["sm = math.nextafter(se, -math.inf)"]
 
     def _tick_table(self):
         """``TI``: per sampled block ``j``, the indices in ``P`` of its offset and period
@@ -899,7 +938,9 @@ class _Generator:
         return self._ticks
 
     def advance(self, method, events=False):
-        """``advance``: plain fixed steps of ``method``, through sample hits and breakpoints.
+        """``advance`` of the python module: plain fixed steps of ``method``, through
+        sample hits and breakpoints (numba's, the same for every plan, is
+        :func:`blocksim.compile.loop_generic.advance`).
 
         With ``events``, the loop also handles its located crossings itself
         (:meth:`_event_lines`; at most ``EVT.size`` of them, then it hands the
@@ -926,59 +967,38 @@ class _Generator:
         """
         ns = self.ns
         nw = self.ctx.n_witnesses
-        numba = self.dialect == "numba"
         cross = self.no_crossing is None
         events = events and self.no_loop_events is None
-        hooks = ["_step(t, buf, P, M, A)"] if numba and self.ctx.on_step_blocks \
-            else self._hook_lines()
+        hooks = self._hook_lines()
         r = range(ns)
-        if numba:
-            # the stage arrays are the rows of the context's WK (allocating them
-            # here would cost numba's array-allocation code in every plan's compile)
-            load = ["x = WK[0]", "k1 = WK[1]", "xn = WK[2]", "k1n = WK[3]", "xs = WK[4]",
-                    "k2 = WK[5]", "k3 = WK[6]", "k4 = WK[7]",
-                    "for i in range(x.size):", "    x[i] = y_arr[i]", "    k1[i] = k1_arr[i]"]
-            ev = "P, M, A, buf, TK, {flags}, k1n"
-            accept = ["x, xn = xn, x"]
-            take_k1 = ["k1, k1n = k1n, k1"]
-            # (loops: a slice assignment brings numba's shape-mismatch error, seconds
-            # to compile)
-            store = ["for i in range(x.size):", "    y_arr[i] = x[i]", "    k1_arr[i] = k1[i]"]
-            finite = "all_finite(buf)"
-            log = ["row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)"]
-            keep_w = ["copy_into(wp, w)"] if nw else []
-        else:
-            # (modes change only at the loop's own crossings: Python ints, written
-            # back into the context's array MA at the end)
-            load = (["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())"]
-                    + (["MA = M"] if events else [])
-                    + ["M = M.tolist()",
-                       # Python floats throughout (numpy scalars are several times slower)
-                       "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
-                       "float(grid0), float(snap)"])
-            ev = "P, M, A, buf, True, TK, {flags}"
-            accept = ["x = xn"]
-            take_k1 = ["k1 = k1n"]
-            store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
-                     + (["MA[:] = M"] if events else []))
-            finite = "math.isfinite(sum(buf))" if self.lists else "math.isfinite(_sum(buf))"
-            if self.lists:
-                load += ["LIL = LI.tolist()", "take = itemgetter(*LIL) if LIL else _nothing"]
-            log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
-                    "    LT[row] = t if every else out_t[k_out]",
-                    "    LD[row] = take(buf)" if self.lists else "    LD[row] = buf[LI]",
-                    "    row += 1", "    if not every:", "        k_out += 1"])
-            keep_w = [f"for i in range({nw}):", "    wp[i] = w[i]"] if nw else []
+        # (modes change only at the loop's own crossings: Python ints, written
+        # back into the context's array MA at the end)
+        load = (["x = tuple(y_arr.tolist())", "k1 = tuple(k1_arr.tolist())"]
+                + (["MA = M"] if events else [])
+                + ["M = M.tolist()",
+                   # Python floats throughout (numpy scalars are several times slower)
+                   "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
+                   "float(grid0), float(snap)"])
+        ev = "P, M, A, buf, True, TK, {flags}"
+        accept = ["x = xn"]
+        take_k1 = ["k1 = k1n"]
+        store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
+                 + (["MA[:] = M"] if events else []))
+        finite = "math.isfinite(sum(buf))" if self.lists else "math.isfinite(_sum(buf))"
+        if self.lists:
+            load += ["LIL = LI.tolist()", "take = itemgetter(*LIL) if LIL else _nothing"]
+        log = (["if every or (k_out < n_out and abs(out_t[k_out] - t) <= snap):",
+                "    LT[row] = t if every else out_t[k_out]",
+                "    LD[row] = take(buf)" if self.lists else "    LD[row] = buf[LI]",
+                "    row += 1", "    if not every:", "        k_out += 1"])
+        keep_w = [f"for i in range({nw}):", "    wp[i] = w[i]"] if nw else []
 
         def call_f(t, flags, state="xn"):
-            f = f"_f({t}, {state}, {ev.format(flags=flags)})"
-            return f if numba else f"k1n = {f}"
+            return f"k1n = _f({t}, {state}, {ev.format(flags=flags)})"
 
         def changed(status):
             if not nw:
                 return []
-            if numba:
-                return [f"if any_changed(w, wp, {nw}):", f"    status = {status}"]
             return ([f"for i in range({nw}):",
                      "    if (w[i] > 0.0) != (wp[i] > 0.0):",
                      f"        status = {status}"])
@@ -1049,8 +1069,7 @@ class _Generator:
                    "    tl = t + h",
                    "    if bound and tl >= se:",
                    "        tl = sm"]
-                + ["    " + ln for ln in self._step_lines(method, checked=numba and bool(
-                    self.nan_errors))]
+                + ["    " + ln for ln in self._step_lines(method)]
                 + ["    " + call_f("sm if bound else te", "HZ")]
                 + (["    witness(te, buf, w, P, M, A)"] if nw else [])
                 + crossing
@@ -1107,7 +1126,7 @@ class _Generator:
         changing activity in a step starts a location (``loc`` 1): each later
         pass takes the step from the accepted point again to the next point of
         the bracket, with the same arithmetic as ``locate`` (no second copy of
-        the stages: numba compiles the loop once); at the bracket's end
+        the stages); at the bracket's end
         (``loc`` 2) the point is accepted and the loop does what
         ``Context.major`` does there (the left limits and ``on_step``, the
         outputs, the modes chosen until the signals settle, ``on_step``
@@ -1122,20 +1141,13 @@ class _Generator:
         :mod:`~blocksim.compile.loop_kernels`' (in both dialects).
         """
         nw = self.ctx.n_witnesses
-        numba = self.dialect == "numba"
         n_moded = len(self.ctx.witness_slices)
-        if numba:
-            same = ["same = same_signals(buf, BB)"]
-            keep = ["copy_into(BB, buf)"]
-            settle_f = "_f(t, x, P, M, A, buf, TK, HZ, k1)"
-            accept = ["x, xn = xn, x"]
-        else:
-            same = ["eq = buf == BB",
-                    "same = bool(eq.all()) or bool(np.all(eq | (np.isnan(buf) & "
-                    "np.isnan(BB))))"]
-            keep = ["BB[:] = buf"]
-            settle_f = "k1 = _f(t, x, P, M, A, buf, True, TK, HZ)"
-            accept = ["x = xn"]
+        same = ["eq = buf == BB",
+                "same = bool(eq.all()) or bool(np.all(eq | (np.isnan(buf) & "
+                "np.isnan(BB))))"]
+        keep = ["BB[:] = buf"]
+        settle_f = "k1 = _f(t, x, P, M, A, buf, True, TK, HZ)"
+        accept = ["x = xn"]
         # modes and outputs until the signals settle (Context._settle_modes), one
         # call site of _f; the last gives k1. (The pass onto the point computed its
         # outputs with the old modes: they stand for the left limits there, which
@@ -1204,16 +1216,13 @@ class _Generator:
         iterations did not halve the bracket, until it is shorter than
         ``tol``. Returns the bracket's right end; ``xb`` gets the state there,
         ``buf`` and ``w`` its signals (left limits) and witnesses. The same
-        arithmetic as the driver's, step for step.
+        arithmetic as the driver's, step for step (numba's is ``loop_generic.locate``).
         """
         nw = self.ctx.n_witnesses
-        numba = self.dialect == "numba"
         restep = (["t = ta", "h = tq - t", "hh = 0.5 * h", "tl = t + h",
                    "if tl >= se:", "    tl = sm"] + self._step_lines(method))
 
         def copy(src, out):
-            if numba:
-                return ["for i in range(xa.size):", f"    {out}[i] = {src}[i]"]
             return [f"{out} = {src}"]
 
         def dense(tq, out):
@@ -1224,22 +1233,15 @@ class _Generator:
             return [f"g = masked_max(mask, sg, {wv}, {nw})"]
 
         def at(tq, xv):     # outputs_left and the witnesses at tq
-            f = f"_f(tc_l, {xv}, P, M, A, buf, TK, HZ, dd)" if numba else \
-                f"_f(tc_l, {xv}, P, M, A, buf, True, TK, HZ)"
-            return ["tc_l = tq_l = " + tq, "if tq_l >= se:", "    tc_l = sm", f,
+            return ["tc_l = tq_l = " + tq, "if tq_l >= se:", "    tc_l = sm",
+                    f"_f(tc_l, {xv}, P, M, A, buf, True, TK, HZ)",
                     "witness(tq_l, buf, w, P, M, A)"]
 
-        if numba:
-            head = ["x = xa", "k1 = k1a", "xn = np.empty(xa.size)", "xs = np.empty(xa.size)",
-                    "k2 = np.empty(xa.size)", "k3 = np.empty(xa.size)",
-                    "k4 = np.empty(xa.size)", "dd = np.empty(xa.size)",
-                    "xc = np.empty(xa.size)", "xbt = xb", f"sg = np.empty({nw})"]
-        else:
-            head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())",
-                    "M = M.tolist() if hasattr(M, 'tolist') else M",   # (the loop's list)
-                    "ta, tb, tol, se, sm = float(ta), float(tb), float(tol), float(se), "
-                    "float(sm)", "mask = mask.tolist()", "wa = wa.tolist()",
-                    "wb = wb.tolist()", f"sg = [0.0] * {nw}"]
+        head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())",
+                "M = M.tolist() if hasattr(M, 'tolist') else M",   # (the loop's list)
+                "ta, tb, tol, se, sm = float(ta), float(tb), float(tol), float(se), "
+                "float(sm)", "mask = mask.tolist()", "wa = wa.tolist()",
+                "wb = wb.tolist()", f"sg = [0.0] * {nw}"]
         body = (head
                 + [f"for i in range({nw}):",
                    "    sg[i] = -1.0 if wa[i] > 0.0 else 1.0",
@@ -1257,7 +1259,7 @@ class _Generator:
                 + ["        " + ln for ln in copy("xc", "xbt")]
                 + ["    a, b, fa, fb, side, since, width = illinois_update(",
                    "        hit, g, tc, a, b, fa, fb, side, since, width)"]
-                + at("b", "xbt") + ([] if numba else ["xb[:] = xbt"]) + ["return b"])
+                + at("b", "xbt") + ["xb[:] = xbt", "return b"])
         body = body[:len(head)] + self._listed_loop(body[len(head):], ["buf", "w"])
         return self._def("locate(ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb, "
                          "P, M, A, TK, HZ)", body)
@@ -1272,7 +1274,8 @@ class _Generator:
                  "import math"]
         jit = self.dialect == "numba"
         if jit:
-            parts += ["import numpy as np", "from numba import njit"]
+            parts += ["import numpy as np", "from numba import carray, cfunc, njit",
+                      "from blocksim.compile.loop_jit import frame_pointer"]
         else:
             parts += ["from operator import itemgetter", "import numpy as np",
                       "_sum = np.add.reduce", "", "", "def _nothing(b):", "    return 0.0", ""]
@@ -1299,18 +1302,24 @@ class _Generator:
             # per function): the fixed-step loop and what it calls, and the RHS
             # (an adaptive solver's, or the steps onto breakpoints and the
             # location of crossings). The python module serves the rest.
-            parts += self._state_function() + [""] + self.function("witness") + [""] \
-                + self._wrappers() + [""]
+            # The passes only: the loop and the location of crossings are
+            # loop_generic's, compiled once for every plan.
+            parts += self._state_function() + [""] + self._state_function(arrays=True) + [""] \
+                + self.function("witness") + [""] + self._wrappers() + [""]
+            step = upd = modes = None
             if method is not None:
                 try:
                     if self.ctx.on_step_blocks:
-                        parts += self._step_function() + [""]
-                    parts += self._update_functions() + self._advance(method) + [""]
+                        step = self._step_function()
+                    if self.no_crossing is None and self.sample_index:
+                        upd = self._update_function()
+                    if self.no_loop_events is None:
+                        modes = self._pass("_modes", self._mode_lines())
                     self.has_advance = True
-                    if self.ctx.n_witnesses:
-                        parts += self.locate(method) + [""]
                 except Unsupported as exc:
                     self.no_advance = str(exc)
+            for name, part in (("_step", step), ("_upd", upd), ("_modes", modes)):
+                parts += (part or self._pass(name, [])) + [""]
         else:
             for kind in ("outputs", "rhs", "derivs", "witness"):
                 parts += self.function(kind) + [""]
@@ -1328,15 +1337,23 @@ class _Generator:
                         parts += self.locate(method) + [""]
         no_advance = None if self.has_advance else self.no_advance
         text = _memory_arguments("\n".join(parts), self.n_memory)
-        return Source(text + "\n", np.array(self.params, dtype=float),
-                      dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
-                      no_advance, self.packers,
-                      self.no_crossing if self.has_advance else no_advance,
-                      self.loop_replays, self.no_loop_events, self._ticks, self.nan_errors)
+        src = Source(text + "\n", np.array(self.params, dtype=float),
+                     dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
+                     no_advance, self.packers,
+                     self.no_crossing if self.has_advance else no_advance,
+                     self.loop_replays, self.no_loop_events, self._ticks, self.nan_errors)
+        src.memory_types = list(self.memory_types)
+        # (numba: what loop_generic's loop is told of the plan)
+        src.loop_flags = (self.ctx.n_witnesses, int(self.no_loop_events is None),
+                          int(self.no_crossing is None), int(bool(self.ctx.on_step_blocks)),
+                          int(self.no_crossing is None and bool(self.sample_index)),
+                          int(bool(self.loop_replays)), len(self.ctx.witness_slices) + 1,
+                          int(bool(self.nan_errors)))
+        return src
 
     def _advance(self, method):
-        """``advance``, handling its own crossings where it can (one loop per
-        plan: numba compiles it once), after the ``_modes`` it calls then."""
+        """The python loop ``advance``, handling its own crossings where it can,
+        after the ``_modes`` it calls then."""
         events = self.no_loop_events is None
         modes = (self._def("_modes(t, buf, P, M, A)", self._mode_lines() + ["return 0"],
                            internal=True) + [""]) if events else []
@@ -1375,6 +1392,26 @@ def _memory_arguments(text, n):
             continue
         out.append(line.replace("P, M, A)", "P, M, AA)").replace("P, M, A,", "P, M, AA,"))
     return "\n".join(out)
+
+
+_FRAME_HEAD = 12
+
+_F_SIG = "int64(float64, uint64, uint64, uint64)"
+"""numba's ``_f(t, x, d, frame)``: the addresses of the state, the derivative and the frame."""
+
+_PASS_SIG = "int64(float64, uint64)"
+"""numba's other passes, ``g(t, frame)``."""
+"""Entries of a frame before its memory arrays (see ``GeneratedContext._frame``)."""
+
+
+def _memory_type(name, a):
+    """``(dtype name, ndim)`` of a memory array of block ``name``, which numba's ``_f``
+    views through its address: C-contiguous, one or two dimensions."""
+    a = np.asarray(a)
+    if a.ndim not in (1, 2) or not a.flags.c_contiguous:
+        raise Unsupported(f"block {name!r} packs a memory array that is not a C-contiguous "
+                          f"vector or matrix (shape {a.shape})")
+    return a.dtype.name, a.ndim
 
 
 def _listed(fn):
