@@ -189,7 +189,8 @@ class GeneratedContext(Context):
             # once for every plan
             from . import loop_generic
 
-            self._passes = tuple(mod[n] for n in ("_f", "witness", "_step", "_modes", "_upd"))
+            self._passes = tuple(mod[n] for n in ("_f", "witness", "_step", "_modes", "_upd")) \
+                if src.has_advance else ()
             self._g_advance = loop_generic.advance if src.has_advance else None
             self._nb_locate = loop_generic.locate if src.has_advance else None
         else:
@@ -555,7 +556,7 @@ def is_cached(src):
     """Whether numba's compilation of the module ``src`` is in the disk cache."""
     folder = cache_dir()
     return os.path.exists(os.path.join(folder, f"plan_{_key(src.text)}.py")) and (
-        _in_cache(src, "_f"))
+        _in_cache(src, "_f") or _in_cache(src, "rhs"))
 
 
 def _in_cache(src, function):

@@ -1298,14 +1298,12 @@ class _Generator:
         self.has_advance = False
         self.no_advance = "no fixed-step method" if method is None else "no continuous states"
         if self.dialect == "numba" and self.ns:
-            # Only what runs many times is compiled (numba takes about a second
-            # per function): the fixed-step loop and what it calls, and the RHS
-            # (an adaptive solver's, or the steps onto breakpoints and the
-            # location of crossings). The python module serves the rest.
-            # The passes only: the loop and the location of crossings are
-            # loop_generic's, compiled once for every plan.
-            parts += self._state_function() + [""] + self._state_function(arrays=True) + [""] \
-                + self.function("witness") + [""] + self._wrappers() + [""]
+            # Only what runs many times is compiled, and of it only what depends on
+            # the plan: the RHS of an adaptive solver (njit: compiled when one runs)
+            # and, for the fixed-step loop of loop_generic, the passes it calls
+            # (cfuncs: compiled when the module is imported, so only where the loop
+            # runs). The python module serves the rest.
+            parts += self._state_function(arrays=True) + [""] + self._wrappers() + [""]
             step = upd = modes = None
             if method is not None:
                 try:
@@ -1318,8 +1316,10 @@ class _Generator:
                     self.has_advance = True
                 except Unsupported as exc:
                     self.no_advance = str(exc)
-            for name, part in (("_step", step), ("_upd", upd), ("_modes", modes)):
-                parts += (part or self._pass(name, [])) + [""]
+            if self.has_advance:
+                parts += self._state_function() + [""] + self.function("witness") + [""]
+                for name, part in (("_step", step), ("_upd", upd), ("_modes", modes)):
+                    parts += (part or self._pass(name, [])) + [""]
         else:
             for kind in ("outputs", "rhs", "derivs", "witness"):
                 parts += self.function(kind) + [""]
