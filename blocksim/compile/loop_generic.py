@@ -5,7 +5,7 @@ derivative at a state, every signal on the way), ``witness``, ``_step`` (the
 ``on_step`` kernels), ``_modes`` (the mode choice) and ``_upd`` (the sample
 hits' ``on_update``), numba ``cfunc`` s over addresses: ``_f(t, x, d, frame)``
 and ``g(t, frame)``, where ``frame`` is the address of an int64 vector of the
-addresses and sizes of the arrays they read (:func:`blocksim.compile.backends.frame`).
+addresses and sizes of the arrays they read (``GeneratedContext._frame``).
 The loop below takes them as arguments (numba types them
 ``FunctionType``), so it compiles once, is cached beside the package, and
 serves every plan: a new plan compiles its passes only.
