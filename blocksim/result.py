@@ -37,10 +37,11 @@ class Recorder:
             cap *= 2
         if cap != self.capacity:
             self.capacity = cap
-            self.t = np.resize(self.t, cap)
+            t = np.empty(cap)
+            t[:self.n] = self.t[:self.n]
             data = np.empty((cap, self.index.size), order="F")
             data[:self.n] = self.data[:self.n]
-            self.data = data
+            self.t, self.data = t, data
 
     def add(self, t, buf):
         """Record ``buf[index]`` at time ``t``."""

@@ -290,8 +290,12 @@ class Run:
             capacity = times.size
         else:
             self.out_times = None
-            # a hint (the log doubles when full): steps and breakpoints
-            capacity = (int(span / opts.dt) + 2 if self.fixed else 1024) + len(self.bps.heap)
+            # a hint (the log doubles when full, copying it): the first point, the
+            # steps (the generated loop reserves room for its most steps, two more
+            # than the grid has), the breakpoints and room for located crossings
+            grid = int(span / opts.dt) if self.fixed else 0
+            capacity = (grid + 3 + 64 + grid // 64 if self.fixed else 1024) \
+                + len(self.bps.heap)
         self.k_out = 0
         self.rec = Recorder(index, capacity)
         self.stats = {"solver": opts.solver, "steps": 0, "blocks": len(plan.diagram.blocks),
