@@ -339,10 +339,11 @@ class Delay(Block):
             return float(work.initial[i])
         key = (t, work.n, len(work.jumps))
         if key != work.memo_key:
-            v = self._scalar_lookup(t, work) if work.v.shape[1:] == (1,) else None
+            where = self._stencil(t, work)
+            v = self._scalar_value(where, work) if work.v.shape[1:] == (1,) else None
             if v is None:
                 out = np.empty(work.initial.size)
-                self._lookup(t, out, work)
+                self._array_value(where, out, work)
                 v = out.item(0) if out.size == 1 else out
             work.memo_key = key
             work.memo = v
@@ -368,83 +369,25 @@ class Delay(Block):
         work.memo_key = key
         work.memo = out.item(0) if out.size == 1 else out.copy()
 
-    def _scalar_lookup(self, t, work):
-        """:meth:`_lookup` of a width-1 history in Python floats (the same
-        arithmetic), or None where it takes the array path (a barycentric stencil).
-        """
-        T, V, n = work.t, work.v, work.n
-        at, val = T.item, V.item
-        q = float(t) - self.tau
-        if work.jumps:
-            jt = work.jump_times
-            i = bisect_right(jt, q)
-            snap = 1e-12 * max(1.0, abs(q))
-            for c in (i - 1, i):
-                if 0 <= c < len(jt) and abs(jt[c] - q) <= snap:
-                    j = work.jumps[c]
-                    return val(j, 0) if t >= jt[c] + self.tau else val(j - 1, 0)
-        last = n - 1
-        t_last = at(last)
-        if q >= t_last:
-            if n == 1 or q - t_last <= 1e-9 * (t_last - at(last - 1)):
-                return val(last, 0)
-            work.extrapolations += 1
-            if t_last <= at(last - 1):      # the newest point is a jump: held
-                return val(last, 0)
-            a = (q - at(last - 1)) / (t_last - at(last - 1))
-            return val(last, 0) * a + (1.0 - a) * val(last - 1, 0)
-        if q <= at(0):
-            return val(0, 0)
-        k = min(work.k, last - 1)
-        steps = 0
-        while at(k) > q:
-            k -= 1
-            steps += 1
-            if steps > 8:
-                k = bisect_right(T, q, 0, n) - 1
-                break
-        while at(k + 1) <= q:
-            k += 1
-            steps += 1
-            if steps > 8:
-                k = bisect_right(T, q, 0, n) - 1
-                break
-        work.k = k
-        tk = at(k)
-        h = at(k + 1) - tk
-        s = q - tk
-        if s <= 1e-9 * h:
-            return val(k, 0)
-        if h - s <= 1e-9 * h:
-            return val(k + 1, 0)
-        lo, hi = 0, n
-        for i in work.jumps:
-            if i <= k:
-                lo = i
-            else:
-                hi = i
-                break
-        m = min(self.n_points, hi - lo)
-        if m == 1:
-            return val(k, 0)
-        j0 = min(max(k - self._below, lo), hi - m)
-        if m == 2:
-            a = s / h
-            return val(k + 1, 0) * a + (1.0 - a) * val(k, 0)
-        if m != 4:
-            return None
-        a, b, c, e = at(j0), at(j0 + 1), at(j0 + 2), at(j0 + 3)
-        qa, qb, qc, qe = q - a, q - b, q - c, q - e
-        w0 = qb * qc * qe / ((a - b) * (a - c) * (a - e))
-        w1 = qa * qc * qe / ((b - a) * (b - c) * (b - e))
-        w2 = qa * qb * qe / ((c - a) * (c - b) * (c - e))
-        w3 = qa * qb * qc / ((e - a) * (e - b) * (e - c))
-        return w0 * val(j0, 0) + w1 * val(j0 + 1, 0) + w2 * val(j0 + 2, 0) + w3 * val(j0 + 3, 0)
-
     def _lookup(self, t, out, work):
         """The history at ``t - tau`` into ``out`` (see the class notes)."""
-        y = (out,)
-        T, V, n = work.t, work.v, work.n
+        self._array_value(self._stencil(t, work), out, work)
+
+    def _scalar_lookup(self, t, work):
+        """:meth:`_lookup` of a width-1 history in Python floats (the same
+        arithmetic), or None where it takes the array path (a barycentric stencil)."""
+        return self._scalar_value(self._stencil(t, work), work)
+
+    def _stencil(self, t, work):
+        """Where the history at ``t - tau`` comes from, found once for both
+        evaluations (:meth:`_array_value`, :meth:`_scalar_value`):
+
+        ``("at", j)``: the point ``V[j]``; ``("line", a, j1, j0)``: ``V[j1] a +
+        (1 - a) V[j0]``; ``("cubic", j0, (w0, w1, w2, w3))``: Lagrange weights of
+        ``V[j0:j0+4]``; ``("bary", j0, m, q)``: the barycentric formula over
+        ``T[j0:j0+m]`` at ``q``. Moves the lookup's cursor ``work.k`` and counts
+        an extrapolation past the newest point."""
+        T, n = work.t, work.n
         at = T.item                     # Python floats: cheaper than numpy scalars
         q = float(t) - self.tau
         if work.jumps:
@@ -456,26 +399,18 @@ class Delay(Block):
                     # At a jump: its side follows t against the replay time t_jump + tau
                     # (the breakpoint the driver landed on), not the rounded q.
                     j = work.jumps[c]
-                    y[0][:] = V[j] if t >= jt[c] + self.tau else V[j - 1]
-                    return
+                    return ("at", j if t >= jt[c] + self.tau else j - 1)
         last = n - 1
         t_last = at(last)
         if q >= t_last:
             if n == 1 or q - t_last <= 1e-9 * (t_last - at(last - 1)):
-                y[0][:] = V[last]
-            elif t_last <= at(last - 1):    # past a jump at the newest point: held
-                work.extrapolations += 1
-                y[0][:] = V[last]
-            else:  # only a fixed step dt > tau gets here
-                work.extrapolations += 1
-                a = (q - at(last - 1)) / (t_last - at(last - 1))
-                out = y[0]
-                np.multiply(V[last], a, out=out)
-                out += (1.0 - a) * V[last - 1]
-            return
+                return ("at", last)
+            work.extrapolations += 1      # only a fixed step dt > tau gets here
+            if t_last <= at(last - 1):    # past a jump at the newest point: held
+                return ("at", last)
+            return ("line", (q - at(last - 1)) / (t_last - at(last - 1)), last, last - 1)
         if q <= at(0):
-            y[0][:] = V[0]
-            return
+            return ("at", 0)
         # Find k with T[k] <= q < T[k+1], walking from the last interval.
         k = min(work.k, last - 1)
         steps = 0
@@ -496,11 +431,9 @@ class Delay(Block):
         h = at(k + 1) - tk
         s = q - tk
         if s <= 1e-9 * h:
-            y[0][:] = V[k]
-            return
+            return ("at", k)
         if h - s <= 1e-9 * h:
-            y[0][:] = V[k + 1]
-            return
+            return ("at", k + 1)
         # The stencil stays on one side of every jump of the input.
         lo, hi = 0, n
         for i in work.jumps:
@@ -511,46 +444,72 @@ class Delay(Block):
                 break
         m = min(self.n_points, hi - lo)
         if m == 1:
-            y[0][:] = V[k]
-            return
+            return ("at", k)
         j0 = min(max(k - self._below, lo), hi - m)
         if m == 2:
-            a = s / h
-            out = y[0]
-            np.multiply(V[k + 1], a, out=out)
-            out += (1.0 - a) * V[k]
-            return
+            return ("line", s / h, k + 1, k)
         if m == 4:
             # Cubic (the default): Lagrange weights in scalar arithmetic.
-            a, b, c, e = T[j0:j0 + 4].tolist()
+            a, b, c, e = at(j0), at(j0 + 1), at(j0 + 2), at(j0 + 3)
             qa, qb, qc, qe = q - a, q - b, q - c, q - e
-            w0 = qb * qc * qe / ((a - b) * (a - c) * (a - e))
-            w1 = qa * qc * qe / ((b - a) * (b - c) * (b - e))
-            w2 = qa * qb * qe / ((c - a) * (c - b) * (c - e))
-            w3 = qa * qb * qc / ((e - a) * (e - b) * (e - c))
+            return ("cubic", j0, (qb * qc * qe / ((a - b) * (a - c) * (a - e)),
+                                  qa * qc * qe / ((b - a) * (b - c) * (b - e)),
+                                  qa * qb * qe / ((c - a) * (c - b) * (c - e)),
+                                  qa * qb * qc / ((e - a) * (e - b) * (e - c))))
+        return ("bary", j0, m, q)
+
+    @staticmethod
+    def _scalar_value(where, work):
+        """The value :meth:`_stencil` found, in Python floats (width 1), or None for a
+        barycentric stencil (:meth:`_array_value` computes it)."""
+        val = work.v.item
+        kind = where[0]
+        if kind == "at":
+            return val(where[1], 0)
+        if kind == "line":
+            _, a, j1, j0 = where
+            return val(j1, 0) * a + (1.0 - a) * val(j0, 0)
+        if kind == "cubic":
+            _, j0, (w0, w1, w2, w3) = where
+            return w0 * val(j0, 0) + w1 * val(j0 + 1, 0) + w2 * val(j0 + 2, 0) \
+                + w3 * val(j0 + 3, 0)
+        return None
+
+    @staticmethod
+    def _array_value(where, out, work):
+        """The value :meth:`_stencil` found, into ``out`` (any width)."""
+        T, V = work.t, work.v
+        kind = where[0]
+        if kind == "at":
+            out[:] = V[where[1]]
+        elif kind == "line":
+            _, a, j1, j0 = where
+            np.multiply(V[j1], a, out=out)
+            out += (1.0 - a) * V[j0]
+        elif kind == "cubic":
+            _, j0, (w0, w1, w2, w3) = where
             if V.ndim == 2 and V.shape[1] == 1:
                 v0, v1, v2, v3 = V[j0:j0 + 4, 0].tolist()
-                y[0][0] = w0 * v0 + w1 * v1 + w2 * v2 + w3 * v3
+                out[0] = w0 * v0 + w1 * v1 + w2 * v2 + w3 * v3
             else:
-                out = y[0]
                 np.multiply(V[j0], w0, out=out)
                 out += w1 * V[j0 + 1]
                 out += w2 * V[j0 + 2]
                 out += w3 * V[j0 + 3]
-            return
-        if work.j0 != j0 or work.bw.size != m:
-            # Barycentric weights of the stencil T[j0:j0+m], cached per stencil.
-            ts = T[j0:j0 + m]
-            diff = ts[:, None] - ts[None, :]
-            np.fill_diagonal(diff, 1.0)
-            work.bw = 1.0 / diff.prod(axis=1)
-            work.j0 = j0
-        # Barycentric formula of the second kind: constants are reproduced exactly.
-        d = q - T[j0:j0 + m]
-        wts = work.bw / d
-        out = y[0]
-        if V.ndim == 2:
-            np.dot(wts, V[j0:j0 + m], out=out)
         else:
-            out[:] = np.tensordot(wts, V[j0:j0 + m], axes=1)
-        out /= wts.sum()
+            _, j0, m, q = where
+            if work.j0 != j0 or work.bw.size != m:
+                # Barycentric weights of the stencil T[j0:j0+m], cached per stencil.
+                ts = T[j0:j0 + m]
+                diff = ts[:, None] - ts[None, :]
+                np.fill_diagonal(diff, 1.0)
+                work.bw = 1.0 / diff.prod(axis=1)
+                work.j0 = j0
+            # Barycentric formula of the second kind: constants are reproduced exactly.
+            d = q - T[j0:j0 + m]
+            wts = work.bw / d
+            if V.ndim == 2:
+                np.dot(wts, V[j0:j0 + m], out=out)
+            else:
+                out[:] = np.tensordot(wts, V[j0:j0 + m], axes=1)
+            out /= wts.sum()
