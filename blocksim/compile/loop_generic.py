@@ -261,6 +261,17 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
 
 
 @_jit
+def _dense(method, f, ta, tq, se, sm, x, k1, out, xs, k2, k3, k4, fa, buf):
+    """The step from ``(ta, x)`` taken again to ``tq`` (its last stage at the left limit
+    ``sm`` where ``tq`` reaches the segment's end ``se``), its state into ``out``."""
+    h = tq - ta
+    tl = ta + h
+    if tl >= se:
+        tl = sm
+    _stages(method, f, ta, h, tl, x, k1, out, xs, k2, k3, k4, fa, buf, False)
+
+
+@_jit
 def _at(f, wit, tq, xv, dd, se, sm, fa):
     """The left limits of the signals and the witnesses at ``tq`` from the state ``xv``."""
     tc = tq
@@ -279,7 +290,6 @@ def locate(method, nw, f, wit, FR0, ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, 
     fa0 = FR0.ctypes.data
     x = xa
     k1 = k1a
-    xn = np.empty(xa.size)
     xs = np.empty(xa.size)
     k2 = np.empty(xa.size)
     k3 = np.empty(xa.size)
@@ -294,13 +304,7 @@ def locate(method, nw, f, wit, FR0, ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, 
     b = tb
     fa = masked_max(mask, sg, wa, nw)
     fb = masked_max(mask, sg, wb, nw)
-    h = tb - ta
-    tl = ta + h
-    if tl >= se:
-        tl = sm
-    _stages(method, f, ta, h, tl, x, k1, xn, xs, k2, k3, k4, fa0, buf, False)
-    for i in range(xa.size):
-        xbt[i] = xn[i]
+    _dense(method, f, ta, tb, se, sm, x, k1, xbt, xs, k2, k3, k4, fa0, buf)
     side = 0
     since = 0
     width = b - a
@@ -308,13 +312,7 @@ def locate(method, nw, f, wit, FR0, ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, 
         if b - a <= tol:
             break
         tc, since, width = illinois_point(a, b, fa, fb, since, width, tol)
-        h = tc - ta
-        tl = ta + h
-        if tl >= se:
-            tl = sm
-        _stages(method, f, ta, h, tl, x, k1, xn, xs, k2, k3, k4, fa0, buf, False)
-        for i in range(xa.size):
-            xc[i] = xn[i]
+        _dense(method, f, ta, tc, se, sm, x, k1, xc, xs, k2, k3, k4, fa0, buf)
         _at(f, wit, tc, xc, dd, se, sm, fa0)
         g = masked_max(mask, sg, w, nw)
         hit = masked_changed(mask, w, wa, nw)
