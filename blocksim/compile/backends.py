@@ -305,8 +305,11 @@ class GeneratedContext(Context):
             self._BT = np.empty(max_n + 1)
         BP, BR, BD, RW, RS, EVT, EW, EM, BB, WB = self._loop_args(pending, max_n, max_events)
         if self.backend == "numba":     # loop_generic's, over the plan's passes
+            stages = self._frame(self._HZ, A)
+            hits = stages.copy()      # (the same frame with the hit flags HF)
+            hits[8], hits[9] = self._HF.ctypes.data, self._HF.size
             head = (_METHOD_ID[self.method], *self.source.loop_flags, *self._passes,
-                    self._frame(self._HZ, A), self._frame(self._HF, A))
+                    stages, hits)
             A = ()
         else:
             head = ()

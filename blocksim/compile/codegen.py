@@ -80,12 +80,13 @@ PY_UNROLL_LIMIT = 64
 """The same for plain Python: past it numpy's product of the interpreted context
 is faster than scalar code, and the plan stays interpreted."""
 
-ENTRY_POINTS = ("rhs", "advance", "locate")
-"""The functions called from Python (numba: ``rhs``): they take the memory
-arrays one by one (numba types an array argument in well under a
-microsecond, a tuple of them in tens); the functions they call take them as
-one tuple ``AA`` (a call of more than 30 arguments compiles to
-``CALL_FUNCTION_EX``, which numba refuses)."""
+ENTRY_POINTS = ("rhs",)
+"""The numba module's functions called from Python with its memory arrays (the
+loop of ``loop_generic`` gets them through the frame): they take them one by
+one (numba types an array argument in well under a microsecond, a tuple of
+them in tens); the functions they call take them as one tuple ``AA`` (a call
+of more than 30 arguments compiles to ``CALL_FUNCTION_EX``, which numba
+refuses)."""
 
 DIALECTS = ("python", "numba")
 
@@ -1281,10 +1282,11 @@ class _Generator:
                       "_sum = np.add.reduce", "", "", "def _nothing(b):", "    return 0.0", ""]
         # the helpers of emitted expressions (blocksim.expr.emit_runtime)
         parts += ["from blocksim.expr.emit_runtime import runtime_namespace as _rtn",
-                  f"globals().update(_rtn(jit={jit}))",
-                  # the loop's plan-independent pieces (numba: compiled once, cached)
-                  f"from blocksim.compile.{'loop_jit' if jit else 'loop_kernels'} import "
-                  + ", ".join(loop_kernels.__all__)]
+                  f"globals().update(_rtn(jit={jit}))"]
+        if not jit:      # (the python loop's plan-independent pieces; numba's loop is
+            #            loop_generic's)
+            parts.append("from blocksim.compile.loop_kernels import "
+                         + ", ".join(loop_kernels.__all__))
         helpers = {}
         for name in self.plan.called:
             if name not in self.fallbacks:
