@@ -456,6 +456,48 @@ def test_one_numba_loop_serves_every_plan():
     assert len(loop_generic.advance.signatures) == 1
 
 
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.parametrize("dt", [1e-3, 4e-3], ids=["delay_longer_than_dt", "dt_longer"])
+def test_numba_keeps_outputs_of_time_per_stage_time(dt):
+    """``_f`` evaluates the outputs of time (sources, a transport delay) once per stage
+    time and forgets them where memory changes: the same run as the interpreted one,
+    where the delay reads its newest point (a step longer than the delay, its value
+    extrapolated, changes when the step's point is pushed: at a crossing the loop
+    takes, the point is evaluated again at its time after the push) and where it
+    does not; a delay of zero (feedthrough) is evaluated each time."""
+    def diagram():
+        d = blocksim.Diagram("memo")
+        d.add("src", "Sine", amplitude=3.0, frequency=30.0, phase=0.3)
+        d.add("step", "Step", time=0.0123, final=2.0)
+        d.add("sum", "Sum", signs="++-")
+        d.add("sat", "Saturation", lower=-0.8, upper=0.8)   # (crossings in the loop)
+        d.add("x", "Integrator")
+        d.add("dl", "Delay", delay=2.5e-3)
+        d.add("same", "Delay", delay=0.0)          # the identity: feedthrough
+        d.add("g", "Gain", K=3.0)
+        d.connect("src.out", "sum.in1")
+        d.connect("step.out", "sum.in2")
+        d.connect("dl.out", "sum.in3")
+        d.connect("sum.out", "sat.in")
+        d.connect("sat.out", "x.in")
+        d.connect("x.out", "same.in")
+        d.connect("same.out", "g.in")
+        d.connect("g.out", "dl.in")
+        return d
+    plan = blocksim.compile_diagram(diagram())
+    src = generate(plan, plan.new_context(0.0), "numba", method="rk4")
+    assert src.memo_size == 4          # the time, src, step and dl
+    assert "MEMO[0] = math.nan" in src.text.split("def _step")[1]
+    opts = dict(solver="rk4", dt=dt, t_final=0.6)
+    ref = blocksim.simulate(diagram(), backend="interpreted", **opts)
+    gen = blocksim.simulate(diagram(), backend="numba", **opts)
+    assert gen.stats["backend"] == "numba", gen.stats["warnings"]
+    assert ref.warnings == gen.warnings
+    assert bool(ref.warnings) == (dt > 2.5e-3)
+    assert gen.stats["loop_events"] >= 4
+    assert_same(ref, gen, tol=1e-12)
+
+
 def test_source_depends_on_structure_not_values():
     """Parameters enter through P: another theta gives the same source."""
     path = os.path.join(ROOT, "diagrams", "rohrs.yaml")

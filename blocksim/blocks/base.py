@@ -321,6 +321,12 @@ class Block:
     #: interpreted context honours that, the generated modules only the type's
     #: value (their source depends on the plan's structure, never on values).
     constant_output: bool = False
+    #: The outputs are a function of the time, the parameters and the block's
+    #: memory alone (a Sine, a Step, a transport Delay: no input feeds an output
+    #: directly, no states, modes or sample hits). Between two changes of the
+    #: memory (an accepted point's ``on_step``) they are the same at the same
+    #: time, so the numba loop evaluates them once per distinct stage time.
+    outputs_of_time: ClassVar[bool] = False
     #: The signals connected to this block's inputs are logged (a scope).
     logs_inputs: ClassVar[bool] = False
     #: Transport delay ``tau`` in s when the output is the input delayed by

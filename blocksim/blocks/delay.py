@@ -119,6 +119,8 @@ class Delay(Block):
     step stays a step and every method keeps its order.
     """
 
+    outputs_of_time = True
+
     batched = True
     batch_varying = ("initial", "buffer")
     kernel_functions = {"delay_value": "blocksim.blocks.delay_kernel:delay_value",

@@ -63,6 +63,8 @@ class SignalGenerator(Block):
     too.
     """
 
+    outputs_of_time = True
+
     parameters = (
         Param("waveform", "square", "square, sawtooth, triangle or chirp", "str"),
         Param("amplitude", 1.0, "peak value", "vector"),

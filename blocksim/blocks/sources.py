@@ -61,6 +61,8 @@ class Step(Block):
     ``time`` is a breakpoint: the solver lands on it and restarts.
     """
 
+    outputs_of_time = True
+
     batched = True
     parameters = (
         Param("time", 1.0, "switch time, s", "number"),
@@ -112,6 +114,8 @@ class Sine(Block):
         Phase in rad.
     bias : float or array_like
     """
+
+    outputs_of_time = True
 
     batched = True
     parameters = (
@@ -177,6 +181,8 @@ class Ramp(Block):
     Ramp). The kink at ``start`` is a breakpoint: the solver lands on it.
     """
 
+    outputs_of_time = True
+
     parameters = (
         Param("slope", 1.0, "slope, units/s", "vector"),
         Param("start", 0.0, "start time, s", "number"),
@@ -239,6 +245,8 @@ class Pulse(Block):
     step ending there sees the value before the edge and the next one starts
     with the value after it.
     """
+
+    outputs_of_time = True
 
     parameters = (
         Param("amplitude", 1.0, "output during a pulse", "vector"),
@@ -322,6 +330,8 @@ class Clock(Block):
     the largest float below ``t_b`` (the left limit), like every source.
     """
 
+    outputs_of_time = True
+
     def setup(self):
         self.declare_ports(outputs={"out": 1})
 
@@ -378,6 +388,8 @@ class FromExpression(Block):
     the expression's value there (write jumps right-continuously, with
     ``>=``).
     """
+
+    outputs_of_time = True
 
     parameters = (
         Param("expression", REQUIRED, "expression of the time t (s)", "expr"),
@@ -480,6 +492,8 @@ class FromTable(Block):
     jumps, and those times are breakpoints. The kinks of the interpolation
     at the other sample times are not breakpoints.
     """
+
+    outputs_of_time = True
 
     parameters = (
         Param("time", None, "sample times, s (n,)", "vector"),

@@ -216,6 +216,8 @@ class GeneratedContext(Context):
         self._rhs_tail = (self._TK, self._HZ)
         self._BT = np.empty(0)
         self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
+        # numba: _f's memo of the outputs of time (codegen._Generator.memo_blocks)
+        self._MEMO = np.full(getattr(src, "memo_size", 1), np.nan)
         #: The loop schedules the replays through the delays itself / handles its
         #: own crossings (see codegen.Source).
         self.loop_replays = src.loop_replays
@@ -424,12 +426,15 @@ class GeneratedContext(Context):
 
     def _frame(self, H, arrays):
         """The frame of the numba passes (see ``codegen._Generator._frame_views``):
-        the addresses and sizes of ``[buf, P, M, TK, H, w]`` (``H`` the hit flags),
-        then of each packed memory array (its address and two dimensions, checked
-        against the types the passes were written for)."""
+        the addresses and sizes of ``[buf, P, M, TK, H, w, MEMO]`` (``H`` the hit
+        flags, ``MEMO`` the memo of ``_f``, forgotten here), then of each packed
+        memory array (its address and two dimensions, checked against the types
+        the passes were written for)."""
         types = self.source.memory_types
-        F = np.empty(12 + 3 * len(types), dtype=np.int64)
-        for j, a in enumerate((self.buf, self._P_loop, self.M, self._TK, H, self.w)):
+        F = np.empty(14 + 3 * len(types), dtype=np.int64)
+        self._MEMO[0] = np.nan           # (memory may have changed since the last call)
+        for j, a in enumerate((self.buf, self._P_loop, self.M, self._TK, H, self.w,
+                               self._MEMO)):
             F[2 * j], F[2 * j + 1] = a.ctypes.data, a.size
         if len(arrays) != len(types):
             raise RuntimeError(f"internal error: {len(arrays)} memory arrays packed, "
@@ -439,7 +444,7 @@ class GeneratedContext(Context):
                 raise RuntimeError(f"internal error: memory array {j} is {a.dtype} "
                                    f"{a.shape}, the numba passes read {dtype} of {ndim} "
                                    "dimensions, C-contiguous")
-            o = 12 + 3 * j
+            o = 14 + 3 * j
             F[o], F[o + 1] = a.ctypes.data, a.shape[0]
             F[o + 2] = a.shape[1] if ndim == 2 else 1
         return F

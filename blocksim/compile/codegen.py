@@ -336,6 +336,9 @@ class _Generator:
         self.n_modes = k
         self.fallbacks = {}
         self.nan_errors = set()
+        self._memo = None
+        #: numba: the signals ``_f`` keeps in ``MEMO[1:]`` (see :meth:`memo_blocks`)
+        self.memo_signals = []
         # numba: the memory arrays of blocks with a compiled form of their memory
         self.memory_start, self.packers, k = {}, [], 0
         #: numba: ``(dtype name, ndim)`` of each memory array (the frame's views)
@@ -613,12 +616,15 @@ class _Generator:
             lines.append(f"G{i}(t, X{i}, U{i}, K{i}, WV{i})")
         return lines
 
-    def _output_pass(self, fn, hits=False):
+    def _output_pass(self, fn, hits=False, memo=None):
         """The output pass; with ``hits`` each sampled block's ``on_sample`` runs
         just before its output where its flag ``HF[j]`` is set (as
-        :meth:`Context.major` does at a sample hit)."""
+        :meth:`Context.major` does at a sample hit). With ``memo`` (a list), the
+        lines of the blocks of :meth:`memo_blocks` go there instead, and their
+        signals into ``self.memo_signals``."""
         plan = self.plan
         lines = []
+        memoized = self.memo_blocks() if memo is not None else ()
         pending = dict(self.sample_index) if hits else {}
         for idx, st in enumerate(plan.stages):
             if st.kind == "linear":
@@ -635,12 +641,43 @@ class _Generator:
             if kern is None:
                 lines += self._call(fn, st.block, "output")
                 continue
+            if st.block in memoized:
+                if fn.needed != before[1] or len(st.ports) < len(b.outputs):
+                    raise RuntimeError(f"internal error: block {st.block!r} declares "
+                                       "outputs_of_time and its kernel reads a signal")
+                memo += kern
+                self.memo_signals += sorted(fn.defined - before[0])
+                continue
             if len(st.ports) < len(b.outputs):
                 kern = self._stage_lines(fn, kern, st.ports, before)
             lines += kern
         for name, j in pending.items():
             lines += self._sample_lines(fn, name, j)
         return lines
+
+    def memo_blocks(self):
+        """numba: the blocks whose outputs ``_f`` keeps per stage time (a memo).
+
+        Those declaring :attr:`Block.outputs_of_time` with a kernel, no sample
+        hits, modes, states or feedthrough. Their values at a time depend on
+        their memory only besides, and the memo is forgotten wherever memory
+        may change: in ``_step`` and ``_upd`` and at each call of the loop from
+        Python (the frame's ``MEMO[0]``, the time of the values kept, is then
+        NaN). Within a step, rk4's two midpoint stages and its last stage and
+        the accepted point share their times: half the evaluations.
+        """
+        if self.dialect != "numba":
+            return set()
+        if self._memo is None:
+            self._memo = set()
+            for name in self.plan.called:
+                b = self.blocks[name]
+                if type(b).outputs_of_time and name not in self.sample_index \
+                        and name not in self.mode_start and not b.n_states \
+                        and not b.feedthrough() and not _constant(b) \
+                        and name not in self.fallbacks:
+                    self._memo.add(name)
+        return self._memo
 
     def _stage_lines(self, fn, lines, ports, before):
         """The lines of a block's output kernel that compute ``ports`` only.
@@ -779,7 +816,16 @@ class _Generator:
         numba = self.dialect == "numba"
         fn = _Function(self, lists=self.lists)
         hits = self.no_crossing is None and bool(self.sample_index)
-        body = self._output_pass(fn, hits) + self._deriv_pass(fn)
+        memo = [] if numba and not arrays else None
+        body = self._output_pass(fn, hits, memo)
+        if memo:
+            # the values at the time MEMO[0] again, else evaluated and kept
+            kept = self.memo_signals
+            body = (["if t == MEMO[0]:"] + [f"    s{k} = MEMO[{j + 1}]" for j, k in enumerate(kept)]
+                    + ["else:"] + ["    " + ln for ln in memo]
+                    + ["    MEMO[0] = t"] + [f"    MEMO[{j + 1}] = s{k}" for j, k in enumerate(kept)]
+                    + body)
+        body += self._deriv_pass(fn)
         if numba and arrays:
             head = [f"x{i} = X[{i}]" for i in range(ns)]
         elif numba:
@@ -813,7 +859,8 @@ class _Generator:
         lines = [f"F = carray(frame_pointer(fa), ({_FRAME_HEAD + 3 * len(self.memory_types)},), "
                  "np.int64)"]
         for j, (a, dtype) in enumerate((("buf", "float64"), ("P", "float64"), ("M", "int8"),
-                                        ("TK", "int64"), ("HF", "int8"), ("w", "float64"))):
+                                        ("TK", "int64"), ("HF", "int8"), ("w", "float64"),
+                                        ("MEMO", "float64"))):
             lines.append(f"{a} = carray(frame_pointer(F[{2 * j}]), (F[{2 * j + 1}],), "
                          f"np.{dtype})")
         for j, (dtype, ndim) in enumerate(self.memory_types):
@@ -832,7 +879,7 @@ class _Generator:
                 if self.blocks[name].has_hook("on_update") else []
             body += [f"if HF[{j}]:"] + ["    " + ln for ln in lines] + [f"    TK[{j}] += 1"]
         if self.dialect == "numba":
-            return self._pass("_upd", self._load(fn) + body)
+            return self._pass("_upd", self._forget() + self._load(fn) + body)
         return self._def("_upd(t, buf, P, M, A, TK, HF)", self._load(fn) + body + ["return 0"],
                          internal=True)
 
@@ -898,7 +945,11 @@ class _Generator:
             if kern is None:
                 raise Unsupported(f"block {name!r} has step memory and no numba kernel")
             body += kern
-        return self._pass("_step", self._load(fn) + body)
+        return self._pass("_step", self._forget() + self._load(fn) + body)
+
+    def _forget(self):
+        """numba: the line forgetting ``_f``'s memo (memory changes after it)."""
+        return ["MEMO[0] = math.nan"] if self.memo_blocks() else []
 
     def _hook_lines(self):
         """Python dialect: the ``on_step`` hooks of the accepted step (calls of the
@@ -1345,6 +1396,8 @@ class _Generator:
                      self.no_crossing if self.has_advance else no_advance,
                      self.loop_replays, self.no_loop_events, self._ticks, self.nan_errors)
         src.memory_types = list(self.memory_types)
+        #: numba: the length of the frame's MEMO (its time, then the values kept)
+        src.memo_size = 1 + len(self.memo_signals)
         # (numba: what loop_generic's loop is told of the plan)
         src.loop_flags = (self.ctx.n_witnesses, int(self.no_loop_events is None),
                           int(self.no_crossing is None), int(bool(self.ctx.on_step_blocks)),
@@ -1396,7 +1449,7 @@ def _memory_arguments(text, n):
     return "\n".join(out)
 
 
-_FRAME_HEAD = 12
+_FRAME_HEAD = 14
 
 _F_SIG = "int64(float64, uint64, uint64, uint64)"
 """numba's ``_f(t, x, d, frame)``: the addresses of the state, the derivative and the frame."""

@@ -51,6 +51,9 @@ LOOP_EVENTS = 4 * ZENO_EVENTS
 #: Zeno: this many successive intervals between one block's events shrinking by a
 #: steady ratio (within 20 %), the next one below what the solver resolves.
 ZENO_GEOMETRIC = 5
+#: Fewest rows of room in the log a generated loop is run into (it stops there and
+#: goes on after the log grew) rather than growing the log first.
+LOG_ROOM = 1024
 #: With witness functions an adaptive step is at most ``span / WITNESS_STEPS``
 #: (Simulink's automatic maximum step): a witness that crosses and returns
 #: within one step would not be seen, and the error control of the states
@@ -293,8 +296,10 @@ class Run:
             # a hint (the log doubles when full, copying it): the first point, the
             # steps (the generated loop reserves room for its most steps, two more
             # than the grid has), the breakpoints and room for located crossings
+            # (each adds a step or two: the noisy two-cart's 530 add 1060 to its
+            # 60 000; rows never written cost no memory, the pages untouched)
             grid = int(span / opts.dt) if self.fixed else 0
-            capacity = (grid + 3 + 64 + grid // 64 if self.fixed else 1024) \
+            capacity = (grid + 3 + 64 + grid // 16 if self.fixed else 1024) \
                 + len(self.bps.heap)
         self.k_out = 0
         self.rec = Recorder(index, capacity)
@@ -502,7 +507,14 @@ class Run:
                 t_stop, pending = solver.t_bound, ()
                 span, extra = t_stop - solver.t, 0
             n = min(int(span / opts.dt) + 2 + extra,
-                    self.max_steps_budget - self.stats["steps"], chunk)
+                    self.max_steps_budget - self.stats["steps"])
+            cut = n >= chunk
+            n = min(n, chunk)
+            room = self.rec.capacity - self.rec.n
+            if self.out_times is None and n > room >= LOG_ROOM:
+                # the log's room first (a most-steps bound past it would copy the
+                # whole log to grow it, where the steps left may well fit)
+                n, cut = room, True
             if n <= 0:
                 return False
             ticks = dict(ctx.ticks)
@@ -528,7 +540,7 @@ class Run:
                 solver.t_bound = t_bound
             if opts.progress is not None and steps:
                 opts.progress(solver.t, opts.t_final)
-            if steps and (status == 0 and n == chunk
+            if steps and (status == 0 and cut
                           or status == 1 and crosses and t_stop < opts.t_final - self.tol):
                 continue          # a full chunk, or the end of a window: go on
             return False
@@ -560,13 +572,20 @@ class Run:
         if not events:
             return
         self.stats["loop_events"] = self.stats.get("loop_events", 0) + len(events)
-        for t_c, before, after in events:
-            which = np.flatnonzero(before != after)
-            wanted = set(ctx.witness_owner[self._wanted(before.astype(float), which)])
+        # (the masks of all crossings at once: a generated loop hands back hundreds)
+        before = np.array([b for _, b, _ in events])
+        changed = before != np.array([a for _, _, a in events])
+        dirs = ctx.witness_directions
+        rising = ~before
+        wanted = changed & ((dirs == 0) | ((dirs > 0) & rising) | ((dirs < 0) & ~rising))
+        owner = ctx.witness_owner.tolist()
+        for (t_c, _, _), ch, wa in zip(events, changed.tolist(), wanted.tolist()):
+            which = [i for i, c in enumerate(ch) if c]
+            logged = {owner[i] for i in which if wa[i]}
             inexact = self._inexact(which)
-            for name in sorted(set(ctx.witness_owner[which])):
+            for name in sorted({owner[i] for i in which}):
                 self._record_event(t_c, name, "unlocated" if name in inexact else "switch",
-                                   logged=name in wanted, resolution=self.opts.dt)
+                                   logged=name in logged, resolution=self.opts.dt)
 
     def _replay(self, passed, ticks):
         """The breakpoints the generated loop passed (times ``passed``, in order):
@@ -746,8 +765,8 @@ class Run:
     def _inexact(self, which):
         """The owners of the crossings ``which`` that are a block's rule on the step
         (``Block.witness_exact``), not the instant of their switch; counted."""
-        idx = which[~self.ctx.witness_exact[which]]
-        names = set(self.ctx.witness_owner[idx])
+        exact, owner = self.ctx.witness_exact, self.ctx.witness_owner
+        names = {owner[i] for i in which if not exact[i]}
         for name in names:
             self.decided[name] = self.decided.get(name, 0) + 1
         return names
@@ -796,14 +815,17 @@ class Run:
             self.events.append((t, name, kind))
             times = self.logged.setdefault(name, deque(maxlen=ZENO_GEOMETRIC + 2))
             times.append(t)
-            gaps = np.diff(times)
-            if gaps.size == ZENO_GEOMETRIC + 1 and np.all(gaps > 0):
-                ratios = gaps[1:] / gaps[:-1]
-                if ratios.max() < 1.0 and ratios.max() < 1.2 * ratios.min() \
-                        and gaps[-1] * ratios[-1] < resolution:
-                    why = (f"events {gaps[-1]:.3g} s apart and closing in geometrically "
-                           f"(ratio {ratios[-1]:.3g}), the next one below the step's "
-                           f"resolution ({resolution:.3g} s)")
+            if len(times) == ZENO_GEOMETRIC + 2:      # (Python floats: a few of them)
+                ts = list(times)
+                gaps = [b - a for a, b in zip(ts, ts[1:])]
+                if all(g > 0 for g in gaps):
+                    ratios = [b / a for a, b in zip(gaps, gaps[1:])]
+                    top = max(ratios)
+                    if top < 1.0 and top < 1.2 * min(ratios) \
+                            and gaps[-1] * ratios[-1] < resolution:
+                        why = (f"events {gaps[-1]:.3g} s apart and closing in geometrically "
+                               f"(ratio {ratios[-1]:.3g}), the next one below the step's "
+                               f"resolution ({resolution:.3g} s)")
         if why is not None:
             raise SimulationError(
                 f"Zeno behaviour: {why}, up to t = {t:.10g}; events pile up (a bouncing "
