@@ -611,7 +611,7 @@ class Run:
             w_prev[:] = ctx.witnesses(t)
 
     def _solver(self, method, t, x, t_bound, h):
-        plan, opts = self.plan, self.opts
+        opts = self.opts
         if self.fixed:
             return FixedStepSolver(method, self.ctx.rhs_in_place, self.ctx.x, t, x, t_bound,
                                    opts.t0, float(opts.dt), self.tol)
