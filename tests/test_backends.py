@@ -498,6 +498,60 @@ def test_numba_keeps_outputs_of_time_per_stage_time(dt):
     assert_same(ref, gen, tol=1e-12)
 
 
+def switching_loop():
+    """A relay (modes with memory: hysteresis), a saturation, a dead zone, a switch and
+    an abs around an integrator and a transport delay (``on_step`` memory)."""
+    d = blocksim.Diagram("switching")
+    d.add("src", "Sine", amplitude=2.0, frequency=9.0, phase=0.4)
+    d.add("sum", "Sum", signs="+-")
+    d.add("sat", "Saturation", lower=-0.7, upper=0.9)
+    d.add("x", "Integrator")
+    d.add("relay", "Relay", on_point=0.05, off_point=-0.05, on_value=1.0, off_value=-1.0)
+    d.add("dz", "DeadZone", start=-0.02, end=0.03)
+    d.add("abs", "Abs")
+    d.add("pick", "Switch", threshold=0.0)
+    d.add("dl", "Delay", delay=0.05)
+    d.add("y", "Integrator")
+    d.connect("src.out", "sum.in1")
+    d.connect("dl.out", "sum.in2")
+    d.connect("sum.out", "sat.in")
+    d.connect("sat.out", "x.in")
+    d.connect("x.out", "relay.in")
+    d.connect("x.out", "dz.in")
+    d.connect("dz.out", "abs.in")
+    d.connect("relay.out", "pick.in1")
+    d.connect("x.out", "pick.control")
+    d.connect("abs.out", "pick.in2")
+    d.connect("pick.out", "dl.in")
+    d.connect("pick.out", "y.in")
+    return d
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.xdist_group("paper:two_cart")
+def test_numba_switches_in_its_loop_with_location_off():
+    """Location off: the numba loop switches modes at the accepted point past a crossing
+    itself (on_step, the modes settled, on_step again, as the driver does), and the run
+    counts each switch as not located: the same run, events and summary as the
+    interpreted one, on a paper design and on a plan of relays, limits and switches."""
+    path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
+    cases = [(lambda: blocksim.load(path), dict(t_final=4.0)),
+             (switching_loop, dict(t_final=1.5))]
+    for make, extra in cases:
+        opts = dict(solver="rk4", dt=1e-3, zero_crossings=False, **extra)
+        plan = blocksim.compile_diagram(make())
+        assert backends.report(plan, method="rk4", zero_crossings=False)["numba"]["events"] \
+            is None
+        ref = blocksim.simulate(make(), backend="interpreted", **opts)
+        gen = blocksim.simulate(make(), backend="numba", **opts)
+        assert gen.stats["backend"] == "numba", gen.stats["warnings"]
+        assert gen.stats["loop_events"] >= 10
+        assert {e[2] for e in ref.events} == {"unlocated"}
+        assert ref.events == gen.events
+        assert ref.warnings == gen.warnings and "were not located" in ref.warnings[0]
+        assert_same(ref, gen, tol=1e-11)
+
+
 def test_source_depends_on_structure_not_values():
     """Parameters enter through P: another theta gives the same source."""
     path = os.path.join(ROOT, "diagrams", "rohrs.yaml")

@@ -451,10 +451,19 @@ def test_auto_runs_each_run_alone_on_numba_where_it_pays(path, monkeypatch):
     assert not ens_sim._numba_pays(plan, opts, 4)         # 800 steps: batches
     adaptive = simulation_options(plan.diagram, solver="RK45", t_final=2.0)
     assert not ens_sim._numba_pays(plan, adaptive, 2000)
-    # location off: each switch would return to the driver; batches are faster
+    # location off: the loop switches at its accepted points itself
     off = simulation_options(plan.diagram, t_final=2.0, output_interval=0.05,
                              zero_crossings=False)
-    assert not ens_sim._numba_pays(plan, off, 2000)
+    assert ens_sim._numba_pays(plan, off, 2000)
+    # ... but not where a block's modes are not numba's (Backlash chooses its mode at
+    # every breakpoint: each switch would return to the driver; batches are faster)
+    lash = blocksim.load(path)
+    lash.add("lash", "Backlash", deadband=0.1)
+    lash.connect("p.out", "lash.in")
+    lash_plan = blocksim.compile_diagram(lash)
+    off = simulation_options(lash_plan.diagram, t_final=2.0, output_interval=0.05,
+                             zero_crossings=False)
+    assert not ens_sim._numba_pays(lash_plan, off, 2000)
     monkeypatch.setattr(backends, "numba_available", lambda: False)
     assert not ens_sim._numba_pays(plan, opts, 2000)
 

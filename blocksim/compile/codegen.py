@@ -286,8 +286,9 @@ class Source:
         transport delays itself (no delay reaches another one), so it runs to
         ``t_final`` instead of in windows of the shortest delay.
     loop_events : bool
-        ``advance`` handles its located crossings itself (``no_loop_events``:
-        why not).
+        ``advance`` handles its crossings itself (``no_loop_events``: why
+        not): located, or with location off (numba) the switches at its
+        accepted points.
     ticks : ndarray of int64, shape (n_sampled, 2)
         ``advance``'s argument ``TI``: per sampled block, the indices in
         ``params`` of its offset and period.
@@ -462,17 +463,19 @@ class _Generator:
         return not any(reach.get(d) for d in delays)
 
     def _loop_events_problem(self):
-        """Why the loop cannot handle a located crossing itself (None: it can).
+        """Why the loop cannot handle a crossing itself (None: it can).
 
-        It can where it schedules the replays itself, the modes are locked and
-        every block with modes has a ``"mode"`` kernel (what ``update_mode``
-        does, writing ``M``); then at a crossing the loop locates it, switches
-        the modes and goes on, as the driver's ``Run._event`` does.
+        It can where it schedules the replays itself and every block with
+        modes has a ``"mode"`` kernel (what ``update_mode`` does, writing
+        ``M``); then at a crossing the loop locates it, switches the modes and
+        goes on, as the driver's ``Run._event`` does. With location off
+        (numba), it switches at the accepted point past it, as
+        ``Run._unlocated`` does; the python loop hands those back.
         """
         if not self.ctx.n_witnesses:
             return "no witnesses"
-        if not self.locked:
-            return "zero-crossing location is off"
+        if not self.locked and self.dialect != "numba":
+            return "zero-crossing location is off (the python loop hands each switch back)"
         if not self.loop_replays:
             return "the loop does not schedule the replays through the delays"
         saved = list(self.params)
@@ -1399,7 +1402,8 @@ class _Generator:
         #: numba: the length of the frame's MEMO (its time, then the values kept)
         src.memo_size = 1 + len(self.memo_signals)
         # (numba: what loop_generic's loop is told of the plan)
-        src.loop_flags = (self.ctx.n_witnesses, int(self.no_loop_events is None),
+        events = 0 if self.no_loop_events is not None else 1 if self.locked else 2
+        src.loop_flags = (self.ctx.n_witnesses, events,
                           int(self.no_crossing is None), int(bool(self.ctx.on_step_blocks)),
                           int(self.no_crossing is None and bool(self.sample_index)),
                           int(bool(self.loop_replays)), len(self.ctx.witness_slices) + 1,

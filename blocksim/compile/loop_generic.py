@@ -12,7 +12,8 @@ serves every plan: a new plan compiles its passes only.
 
 The plan's features the generated loop was written for are arguments here
 (``method`` 0 euler, 1 heun, 2 rk4; ``nw`` witnesses; ``events``: the loop
-takes its crossings itself; ``cross``: it passes sample hits and
+takes its crossings itself, 1 located, 2 with location off: the switches at
+its accepted points; ``cross``: it passes sample hits and
 breakpoints; ``hooks``: ``on_step`` kernels; ``hits``: ``on_update`` at
 sample hits; ``replays``: it schedules the delays' replays; ``settle``: most
 evaluations until the modes settle; ``checked``: a stage with a non-finite
@@ -69,6 +70,20 @@ def _stages(method, f, t, h, tl, x, k1, xn, xs, k2, k3, k4, fa, buf, checked):
     h6 = h / 6.0
     rk4_sum(xn, x, k1, k2, k3, k4, h6)
     return True
+
+
+@_jit
+def _settle(mds, f, t, x, k1, fa, buf, BB, settle):
+    """Every block with modes chooses its mode, the signals and ``k1`` follow, until
+    no signal changes (at most ``settle`` rounds): ``Context._settle_modes``."""
+    it = 0
+    while True:
+        copy_into(BB, buf)
+        mds(t, fa)
+        f(t, x.ctypes.data, k1.ctypes.data, fa)
+        it += 1
+        if same_signals(buf, BB) or it == settle:
+            return
 
 
 @_jit
@@ -143,7 +158,33 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
         f(sm if bound else te, xn.ctypes.data, k1n.ctypes.data, fa0)
         if nw:
             wit(te, fa0)
-        if events:
+        if events == 2:
+            # location off: a switch at the accepted point, as the driver's
+            # Run._unlocated takes it (on_step, the modes settled, on_step again)
+            if any_changed(w, wp, nw):
+                if bound or nev >= EVT.size or not all_finite(buf):
+                    status = 3
+                    break
+                record_event(EW, nev, w, wp, nw)
+                EVT[nev] = te
+                nev += 1
+                steps += 1
+                n += 1
+                t = te
+                x, xn = xn, x
+                if hooks:
+                    stp(t, fa0)
+                _settle(mds, f, t, x, k1, fa0, buf, BB, settle)
+                if hooks:
+                    stp(t, fa0)
+                if not all_finite(buf):
+                    status = 6
+                    break
+                row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
+                wit(t, fa0)
+                copy_into(wp, w)
+                continue
+        elif events:
             if loc == 1:
                 g = masked_max(EM, sg, w, nw)
                 hit = masked_changed(EM, w, wp, nw)
@@ -166,15 +207,7 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
                 x, xn = xn, x
                 if hooks:
                     stp(t, fa0)
-                it = 0
-                while True:
-                    copy_into(BB, buf)
-                    mds(t, fa0)
-                    f(t, x.ctypes.data, k1.ctypes.data, fa0)
-                    it += 1
-                    same = same_signals(buf, BB)
-                    if same or it == settle:
-                        break
+                _settle(mds, f, t, x, k1, fa0, buf, BB, settle)
                 if hooks:
                     stp(t, fa0)
                 if not all_finite(buf):

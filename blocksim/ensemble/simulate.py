@@ -178,8 +178,8 @@ def _numba_pays(plan, opts, n_runs):
     the plan's fixed-step loop compiles there (every block has a kernel) and the
     ensemble's steps, over all runs, pay for compiling it (``NUMBA_MIN_STEPS``, as
     for one long run), and the loop switches at its crossings itself where blocks
-    switch. Measured on the noisy two-cart, location on: 0.12 s a run against 2 s a
-    run in batches (docs/ensembles.md)."""
+    switch. Measured on the noisy two-cart: 0.06 s a run (location on) and 0.08 s
+    (off) against 2 s and 0.08 s a run in batches (docs/ensembles.md)."""
     from ..compile import backends
 
     if opts.solver not in ("euler", "heun", "rk4") or not backends.numba_available():
@@ -190,9 +190,9 @@ def _numba_pays(plan, opts, n_runs):
     rep = backends.report(plan, method=opts.solver, zero_crossings=opts.zero_crossings)["numba"]
     if not rep["ok"] or rep["loop"] is not None:
         return False
-    # where the blocks switch, only if the loop switches them itself (with location
-    # off, each switch returns to the driver: batches are faster, 0.14 s a run of
-    # the noisy two-cart against 0.3 s)
+    # where the blocks switch, only if the loop switches them itself (located, or with
+    # location off at its accepted points; where each switch returned to the driver,
+    # batches were faster: 0.14 s a run of the noisy two-cart against 0.3 s)
     moded = any(plan.diagram.blocks[n].n_witnesses for n in plan.called)
     return not moded or rep["events"] is None
 

@@ -48,12 +48,19 @@ ZENO_WINDOW = 1e-6
 #: Most crossings a generated loop handles before the driver records them (and
 #: checks them for Zeno behaviour).
 LOOP_EVENTS = 4 * ZENO_EVENTS
+#: With location off, most switches a generated loop takes before the driver counts
+#: them (no Zeno test: a switch at an accepted point cannot pile up in time).
+LOOP_SWITCHES = 4096
 #: Zeno: this many successive intervals between one block's events shrinking by a
 #: steady ratio (within 20 %), the next one below what the solver resolves.
 ZENO_GEOMETRIC = 5
 #: Fewest rows of room in the log a generated loop is run into (it stops there and
 #: goes on after the log grew) rather than growing the log first.
 LOG_ROOM = 1024
+#: Most steps of one call of a generated loop whose blocks keep packed memory (a
+#: delay's history gets room for two points a step: 1 MiB of float64 for each
+#: element of its input); each call costs about 0.3 ms of Python.
+MEMORY_CHUNK = 1 << 16
 #: With witness functions an adaptive step is at most ``span / WITNESS_STEPS``
 #: (Simulink's automatic maximum step): a witness that crosses and returns
 #: within one step would not be seen, and the error control of the states
@@ -486,10 +493,11 @@ class Run:
         # progress every 256 steps (as the interpreted loop); a memory block's
         # packed history grows by at most a chunk
         chunk = 256 if opts.progress is not None else \
-            4096 if getattr(ctx, "packs_memory", False) else 1 << 30
+            MEMORY_CHUNK if getattr(ctx, "packs_memory", False) else 1 << 30
         crosses = ctx.crosses
         replays = crosses and getattr(ctx, "loop_replays", False)
-        max_events = LOOP_EVENTS if getattr(ctx, "loop_events", False) else 0
+        max_events = 0 if not getattr(ctx, "loop_events", False) else \
+            LOOP_EVENTS if self.zc else LOOP_SWITCHES
         while True:
             if crosses:
                 if replays:
@@ -557,7 +565,8 @@ class Run:
         replays through the delays itself: the points it passed leave the heap,
         the replays it scheduled and did not reach (``scheduled``) enter it, and
         each crossing it handled is recorded (Zeno included) as ``_event``
-        records it."""
+        records it; with location off, each switch as ``_count_unlocated`` counts
+        it."""
         ctx, bps = self.ctx, self.bps
         heap = bps.heap
         if passed.size:
@@ -579,6 +588,13 @@ class Run:
         rising = ~before
         wanted = changed & ((dirs == 0) | ((dirs > 0) & rising) | ((dirs < 0) & ~rising))
         owner = ctx.witness_owner.tolist()
+        if not self.zc:
+            # location off: switches at accepted points, as _count_unlocated counts them
+            for (t_c, _, _), wa in zip(events, wanted.tolist()):
+                for name in sorted({owner[i] for i, c in enumerate(wa) if c}):
+                    self.unlocated[name] = self.unlocated.get(name, 0) + 1
+                    self.events.append((float(t_c), name, "unlocated"))
+            return
         for (t_c, _, _), ch, wa in zip(events, changed.tolist(), wanted.tolist()):
             which = [i for i, c in enumerate(ch) if c]
             logged = {owner[i] for i in which if wa[i]}
