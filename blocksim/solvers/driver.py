@@ -58,9 +58,12 @@ ZENO_GEOMETRIC = 5
 #: goes on after the log grew) rather than growing the log first.
 LOG_ROOM = 1024
 #: Most steps of one call of a generated loop whose blocks keep packed memory (a
-#: delay's history gets room for two points a step: 1 MiB of float64 for each
-#: element of its input); each call costs about 0.3 ms of Python.
-MEMORY_CHUNK = 1 << 16
+#: delay's history gets room for two points a step). Each call costs about 0.3 ms of
+#: Python, but more room costs more: 65536 steps made Example 6 1 ms faster and an
+#: ensemble of two-cart runs 5 % slower, 60 % on a Dask worker (whose allocator
+#: returns freed memory at once: MALLOC_TRIM_THRESHOLD_ = 64 KiB, so every run's
+#: room is fresh pages).
+MEMORY_CHUNK = 4096
 #: With witness functions an adaptive step is at most ``span / WITNESS_STEPS``
 #: (Simulink's automatic maximum step): a witness that crosses and returns
 #: within one step would not be seen, and the error control of the states
