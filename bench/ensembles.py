@@ -18,8 +18,9 @@ alone  the cart sweep with location on, every run alone on the numba back end
        on 2 Dask workers, against one run interpreted and one run on numba (cached).
        --alone-runs (default 200: the time per run does not depend on M here).
 dask   the cart sweep (location off) on a local Dask cluster of 1 and of 2 worker
-       processes, with the same two batches, then with the default batches (one per
-       worker). Target: 2 workers >= 1.6x faster than 1.
+       processes, with the same two tasks (batch_size: half the runs), then with the
+       defaults (the row says which mode and back end ran). Target: 2 workers >= 1.6x
+       faster than 1.
 peers  a plain Python loop over blocksim.simulate and PathSim looping the same design
        (bench/pathsim_paper.py), each timed over --loop-runs runs and scaled to the
        ensemble's size (said in the table).
@@ -146,11 +147,12 @@ def section_dask(args):
     for label, kw in (("same 2 batches", {"batch_size": half}), ("defaults", {})):
         times = {}
         for w in (1, 2):
-            times[w], _ = ensemble(path, runs, workers=w, **kw, **opts)
+            times[w], res = ensemble(path, runs, workers=w, **kw, **opts)
         speed = times[1] / times[2]
         row("MET" if speed >= 1.6 else "NOT MET",
             f"two-cart {len(runs)} runs, 2 Dask workers vs 1 ({label})", ">= 1.6x faster",
-            f"{speed:.2f}x ({times[2]:.1f} s vs {times[1]:.1f} s, cluster start included)")
+            f"{speed:.2f}x ({times[2]:.1f} s vs {times[1]:.1f} s, cluster start included; "
+            f"{res.stats['mode']}, {res.stats['backend']})")
 
 
 def section_peers(args):

@@ -662,12 +662,12 @@ class _Generator:
         """numba: the blocks whose outputs ``_f`` keeps per stage time (a memo).
 
         Those declaring :attr:`Block.outputs_of_time` with a kernel, no sample
-        hits, modes, states or feedthrough. Their values at a time depend on
-        their memory only besides, and the memo is forgotten wherever memory
+        hits, modes, states or feedthrough. Besides the time, their values
+        depend on their memory only, so the memo is forgotten wherever memory
         may change: in ``_step`` and ``_upd`` and at each call of the loop from
         Python (the frame's ``MEMO[0]``, the time of the values kept, is then
-        NaN). Within a step, rk4's two midpoint stages and its last stage and
-        the accepted point share their times: half the evaluations.
+        NaN). Within a rk4 step the two midpoint stages share a time, and the
+        last stage and the accepted point another: half the evaluations.
         """
         if self.dialect != "numba":
             return set()
