@@ -10,9 +10,10 @@ rohrs  101 runs of diagrams/rohrs.yaml over theta in [-3, 0] (rk4, dt = 1e-3, 60
        logging at 0.1 s) against ONE run of the same file (load + compile + simulate,
        the work the ensemble does per run; best of 3). Target: <= 5x one run.
 cart   1000 runs of diagrams/two_cart.yaml with noise seeds 1..1000 (same solver,
-       logging at 0.1 s) against one run. Target: <= 20x one run. Measured with
-       zero-crossing location on (the file's default: every crossing of any run of a
-       batch is a step of all its runs) and off.
+       logging at 0.1 s) against one run interpreted (also said: against one run on
+       the python back end). Target: <= 20x one run. Measured with zero-crossing
+       location on (the file's default) and off; the row says which mode ran (batched,
+       or each run alone on numba).
 alone  the cart sweep with location on, every run alone on the numba back end
        (backend="numba": each run its own steps and crossings), in this process and
        on 2 Dask workers, against one run interpreted and one run on numba (cached).
@@ -102,14 +103,19 @@ def section_cart(args):
         opts = dict(t_final=tf, output_interval=0.1, signals=["r", "y"],
                     zero_crossings=zc)
         single = {k: v for k, v in opts.items() if k != "signals"}
-        t1, r1 = one_run(path, runs[0], **single)
+        # one run interpreted (the engine the batches use; what "auto" ran for one run
+        # when the issue was filed), and on the python back end (auto's choice for one
+        # run too short to pay for numba's compiling, when numba has not cached it)
+        t1, r1 = one_run(path, runs[0], backend="interpreted", **single)
+        t_py, _ = one_run(path, runs[0], backend="python", **single)
         te, re_ = ensemble(path, runs, **opts)
         dev = float(np.max(np.abs(re_["y"][0] - r1["y"])))
         ratio = te / t1
         label = "location on" if zc else "location off"
         row("MET" if ratio <= 20 else "NOT MET",
-            f"two-cart {len(runs)} seeds, {tf:g} s, vs one run ({label})", "<= 20x",
-            f"{ratio:.2f}x ({te:.1f} s vs {t1:.2f} s; {re_.stats['mode']}, "
+            f"two-cart {len(runs)} seeds, {tf:g} s, vs one interpreted run ({label})", "<= 20x",
+            f"{ratio:.2f}x ({te:.1f} s vs {t1:.2f} s; {te / t_py:.1f}x one python run, "
+            f"{t_py:.2f} s; {re_.stats['mode']}, "
             f"{re_.stats['backend']}, {re_.stats['batches']} batches, "
             f"{re_.stats['steps']} steps; run 0 vs alone {dev:.1e})")
 

@@ -834,7 +834,11 @@ class Run:
             self.events.append((t, name, kind))
             times = self.logged.setdefault(name, deque(maxlen=ZENO_GEOMETRIC + 2))
             times.append(t)
-            if len(times) == ZENO_GEOMETRIC + 2:      # (Python floats: a few of them)
+            g1 = t - times[-2] if len(times) == ZENO_GEOMETRIC + 2 else 0.0
+            g2 = times[-2] - times[-3] if g1 > 0 else 0.0
+            # (the last ratio below 1 and the next gap below the resolution first: a
+            # few Python floats, where most events stop)
+            if g2 > 0 and g1 < g2 and g1 * (g1 / g2) < resolution:
                 ts = list(times)
                 gaps = [b - a for a, b in zip(ts, ts[1:])]
                 if all(g > 0 for g in gaps):
