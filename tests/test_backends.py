@@ -500,7 +500,8 @@ def test_numba_keeps_outputs_of_time_per_stage_time(dt):
 
 def switching_loop():
     """A relay (modes with memory: hysteresis), a saturation, a dead zone, a switch and
-    an abs around an integrator and a transport delay (``on_step`` memory)."""
+    an abs around an integrator and a transport delay (``on_step`` memory); the relay
+    reads the integrator through a hold, so it switches at sample hits (breakpoints)."""
     d = blocksim.Diagram("switching")
     d.add("src", "Sine", amplitude=2.0, frequency=9.0, phase=0.4)
     d.add("sum", "Sum", signs="+-")
@@ -516,7 +517,9 @@ def switching_loop():
     d.connect("dl.out", "sum.in2")
     d.connect("sum.out", "sat.in")
     d.connect("sat.out", "x.in")
-    d.connect("x.out", "relay.in")
+    d.add("hold", "ZeroOrderHold", sample_time=0.0125)
+    d.connect("x.out", "hold.in")
+    d.connect("hold.out", "relay.in")
     d.connect("x.out", "dz.in")
     d.connect("dz.out", "abs.in")
     d.connect("relay.out", "pick.in1")

@@ -158,16 +158,20 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
         f(sm if bound else te, xn.ctypes.data, k1n.ctypes.data, fa0)
         if nw:
             wit(te, fa0)
+        switched = False
         if events == 2:
             # location off: a switch at the accepted point, as the driver's
-            # Run._unlocated takes it (on_step, the modes settled, on_step again)
+            # Run._unlocated takes it (on_step, the modes settled, on_step again);
+            # on a breakpoint, its modes are chosen there (below)
             if any_changed(w, wp, nw):
-                if bound or nev >= EVT.size or not all_finite(buf):
+                if nev >= EVT.size or not all_finite(buf):
                     status = 3
                     break
                 record_event(EW, nev, w, wp, nw)
                 EVT[nev] = te
                 nev += 1
+                switched = True
+            if switched and not bound:
                 steps += 1
                 n += 1
                 t = te
@@ -252,7 +256,11 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
             f(t, x.ctypes.data, k1n.ctypes.data, fa1)
             if nw:
                 wit(t, fa0)
-            if any_changed(w, wp, nw):
+            if events == 2 and (switched or any_changed(w, wp, nw)):
+                # location off: the modes chosen at the point (Context.major there)
+                _settle(mds, f, t, x, k1n, fa0, buf, BB, settle)
+                wit(t, fa0)
+            elif any_changed(w, wp, nw):
                 status = 5
             if not all_finite(buf):
                 status = 5
