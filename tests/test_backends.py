@@ -531,7 +531,6 @@ def switching_loop():
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
-@pytest.mark.xdist_group("paper:two_cart")
 def test_numba_switches_in_its_loop_with_location_off():
     """Location off: the numba loop switches modes at the accepted point past a crossing
     itself (on_step, the modes settled, on_step again, as the driver does), and the run

@@ -87,6 +87,26 @@ def _settle(mds, f, t, x, k1, fa, buf, BB, settle):
 
 
 @_jit
+def _switch_at(hooks, stp, mds, f, wit, t, x, k1, fa, buf, BB, settle, w, wp, LT, LD, LI,
+               row, k_out, out_t, every, snap):
+    """An accepted point where modes switch, as ``Context.major`` with the modes: the
+    ``on_step`` kernels, the modes settled (``k1`` the derivative after), ``on_step``
+    again, the point logged and its witnesses kept. Returns ``(finite, row, k_out)``:
+    False where a signal is not finite (the point is not logged)."""
+    if hooks:
+        stp(t, fa)
+    _settle(mds, f, t, x, k1, fa, buf, BB, settle)
+    if hooks:
+        stp(t, fa)
+    if not all_finite(buf):
+        return False, row, k_out
+    row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
+    wit(t, fa)
+    copy_into(wp, w)
+    return True, row, k_out
+
+
+@_jit
 def _next(cross, t_stop, P, TK, TI, BP, ib, nbp):
     return next_stop(t_stop, P, TK, TI, BP, ib, nbp) if cross else t_stop
 
@@ -176,17 +196,12 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
                 n += 1
                 t = te
                 x, xn = xn, x
-                if hooks:
-                    stp(t, fa0)
-                _settle(mds, f, t, x, k1, fa0, buf, BB, settle)
-                if hooks:
-                    stp(t, fa0)
-                if not all_finite(buf):
+                ok, row, k_out = _switch_at(hooks, stp, mds, f, wit, t, x, k1, fa0, buf, BB,
+                                            settle, w, wp, LT, LD, LI, row, k_out, out_t,
+                                            every, snap)
+                if not ok:
                     status = 6
                     break
-                row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
-                wit(t, fa0)
-                copy_into(wp, w)
                 continue
         elif events:
             if loc == 1:
@@ -209,17 +224,12 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
                 steps += 1
                 t = te
                 x, xn = xn, x
-                if hooks:
-                    stp(t, fa0)
-                _settle(mds, f, t, x, k1, fa0, buf, BB, settle)
-                if hooks:
-                    stp(t, fa0)
-                if not all_finite(buf):
+                ok, row, k_out = _switch_at(hooks, stp, mds, f, wit, t, x, k1, fa0, buf, BB,
+                                            settle, w, wp, LT, LD, LI, row, k_out, out_t,
+                                            every, snap)
+                if not ok:
                     status = 6
                     break
-                row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
-                wit(t, fa0)
-                copy_into(wp, w)
                 nbp, full = event_replays(EW, nev - 1, nw, RW, t, tfin, BP, BD, BR, ib, nbp)
                 if full:
                     status = 7
