@@ -498,7 +498,7 @@ def test_numba_keeps_outputs_of_time_per_stage_time(dt):
     assert_same(ref, gen, tol=1e-12)
 
 
-def switching_loop():
+def switching_loop(delay=0.05):
     """A relay (modes with memory: hysteresis), a saturation, a dead zone, a switch and
     an abs around an integrator and a transport delay (``on_step`` memory); the relay
     reads the integrator through a hold, so it switches at sample hits (breakpoints)."""
@@ -511,7 +511,7 @@ def switching_loop():
     d.add("dz", "DeadZone", start=-0.02, end=0.03)
     d.add("abs", "Abs")
     d.add("pick", "Switch", threshold=0.0)
-    d.add("dl", "Delay", delay=0.05)
+    d.add("dl", "Delay", delay=delay)
     d.add("y", "Integrator")
     d.connect("src.out", "sum.in1")
     d.connect("dl.out", "sum.in2")
@@ -533,14 +533,17 @@ def switching_loop():
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
 def test_numba_switches_in_its_loop_with_location_off():
     """Location off: the numba loop switches modes at the accepted point past a crossing
-    itself (on_step, the modes settled, on_step again, as the driver does), and the run
-    counts each switch as not located: the same run, events and summary as the
-    interpreted one, on a paper design and on a plan of relays, limits and switches."""
-    path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
-    cases = [(lambda: blocksim.load(path), dict(t_final=4.0)),
-             (switching_loop, dict(t_final=1.5))]
+    itself (on_step, the modes settled, on_step again, as the driver does; on a sample
+    hit, the modes chosen there), and the run counts each switch as not located: the
+    same run, events and summary as the interpreted one, on a plan of relays, limits
+    and switches. With a delay shorter than the step, the delay's value at a switching
+    point changes when the point is pushed (``_f``'s memo is forgotten there). (The
+    noisy two-cart's ensembles run this way: bench/ensembles.py checks run 0 against
+    its single run.)"""
+    cases = [(switching_loop, dict(dt=1e-3)),
+             (lambda: switching_loop(delay=6e-4), dict(dt=1e-3))]
     for make, extra in cases:
-        opts = dict(solver="rk4", dt=1e-3, zero_crossings=False, **extra)
+        opts = dict(solver="rk4", zero_crossings=False, t_final=1.5, **extra)
         plan = blocksim.compile_diagram(make())
         assert backends.report(plan, method="rk4", zero_crossings=False)["numba"]["events"] \
             is None
@@ -552,6 +555,7 @@ def test_numba_switches_in_its_loop_with_location_off():
         assert ref.events == gen.events
         assert ref.warnings == gen.warnings and "were not located" in ref.warnings[0]
         assert_same(ref, gen, tol=1e-11)
+    assert "extrapolated" in " ".join(ref.warnings)          # (the shorter delay)
 
 
 def test_source_depends_on_structure_not_values():
