@@ -58,12 +58,13 @@ ZENO_GEOMETRIC = 5
 #: goes on after the log grew) rather than growing the log first.
 LOG_ROOM = 1024
 #: Most steps of one call of a generated loop whose blocks keep packed memory (a
-#: delay's history gets room for two points a step). Each call costs about 0.3 ms of
-#: Python, but more room costs more: 65536 steps made Example 6 1 ms faster and an
-#: ensemble of two-cart runs 5 % slower, 60 % on a Dask worker (whose allocator
-#: returns freed memory at once: MALLOC_TRIM_THRESHOLD_ = 64 KiB, so every run's
-#: room is fresh pages).
-MEMORY_CHUNK = 4096
+#: delay's history gets room for two points a step). Each call costs about 0.25 ms of
+#: Python (Example 6: 29.5 ms in 15 calls of 4096 steps, 26.0 ms in 4 of 16384), but
+#: more room costs more where a run calls the loop often: when each switch of the
+#: two-cart with location off still returned to the driver, 65536 steps made its
+#: ensembles 60 % slower on a Dask worker (whose allocator returns freed memory at
+#: once, MALLOC_TRIM_THRESHOLD_ = 64 KiB: every call's room was fresh pages).
+MEMORY_CHUNK = 16384
 #: With witness functions an adaptive step is at most ``span / WITNESS_STEPS``
 #: (Simulink's automatic maximum step): a witness that crosses and returns
 #: within one step would not be seen, and the error control of the states
