@@ -831,10 +831,9 @@ class _Generator:
         body += self._deriv_pass(fn)
         if numba and arrays:
             head = [f"x{i} = X[{i}]" for i in range(ns)]
-        elif numba:
-            head = (self._frame_views()
-                    + [f"X = carray(frame_pointer(xa), ({ns},), np.float64)",
-                       f"D = carray(frame_pointer(da), ({ns},), np.float64)"]
+        elif numba:      # (the frame's views are added below, those the lines use)
+            head = ([f"X = carray(frame_pointer(xa), ({ns},), np.float64)",
+                     f"D = carray(frame_pointer(da), ({ns},), np.float64)"]
                     + [f"x{i} = X[{i}]" for i in range(ns)])
         else:
             head = [", ".join(f"x{i}" for i in range(ns)) + ("," if ns == 1 else "") + " = X"]
@@ -850,27 +849,36 @@ class _Generator:
             if arrays:
                 return self._def("_fr(t, X, P, M, A, buf, TK, HF, D)", head + body + store + ret,
                                  internal=True)
-            return self._def("_f(t, xa, da, fa)", head + body + store + ret, cfunc=_F_SIG)
+            lines = head + body + store + ret
+            return self._def("_f(t, xa, da, fa)", self._frame_views(lines) + lines,
+                             cfunc=_F_SIG)
         else:
             store = ["if store:"] + ["    " + ln for ln in store]
             ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
             sig = "_f(t, X, P, M, A, buf, store, TK, HF)"
         return self._def(sig, head + body + store + ret, internal=True)
 
-    def _frame_views(self):
-        """The first lines of a numba pass: its arrays, views of the frame at ``fa``."""
-        lines = [f"F = carray(frame_pointer(fa), ({_FRAME_HEAD + 3 * len(self.memory_types)},), "
-                 "np.int64)"]
+    def _frame_views(self, body):
+        """The first lines of a numba pass of ``body``: the arrays it names, views of the
+        frame at ``fa`` (only those: numba types and lowers every view it is given,
+        and a plan packing 33 memory arrays gave each pass 41)."""
+        used = set(_NAME.findall("\n".join(body)))
+        lines = []
         for j, (a, dtype) in enumerate((("buf", "float64"), ("P", "float64"), ("M", "int8"),
                                         ("TK", "int64"), ("HF", "int8"), ("w", "float64"),
                                         ("MEMO", "float64"))):
-            lines.append(f"{a} = carray(frame_pointer(F[{2 * j}]), (F[{2 * j + 1}],), "
-                         f"np.{dtype})")
+            if a in used:
+                lines.append(f"{a} = carray(frame_pointer(F[{2 * j}]), (F[{2 * j + 1}],), "
+                             f"np.{dtype})")
         for j, (dtype, ndim) in enumerate(self.memory_types):
-            o = _FRAME_HEAD + 3 * j
-            shape = f"(F[{o + 1}],)" if ndim == 1 else f"(F[{o + 1}], F[{o + 2}])"
-            lines.append(f"A{j} = carray(frame_pointer(F[{o}]), {shape}, np.{dtype})")
-        return lines
+            if f"A{j}" in used:
+                o = _FRAME_HEAD + 3 * j
+                shape = f"(F[{o + 1}],)" if ndim == 1 else f"(F[{o + 1}], F[{o + 2}])"
+                lines.append(f"A{j} = carray(frame_pointer(F[{o}]), {shape}, np.{dtype})")
+        if not lines:
+            return []
+        return [f"F = carray(frame_pointer(fa), ({_FRAME_HEAD + 3 * len(self.memory_types)},), "
+                "np.int64)"] + lines
 
     def _update_function(self):
         """``_upd(t, buf, P, M, A, TK, HF)``: ``on_update`` of the flagged blocks
@@ -893,8 +901,8 @@ class _Generator:
 
     def _pass(self, name, lines):
         """numba: the pass ``name(t, fa)`` of ``lines`` over its frame (a ``cfunc``)."""
-        head = self._frame_views() if lines else []
-        return self._def(f"{name}(t, fa)", head + lines + ["return 0"], cfunc=_PASS_SIG)
+        return self._def(f"{name}(t, fa)", self._frame_views(lines) + lines + ["return 0"],
+                         cfunc=_PASS_SIG)
 
     def _def(self, sig, lines, internal=False, cfunc=None):
         """A function ``def sig:`` of ``lines`` (jitted, cached, numpy's float
