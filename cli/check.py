@@ -143,8 +143,8 @@ def _backend_lines(plan):
 
     solver = plan.diagram.simulation.get("solver")
     method = solver if solver in ("euler", "heun", "rk4") else None
-    rep = report(plan, method=method,
-                 zero_crossings=plan.diagram.simulation.get("zero_crossings", True) is not False)
+    located = plan.diagram.simulation.get("zero_crossings", True) is not False
+    rep = report(plan, method=method, zero_crossings=located)
     import textwrap
 
     lines = ["back ends:"]
@@ -163,7 +163,8 @@ def _backend_lines(plan):
                     ", through sample hits and breakpoints" if r["crossing"] is None
                     else f", stopping at each sample hit and breakpoint ({r['crossing']})")
                 if r["events"] is None:
-                    text += ", switching at its located crossings itself"
+                    text += (", switching at its located crossings itself" if located else
+                             ", switching at its accepted points itself (location off)")
         lines += textwrap.wrap(text, WIDTH, initial_indent="  ", subsequent_indent="    ",
                                break_on_hyphens=False)
         if r["ok"] and r["fallbacks"]:

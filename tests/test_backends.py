@@ -631,7 +631,7 @@ connections:
     assert errors[0].time == errors[1].time
 
 
-def test_check_reports_the_backends(capsys):
+def test_check_reports_the_backends(capsys, tmp_path):
     from cli.main import main
 
     path = os.path.join(ROOT, "diagrams", "two_cart.yaml")
@@ -640,6 +640,17 @@ def test_check_reports_the_backends(capsys):
     assert "back ends:" in out
     assert "python: generated code; kernels for 4 of 4 called blocks; rk4 loop generated, " \
            "through sample hits and breakpoints" in out
+    if HAS_NUMBA:
+        assert "switching at its located crossings itself" in out.split("numba:")[1]
+        # location off: numba's loop switches at its accepted points, python's hands back
+        off = tmp_path / "off.yaml"
+        with open(path) as f:
+            off.write_text(f.read().replace("simulation:\n", "simulation:\n  zero_crossings: "
+                                            "false\n", 1))
+        assert main(["check", str(off)]) == 0
+        python, numba = " ".join(capsys.readouterr().out.split()).split("numba:")
+        assert "switching" not in python.split("python:")[1]
+        assert "switching at its accepted points itself (location off)" in numba
     # a block without a python kernel is called through its methods, and said so
     path = os.path.join(ROOT, "diagrams", "examples", "discrete_pi_zoh.yaml")
     assert main(["check", path]) == 0
