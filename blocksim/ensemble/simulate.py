@@ -178,8 +178,9 @@ def _numba_pays(plan, opts, n_runs):
     the plan's fixed-step loop compiles there (every block has a kernel) and the
     ensemble's steps, over all runs, pay for compiling it (``NUMBA_MIN_STEPS``, as
     for one long run), and the loop switches at its crossings itself where blocks
-    switch. Measured on the noisy two-cart: 0.06 s a run (location on) and 0.08 s
-    (off) against 2 s and 0.08 s a run in batches (docs/ensembles.md)."""
+    switch. Measured on the noisy two-cart, 1000 seeds: 0.055 s a run alone with
+    location on or off, against 2 s (on) and 0.084 s (off) a run in batches
+    (docs/ensembles.md)."""
     from ..compile import backends
 
     if opts.solver not in ("euler", "heun", "rk4") or not backends.numba_available():
