@@ -237,6 +237,28 @@ def test_the_python_backend_gives_the_interpreted_run():
             assert gen.warnings[-1] == ref.warnings[-1]
 
 
+@pytest.mark.parametrize("backend", ["python", "numba"])
+def test_generated_loops_log_a_switch_seen_after_on_step_where_the_driver_does(backend):
+    """Location off: the example's limiter starts ramping at its step's time, where
+    its witness is 0 before its on_step and active (the smallest float) after it. The
+    driver sees the switch there; the generated loops, which look before on_step and
+    hand each switch back, logged it one step late until they looked again after
+    on_step (status 8: the point accepted, the driver finishing it)."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    import os
+
+    path = os.path.join(os.path.dirname(__file__), "..", "diagrams", "examples",
+                        "rate_limiter.yaml")
+    opts = dict(solver="rk4", dt=1e-3, t_final=3.0, zero_crossings=False)
+    ref = blocksim.simulate(blocksim.load(path), backend="interpreted", **opts)
+    gen = blocksim.simulate(blocksim.load(path), backend=backend, **opts)
+    assert gen.stats["backend"] == backend
+    assert ref.events == gen.events == [(1.5, "rl", "unlocated")]
+    assert ref.warnings == gen.warnings
+    assert_same(ref, gen)
+
+
 def test_ensemble_runs_equal_their_single_runs(tmp_path):
     path = tmp_path / "rl.yaml"
     path.write_text("""\

@@ -287,7 +287,9 @@ class GeneratedContext(Context):
             Steps accepted, the next output-time index, the loop's status (5:
             the driver finishes the point reached, whose hits are
             :meth:`flagged_hits`; 6: a non-finite value at a crossing the
-            loop handled; 7: no room for a replay, an internal error), the
+            loop handled; 7: no room for a replay, an internal error; 8: with
+            location off, a switch seen at the accepted point after its
+            ``on_step``, the driver counts it and finishes the point), the
             times of the breakpoints passed and the crossings handled:
             ``[(t, before, after)]``, the witnesses' activity (bool arrays)
             before and at each, and the replays the loop scheduled and did not

@@ -1025,8 +1025,10 @@ class _Generator:
         value (the step of 2-4 is not accepted: the driver takes it); 5: the
         step onto a breakpoint is accepted and its sample hits taken, but a
         witness changed activity there or a value is non-finite: the driver
-        finishes that point (modes, ``on_step``, ``on_update``). ``nb``: the
-        breakpoints passed, in ``BT[:nb]``.
+        finishes that point (modes, ``on_step``, ``on_update``); 8: with location
+        off, the step is accepted and ``on_step`` called, and only then a witness
+        changed activity: the driver counts the switch and finishes the point.
+        ``nb``: the breakpoints passed, in ``BT[:nb]``.
         """
         ns = self.ns
         nw = self.ctx.n_witnesses
@@ -1104,6 +1106,12 @@ class _Generator:
         crossing = (self._event_lines(hooks, log, keep_w, finite) if events
                     else ["    " + ln for ln in changed(3)]
                     + (["    if status == 3:", "        break"] if nw else []))
+        # location off, each switch handed back: one that shows at the accepted point
+        # only after on_step (a rate limiter's witnesses read its last point) is
+        # handed back accepted (status 8), as the driver's Run._unlocated sees it
+        after_hooks = ((["witness(t, buf, w, P, M, A)"] + changed(8)
+                        + ["if status == 8:", "    break"])
+                       if not events and not self.locked and hooks and nw else [])
         body = (load + ["steps = 0", "status = 0", "n_out = out_t.size", "nb = 0", "ib = 0",
                         "nbp = nbp0", "nev = 0"]
                 + (["loc = 0", "la = lb = fa = fb = width = 0.0", "side = since = lit = 0",
@@ -1146,7 +1154,7 @@ class _Generator:
                 + ["        " + ln for ln in boundary]
                 + ["    else:",
                    "        n += 1"]
-                + ["        " + ln for ln in hooks]
+                + ["        " + ln for ln in hooks + after_hooks]
                 + ["    " + ln for ln in log + keep_w + take_k1])
         body += self._listed_loop(loop, ["buf", "w", "wp"]) + store \
             + ["return t, n, steps, row, k_out, status, nb, nev, ib, nbp"]
@@ -1410,7 +1418,10 @@ class _Generator:
         #: numba: the length of the frame's MEMO (its time, then the values kept)
         src.memo_size = 1 + len(self.memo_signals)
         # (numba: what loop_generic's loop is told of the plan)
-        events = 0 if self.no_loop_events is not None else 1 if self.locked else 2
+        if self.no_loop_events is not None:
+            events = 0 if self.locked or not self.ctx.n_witnesses else 3
+        else:
+            events = 1 if self.locked else 2
         src.loop_flags = (self.ctx.n_witnesses, events,
                           int(self.no_crossing is None), int(bool(self.ctx.on_step_blocks)),
                           int(self.no_crossing is None and bool(self.sample_index)),

@@ -13,7 +13,8 @@ serves every plan: a new plan compiles its passes only.
 The plan's features the generated loop was written for are arguments here
 (``method`` 0 euler, 1 heun, 2 rk4; ``nw`` witnesses; ``events``: the loop
 takes its crossings itself, 1 located, 2 with location off: the switches at
-its accepted points; ``cross``: it passes sample hits and
+its accepted points; 3: location off, each switch handed back, status 8 where
+one shows at an accepted point only after ``on_step``; ``cross``: it passes sample hits and
 breakpoints; ``hooks``: ``on_step`` kernels; ``hits``: ``on_update`` at
 sample hits; ``replays``: it schedules the delays' replays; ``settle``: most
 evaluations until the modes settle; ``checked``: a stage with a non-finite
@@ -104,6 +105,15 @@ def _switch_at(hooks, stp, mds, f, wit, t, x, k1, fa, buf, BB, settle, w, wp, LT
     wit(t, fa)
     copy_into(wp, w)
     return True, row, k_out
+
+
+@_jit
+def any_changed_after(wit, t, fa, w, wp, nw):
+    """Location off, the switches handed back: the witnesses at the accepted point
+    ``t`` again after ``on_step`` (as the driver's ``Run._unlocated`` sees them: a
+    rate limiter's read its last point), and whether one changed activity."""
+    wit(t, fa)
+    return any_changed(w, wp, nw)
 
 
 @_jit
@@ -203,7 +213,7 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
                     status = 6
                     break
                 continue
-        elif events:
+        elif events == 1:
             if loc == 1:
                 g = masked_max(EM, sg, w, nw)
                 hit = masked_changed(EM, w, wp, nw)
@@ -302,6 +312,9 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
             n += 1
             if hooks:
                 stp(t, fa0)
+                if events == 3 and any_changed_after(wit, t, fa0, w, wp, nw):
+                    status = 8
+                    break
         row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
         copy_into(wp, w)
         k1, k1n = k1n, k1

@@ -546,6 +546,9 @@ class Run:
             if status == 5:
                 self._finish_point(solver.t, w_prev)
                 return True
+            if status == 8:
+                self._finish_switch(solver.t, w_prev)
+                return True
             if crosses:
                 t_bound = bps.next_after(solver.t)
                 ctx.set_segment(t_bound)
@@ -629,6 +632,16 @@ class Run:
         bps.discontinuity(t, bps.due(t) + [(n, 0) for n, _ in hits])
         if self.zc or self.moded:
             w_prev[:] = ctx.witnesses(t)
+
+    def _finish_switch(self, t, w_prev):
+        """Location off: finish the accepted point ``t`` the generated loop handed back
+        after its ``on_step`` (a switch showing only then): as the end of a step in
+        :meth:`_loop`, the switch counted, the modes chosen, the point logged."""
+        ctx = self.ctx
+        self._unlocated(t, w_prev)
+        ctx.check_finite(t)
+        self._log_point(t)
+        w_prev[:] = ctx.w
 
     def _solver(self, method, t, x, t_bound, h):
         opts = self.opts
