@@ -108,7 +108,7 @@ def _switch_at(hooks, stp, mds, f, wit, t, x, k1, fa, buf, BB, settle, w, wp, LT
 
 
 @_jit
-def any_changed_after(wit, t, fa, w, wp, nw):
+def _changed_after(wit, t, fa, w, wp, nw):
     """Location off, the switches handed back: the witnesses at the accepted point
     ``t`` again after ``on_step`` (as the driver's ``Run._unlocated`` sees them: a
     rate limiter's read its last point), and whether one changed activity."""
@@ -312,7 +312,7 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
             n += 1
             if hooks:
                 stp(t, fa0)
-                if events == 3 and any_changed_after(wit, t, fa0, w, wp, nw):
+                if events == 3 and _changed_after(wit, t, fa0, w, wp, nw):
                     status = 8
                     break
         row, k_out = log_point(LT, LD, LI, buf, row, k_out, out_t, every, t, snap)
