@@ -257,6 +257,13 @@ class _NoStates:
         return lambda t: np.zeros((0, np.size(t))) if np.ndim(t) else np.zeros(0)
 
 
+def _in_direction(active_before, dirs):
+    """Where a crossing from activity ``active_before`` (bool) goes the way its
+    witness's declared direction (``dirs``: +1 rising, -1 falling, 0 both) asks."""
+    rising = ~active_before
+    return (dirs == 0) | ((dirs > 0) & rising) | ((dirs < 0) & ~rising)
+
+
 class Run:
     """One simulation: the loop and what it records.
 
@@ -591,16 +598,12 @@ class Run:
         # (the masks of all crossings at once: a generated loop hands back hundreds)
         before = np.array([b for _, b, _ in events])
         changed = before != np.array([a for _, _, a in events])
-        dirs = ctx.witness_directions
-        rising = ~before
-        wanted = changed & ((dirs == 0) | ((dirs > 0) & rising) | ((dirs < 0) & ~rising))
+        wanted = changed & _in_direction(before, ctx.witness_directions)
         owner = ctx.witness_owner.tolist()
         if not self.zc:
             # location off: switches at accepted points, as _count_unlocated counts them
             for (t_c, _, _), wa in zip(events, wanted.tolist()):
-                for name in sorted({owner[i] for i, c in enumerate(wa) if c}):
-                    self.unlocated[name] = self.unlocated.get(name, 0) + 1
-                    self.events.append((float(t_c), name, "unlocated"))
+                self._note_unlocated(t_c, {owner[i] for i, c in enumerate(wa) if c})
             return
         for (t_c, _, _), ch, wa in zip(events, changed.tolist(), wanted.tolist()):
             which = [i for i, c in enumerate(ch) if c]
@@ -680,9 +683,7 @@ class Run:
 
     def _wanted(self, w_before, idx):
         """The crossings among ``idx`` in the direction their block declares."""
-        dirs = self.ctx.witness_directions[idx]
-        rising = ~(w_before[idx] > 0)
-        return idx[(dirs == 0) | ((dirs > 0) & rising) | ((dirs < 0) & ~rising)]
+        return idx[_in_direction(w_before[idx] > 0, self.ctx.witness_directions[idx])]
 
     def _scan(self, solver, t_prev, t_new, w_prev):
         """Witnesses at interior points of an adaptive step (a crossing and its
@@ -823,10 +824,14 @@ class Run:
         crossed = self._crossed(w_prev, w)
         if crossed is None:
             return False
-        for name in sorted(set(self.ctx.witness_owner[self._wanted(w_prev, crossed)])):
+        self._note_unlocated(t, set(self.ctx.witness_owner[self._wanted(w_prev, crossed)]))
+        return True
+
+    def _note_unlocated(self, t, names):
+        """Log a switch of each block of ``names`` at ``t`` as not located, counted."""
+        for name in sorted(names):
             self.unlocated[name] = self.unlocated.get(name, 0) + 1
             self.events.append((float(t), name, "unlocated"))
-        return True
 
     def _record_event(self, t, name, kind, logged=True, resolution=0.0):
         """Log an event and stop the run when events of one block pile up (Zeno).
