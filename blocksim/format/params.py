@@ -57,7 +57,6 @@ import keyword
 import os
 import re
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
@@ -254,14 +253,6 @@ def string_is_expression(kind, text):
     return text.lstrip().startswith("=")
 
 
-@lru_cache(maxsize=4096)
-def _compiled(text):
-    """``compile_expr(text)``, kept by text: an ensemble loads its file once per run
-    (an :class:`~blocksim.expr.Expr` is not changed by evaluating it; an invalid
-    text raises each time)."""
-    return _expr.compile_expr(text)
-
-
 def evaluate_expression(source, env, where=None, *, what=None, later=()):
     """Evaluate a load-time expression over the parameters in ``env``.
 
@@ -294,7 +285,10 @@ def evaluate_expression(source, env, where=None, *, what=None, later=()):
         try:
             # A parameter named like a built-in constant (e, pi) wins in its scope.
             shadow = {n: env[n] for n in _expr.CONSTANTS if n in env}
-            compiled = _expr.compile_expr(text, bound=shadow) if shadow else _compiled(text)
+            # (kept by text, as expr.evaluate keeps its own: an ensemble loads its
+            # file once per run)
+            compiled = (_expr.compile_expr(text, bound=shadow) if shadow
+                        else _expr._compile_cached(text, None))
         except ExpressionError as err:
             raise ExpressionError(f"{head()}: {err.message}") from None
         missing = sorted(n for n in compiled.names if n not in env)
