@@ -217,7 +217,7 @@ class GeneratedContext(Context):
         self._BT = np.empty(0)
         self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
         # numba: _f's memo of the outputs of time (codegen._Generator.memo_blocks)
-        self._MEMO = np.full(getattr(src, "memo_size", 1), np.nan)
+        self._MEMO = np.full(src.memo_size, np.nan)
         #: The loop schedules the replays through the delays itself / handles its
         #: own crossings (see codegen.Source).
         self.loop_replays = src.loop_replays
