@@ -119,6 +119,61 @@ def test_numba_backend_equals_interpreted(path):
         assert_same(ref, py, tol=1e-11)
 
 
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.xdist_group(NUMBA_DIAGRAMS["nonlinear.yaml"])
+def test_numba_adaptive_rhs_is_the_loops_f(monkeypatch):
+    """One numba module serves fixed and adaptive steps: an adaptive solver's RHS is the
+    loop's ``_f``, called through its address (``loop_generic.rhs_with``), with the
+    delay's history packed into the frame at each call, its arrays replaced as it grows
+    in the run."""
+    from blocksim.compile import loop_generic
+
+    d, _ = _short(os.path.join(ROOT, "diagrams", "nonlinear.yaml"))
+    d.blocks["plant.delay"].capacity = 8      # (its least: the history grows in the run)
+    plan = blocksim.compile_diagram(d)
+    adaptive = generate(plan, plan.new_context(0.0), "numba", method=None)
+    assert adaptive.text == generate(plan, plan.new_context(0.0), "numba", method="rk4").text
+    histories = set()
+    real = loop_generic.rhs_with
+
+    def spy(address, t, xa, da, ma, F, head, *A):
+        histories.add(A[0].ctypes.data)       # (the delay's times)
+        return real(address, t, xa, da, ma, F, head, *A)
+
+    monkeypatch.setattr(loop_generic, "rhs_with", spy)
+    opts = dict(solver="RK45", t_final=20.0, rtol=1e-8, atol=1e-10)
+    ref = blocksim.simulate(plan, backend="interpreted", **opts)
+    gen = blocksim.simulate(plan, backend="numba", **opts)
+    assert gen.stats["backend"] == "numba", gen.stats["warnings"]
+    assert len(histories) > 1
+    assert_same(ref, gen, tol=1e-8)
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.xdist_group(NUMBA_DIAGRAMS["nonlinear.yaml"])
+def test_numba_adaptive_rhs_forgets_the_memo_of_f_between_calls():
+    """``_f`` keeps the outputs of time per stage time (the delayed input here); called
+    as an adaptive solver's RHS, it evaluates them again at every call: an accepted
+    point in between adds to the delay's history, and the same time then gives
+    another delayed value, as the interpreted context gives."""
+    d, _ = _short(os.path.join(ROOT, "diagrams", "nonlinear.yaml"))
+    plan = blocksim.compile_diagram(d)
+    y0 = plan.x0.copy()
+    y1 = y0 + 0.3          # (another controller state: another input u = z at t = 0.1)
+    got = []
+    for dialects in ([], ["numba"]):
+        ctx, why = backends.new_context(plan, 0.0, True, dialects, None)
+        assert getattr(ctx, "backend", "interpreted") == (dialects or ["interpreted"])[0], why
+        ctx.major(0.0, y0)
+        before = ctx.rhs(0.15, y1).copy()       # u(0.05): the history's only point, u(0)
+        ctx.major(0.1, y1)
+        got.append((before, ctx.rhs(0.15, y1).copy()))   # between u(0) and u(0.1)
+    (ref_before, ref_after), (before, after) = got
+    assert np.max(np.abs(ref_after - ref_before)) > 1e-3
+    np.testing.assert_allclose(before, ref_before, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(after, ref_after, rtol=1e-12, atol=1e-12)
+
+
 def kernel_blocks():
     """The kernels no shipped numba diagram above has, in one plan: a FromExpression
     source with a kink (the cruise control's hill), an Integrator with limits under

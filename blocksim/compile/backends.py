@@ -35,7 +35,7 @@ import weakref
 import numpy as np
 
 from ..errors import OptionError
-from .codegen import Unsupported, generate, parameter_globals
+from .codegen import FRAME_HEAD, Unsupported, generate, parameter_globals
 from .runtime import Context
 
 __all__ = ["BACKENDS", "GeneratedContext", "check_backend", "choose", "new_context", "report",
@@ -161,7 +161,8 @@ class GeneratedContext(Context):
             work.m = self.M[k:k + n]
         # Python floats in a list are several times cheaper to index and
         # multiply than numpy scalars; numba takes the array.
-        self._rhs_packs = False
+        #: numba's RHS (an adaptive solver's): the address of ``_f``, else None
+        self._nb_rhs = None
         if py is not None:
             self.P = py.params.tolist()
             mod = _load(py)
@@ -173,26 +174,24 @@ class GeneratedContext(Context):
             self._py_locate = None
             self.P = None
             self._g_outputs = self._g_rhs = self._g_derivs = self._g_witness = None
-        self._P_rhs = self._P_loop = self.P
+        self._P_loop = self.P
         if dialect == "numba":
-            mod = _load(src)
-            self._P_loop = src.params
-            # numba's RHS for an adaptive solver; with a generated fixed-step loop
-            # the driver's few own steps use the python module's (no compiling)
-            if "rhs" in mod and (py is None or not src.has_advance):
-                self._g_rhs, self._P_rhs = mod["rhs"], src.params
-                self._rhs_packs = True
-            else:
-                self._P_rhs = self.P
-        if dialect == "numba":
-            # the plan's passes; the loop and the location are loop_generic's, compiled
-            # once for every plan
+            # the plan's passes; the loop, the location and the adaptive RHS over
+            # them are loop_generic's, compiled once for every plan
             from . import loop_generic
 
+            mod = _load(src)
+            self._P_loop = src.params
+            loop = src.has_advance and method is not None
+            # an adaptive solver's RHS is numba's _f; with a generated fixed-step loop
+            # the driver's few own steps use the python module's
+            if py is None or not loop:
+                self._nb_rhs = mod["_f"].address
+                self._rhs_at, self._rhs_with = loop_generic.rhs_at, loop_generic.rhs_with
             self._passes = tuple(mod[n] for n in ("_f", "witness", "_step", "_modes", "_upd")) \
-                if src.has_advance else ()
-            self._g_advance = loop_generic.advance if src.has_advance else None
-            self._nb_locate = loop_generic.locate if src.has_advance else None
+                if loop else ()
+            self._g_advance = loop_generic.advance if loop else None
+            self._nb_locate = loop_generic.locate if loop else None
         else:
             self._g_advance = mod.get("advance") if src.has_advance else None
             self._nb_locate = None
@@ -201,8 +200,6 @@ class GeneratedContext(Context):
             base = super()
             for name in ("outputs", "_outputs", "derivatives", "outputs_left", "witnesses"):
                 setattr(self, name, getattr(base, name))
-            if not self._rhs_packs and self._g_rhs is None:
-                self.rhs_in_place = base.rhs_in_place
         #: ``[(block, work)]`` whose memory the kernels read as arrays (numba).
         self._packers = [(self.blocks[n], self.works[n]) for n in src.packers]
         self.packs_memory = bool(self._packers)
@@ -213,7 +210,8 @@ class GeneratedContext(Context):
         self._TK = np.zeros(len(plan.sampled), dtype=np.int64)
         self._HF = np.zeros(len(plan.sampled), dtype=np.int8)
         self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
-        self._rhs_tail = (self._TK, self._HZ)
+        #: numba's RHS: its frame and the leading arguments of its calls (made at the first)
+        self._rhs_F = self._rhs_args = None
         self._BT = np.empty(0)
         self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
         # numba: _f's memo of the outputs of time (codegen._Generator.memo_blocks)
@@ -433,7 +431,7 @@ class GeneratedContext(Context):
         memory array (its address and two dimensions, checked against the types
         the passes were written for)."""
         types = self.source.memory_types
-        F = np.empty(14 + 3 * len(types), dtype=np.int64)
+        F = np.empty(FRAME_HEAD + 3 * len(types), dtype=np.int64)
         self._MEMO[0] = np.nan           # (memory may have changed since the last call)
         for j, a in enumerate((self.buf, self._P_loop, self.M, self._TK, H, self.w,
                                self._MEMO)):
@@ -446,7 +444,7 @@ class GeneratedContext(Context):
                 raise RuntimeError(f"internal error: memory array {j} is {a.dtype} "
                                    f"{a.shape}, the numba passes read {dtype} of {ndim} "
                                    "dimensions, C-contiguous")
-            o = 14 + 3 * j
+            o = FRAME_HEAD + 3 * j
             F[o], F[o + 1] = a.ctypes.data, a.shape[0]
             F[o + 2] = a.shape[1] if ndim == 2 else 1
         return F
@@ -483,16 +481,34 @@ class GeneratedContext(Context):
         if t >= self.seg_end:
             t = self.seg_end_minus
         self.n_rhs += 1
-        A = () if not self._rhs_packs else self._rhs_tail if not self._packers else \
-            _flat(self._pack(0)) + self._rhs_tail
+        if self._nb_rhs is None:
+            try:
+                self._g_rhs(float(t), self.x, self.buf, self.dx, self.P, self.M)
+            except Exception as exc:
+                raise self._blame(t, exc) from exc
+            return self.dx
+        f, xa, da, fa, ma = self._rhs_args or self._rhs_frame()
         try:
-            self._g_rhs(float(t), self.x, self.buf, self.dx, self._P_rhs, self.M, *A)
+            if self._packers:       # (packed again: a history may have grown)
+                self._rhs_with(f, float(t), xa, da, ma, self._rhs_F, FRAME_HEAD,
+                               *_flat(self._pack(0)))
+            else:
+                self._rhs_at(f, float(t), xa, da, fa, ma)
         except Exception as exc:
             raise self._blame(t, exc) from exc
-        if self._rhs_packs and self._nan_errors and not math.isfinite(self._sum(self.buf)):
+        if self._nan_errors and not math.isfinite(self._sum(self.buf)):
             # (numba's _f stores every signal) a NaN may stand for a method's error
             self._methods_again(t, restore=True)
         return self.dx
+
+    def _rhs_frame(self):
+        """numba's RHS, at its first call: its frame (:meth:`_frame`, the memory arrays
+        checked) and the addresses ``loop_generic.rhs_at`` takes: of ``_f``, of
+        :attr:`x`, of :attr:`dx`, of the frame and of ``_f``'s memo."""
+        self._rhs_F = self._frame(self._HZ, _flat(self._pack(0)))
+        self._rhs_args = (self._nb_rhs, self.x.ctypes.data, self.dx.ctypes.data,
+                          self._rhs_F.ctypes.data, self._MEMO.ctypes.data)
+        return self._rhs_args
 
     def check_finite(self, t):
         """As :meth:`Context.check_finite`; where numba's kernels write NaN for their
@@ -542,10 +558,12 @@ def _generated(plan, ctx, dialect, zero_crossings, method):
     """The generated module of ``plan`` (made once per plan and settings, then reused).
 
     What the source and ``P`` depend on is the plan (its blocks, configured
-    once), the dialect, the mode locking, the method and the start time.
+    once), the dialect, the mode locking, the start time and (python) the method:
+    numba's module is the same for every method (fixed steps and adaptive).
     """
     per_plan = _SOURCES.setdefault(plan, {})
-    key = (dialect, bool(zero_crossings), method, float(ctx.t0))
+    key = (dialect, bool(zero_crossings), method if dialect == "python" else None,
+           float(ctx.t0))
     got = per_plan.get(key)
     if got is None:
         try:
@@ -565,8 +583,8 @@ def _key(text):
 def is_cached(src):
     """Whether numba's compilation of the module ``src`` is in the disk cache."""
     folder = cache_dir()
-    return os.path.exists(os.path.join(folder, f"plan_{_key(src.text)}.py")) and (
-        _in_cache(src, "_f") or _in_cache(src, "rhs"))
+    return os.path.exists(os.path.join(folder, f"plan_{_key(src.text)}.py")) and \
+        _in_cache(src, "_f")
 
 
 def _in_cache(src, function):
@@ -654,7 +672,8 @@ def report(plan, method=None, zero_crossings=True):
                             "crossing": None, "events": None}
             continue
         out[dialect] = {"ok": True, "why": None, "fallbacks": src.fallbacks,
-                        "loop": None if src.has_advance else src.no_advance,
+                        "loop": src.no_advance if not src.has_advance
+                        else "no fixed-step method" if method is None else None,
                         "crossing": src.no_crossing, "events": src.no_loop_events}
     if out["numba"]["ok"] and not numba_available():
         out["numba"].update(ok=False, why=f"numba is not installed: {_PIP_FAST}")

@@ -29,20 +29,18 @@ the int64 frame of the arrays they read (``GeneratedContext._frame``).
 The fixed-step loop and the location of crossings, the same for every plan,
 are :mod:`blocksim.compile.loop_generic`'s, compiled once and cached beside
 the package; they take the passes as arguments. The RHS of an adaptive
-solver is the plan's ``rhs``, over ``_fr`` (``_f`` over arrays, compiled only
-when an adaptive solver runs on numba); the python module serves the
-driver's other calls.
+solver is the same ``_f``, called through its address
+(``loop_generic.rhs_at``), so the module does not depend on the method; the
+python module serves the driver's other calls.
 
 ``P`` is the float vector of the run's parameters (fused matrix entries and
 the values kernels asked for: they never enter the source as text, so one
 source, and one numba compilation, serves every parameter set of a
 structure; the python module reads ``P[k]`` as its global ``p<k>``, bound
 when it is loaded); ``M`` the int8 vector of the blocks' locked modes (the
-``work.m`` arrays of the blocks are views of it); ``A`` stands for the
-memory arrays of the numba kernels (:meth:`Block.kernel_pack`), passed to
-the entry points as separate arguments ``A0, A1, ...`` and between the
-generated functions as one tuple (see :data:`ENTRY_POINTS`); the passes
-view them through the frame.
+``work.m`` arrays of the blocks are views of it); ``A0, A1, ...`` are the
+memory arrays of the numba kernels (:meth:`Block.kernel_pack`), which the
+passes view through the frame.
 
 Fused linear operations become one sum of products per row. A block writes
 its own lines through :meth:`Block.kernel` and a :class:`KernelWriter`; a
@@ -71,7 +69,7 @@ from ..model import PortRef
 from . import loop_kernels
 
 __all__ = ["Unsupported", "KernelWriter", "Source", "generate", "parameter_globals",
-           "UNROLL_LIMIT"]
+           "FRAME_HEAD", "UNROLL_LIMIT"]
 
 UNROLL_LIMIT = 4000
 """Most nonzero entries of a fused product written out as products (numba)."""
@@ -79,14 +77,6 @@ UNROLL_LIMIT = 4000
 PY_UNROLL_LIMIT = 64
 """The same for plain Python: past it numpy's product of the interpreted context
 is faster than scalar code, and the plan stays interpreted."""
-
-ENTRY_POINTS = ("rhs",)
-"""The numba module's functions called from Python with its memory arrays (the
-loop of ``loop_generic`` gets them through the frame): they take them one by
-one (numba types an array argument in well under a microsecond, a tuple of
-them in tens); the functions they call take them as one tuple ``AA`` (a call
-of more than 30 arguments compiles to ``CALL_FUNCTION_EX``, which numba
-refuses)."""
 
 DIALECTS = ("python", "numba")
 
@@ -354,7 +344,6 @@ class _Generator:
                     k += len(arrays)
                     for a in arrays:
                         self.memory_types.append(_memory_type(name, a))
-        self.n_memory = k
 
     def param(self, v):
         """Source of the run's parameter ``v``: ``P[k]`` (numba), or the name ``p<k>``
@@ -799,17 +788,16 @@ class _Generator:
             return " + ".join(self._tuple(items[i:i + n]) for i in range(0, len(items), n))
         return "(" + ", ".join(items) + ("," if len(items) == 1 else "") + ")"
 
-    def _state_function(self, arrays=False):
+    def _state_function(self):
         """``_f``: the derivative at the state ``X``, every signal on the way.
 
         python: ``_f(t, X, P, M, A, buf, store, TK, HF)`` returns the
         derivative tuple of the state tuple ``X``; numba: the pass ``_f(t, xa,
         da, fa)`` (a ``cfunc``: the addresses of the state, the derivative and
         the frame) writes it into the array at ``da`` from the array at ``xa``
-        (a loop over arrays compiles much faster than tuples); with ``arrays``,
-        ``_fr(t, X, P, M, A, buf, TK, HF, D)``, the same over arrays, which the
-        adaptive solver's ``rhs`` calls (a call from Python passing a ``cfunc``
-        would cost 17 us). With ``store`` (numba: always) the states and every
+        (a loop over arrays compiles much faster than tuples); the fixed-step
+        loop and the adaptive solver's RHS (``loop_generic.rhs_at``, through
+        its address) both call it. With ``store`` (numba: always) the states and every
         signal are also written into ``buf`` (an accepted point: one pass gives
         the outputs and ``k1``). Where the loop passes sample hits, the blocks
         flagged in ``HF`` sample first (as :meth:`Context.major` does at a
@@ -819,19 +807,18 @@ class _Generator:
         numba = self.dialect == "numba"
         fn = _Function(self, lists=self.lists)
         hits = self.no_crossing is None and bool(self.sample_index)
-        memo = [] if numba and not arrays else None
+        memo = [] if numba else None
         body = self._output_pass(fn, hits, memo)
         if memo:
             # the values at the time MEMO[0] again, else evaluated and kept
             kept = self.memo_signals
-            body = (["if t == MEMO[0]:"] + [f"    s{k} = MEMO[{j + 1}]" for j, k in enumerate(kept)]
-                    + ["else:"] + ["    " + ln for ln in memo]
-                    + ["    MEMO[0] = t"] + [f"    MEMO[{j + 1}] = s{k}" for j, k in enumerate(kept)]
+            body = (["if t == MEMO[0]:"]
+                    + [f"    s{k} = MEMO[{j + 1}]" for j, k in enumerate(kept)]
+                    + ["else:"] + ["    " + ln for ln in memo] + ["    MEMO[0] = t"]
+                    + [f"    MEMO[{j + 1}] = s{k}" for j, k in enumerate(kept)]
                     + body)
         body += self._deriv_pass(fn)
-        if numba and arrays:
-            head = [f"x{i} = X[{i}]" for i in range(ns)]
-        elif numba:      # (the frame's views are added below, those the lines use)
+        if numba:      # (the frame's views are added below, those the lines use)
             head = ([f"X = carray(frame_pointer(xa), ({ns},), np.float64)",
                      f"D = carray(frame_pointer(da), ({ns},), np.float64)"]
                     + [f"x{i} = X[{i}]" for i in range(ns)])
@@ -846,9 +833,6 @@ class _Generator:
             # (always stored: a store flag would be a literal at each call, and
             # numba would compile _f once for True and once for False)
             ret = [f"D[{i}] = d{i}" for i in range(ns)] + ["return 0"]
-            if arrays:
-                return self._def("_fr(t, X, P, M, A, buf, TK, HF, D)", head + body + store + ret,
-                                 internal=True)
             lines = head + body + store + ret
             return self._def("_f(t, xa, da, fa)", self._frame_views(lines) + lines,
                              cfunc=_F_SIG)
@@ -872,12 +856,12 @@ class _Generator:
                              f"np.{dtype})")
         for j, (dtype, ndim) in enumerate(self.memory_types):
             if f"A{j}" in used:
-                o = _FRAME_HEAD + 3 * j
+                o = FRAME_HEAD + 3 * j
                 shape = f"(F[{o + 1}],)" if ndim == 1 else f"(F[{o + 1}], F[{o + 2}])"
                 lines.append(f"A{j} = carray(frame_pointer(F[{o}]), {shape}, np.{dtype})")
         if not lines:
             return []
-        return [f"F = carray(frame_pointer(fa), ({_FRAME_HEAD + 3 * len(self.memory_types)},), "
+        return [f"F = carray(frame_pointer(fa), ({FRAME_HEAD + 3 * len(self.memory_types)},), "
                 "np.int64)"] + lines
 
     def _update_function(self):
@@ -893,11 +877,6 @@ class _Generator:
             return self._pass("_upd", self._forget() + self._load(fn) + body)
         return self._def("_upd(t, buf, P, M, A, TK, HF)", self._load(fn) + body + ["return 0"],
                          internal=True)
-
-    def _wrappers(self):
-        """numba: ``rhs``, the adaptive solver's, over ``_fr``."""
-        return self._def("rhs(t, y, buf, dx, P, M, A, TK, HF)",
-                         ["_fr(t, y, P, M, A, buf, TK, HF, dx)", "return 0"])
 
     def _pass(self, name, lines):
         """numba: the pass ``name(t, fa)`` of ``lines`` over its frame (a ``cfunc``)."""
@@ -1369,27 +1348,25 @@ class _Generator:
         parts.append("")
         self.has_advance = False
         self.no_advance = "no fixed-step method" if method is None else "no continuous states"
-        if self.dialect == "numba" and self.ns:
+        if self.dialect == "numba":
             # Only what runs many times is compiled, and of it only what depends on
-            # the plan: the RHS of an adaptive solver (njit: compiled when one runs)
-            # and, for the fixed-step loop of loop_generic, the passes it calls
-            # (cfuncs: compiled when the module is imported, so only where the loop
-            # runs). The python module serves the rest.
-            parts += self._state_function(arrays=True) + [""] + self._wrappers() + [""]
-            step = upd = modes = None
-            if method is not None:
-                try:
-                    if self.ctx.on_step_blocks:
-                        step = self._step_function()
-                    if self.no_crossing is None and self.sample_index:
-                        upd = self._update_function()
-                    if self.no_loop_events is None:
-                        modes = self._pass("_modes", self._mode_lines())
-                    self.has_advance = True
-                except Unsupported as exc:
-                    self.no_advance = str(exc)
+            # the plan: its passes, cfuncs compiled when the module is imported. ``_f``
+            # is also an adaptive solver's RHS (loop_generic.rhs_at), and the loop's
+            # other passes are written wherever the loop can run, so the module does
+            # not depend on the method: one compile serves fixed and adaptive steps.
+            # The python module serves the rest. (numba plans have states: probe.)
+            parts += self._state_function() + [""]
+            try:
+                step = self._step_function() if self.ctx.on_step_blocks else None
+                upd = self._update_function() \
+                    if self.no_crossing is None and self.sample_index else None
+                modes = self._pass("_modes", self._mode_lines()) \
+                    if self.no_loop_events is None else None
+                self.has_advance = True
+            except Unsupported as exc:
+                self.no_advance = str(exc)
             if self.has_advance:
-                parts += self._state_function() + [""] + self.function("witness") + [""]
+                parts += self.function("witness") + [""]
                 for name, part in (("_step", step), ("_upd", upd), ("_modes", modes)):
                     parts += (part or self._pass(name, [])) + [""]
         else:
@@ -1408,7 +1385,7 @@ class _Generator:
                     if self.ctx.n_witnesses:
                         parts += self.locate(method) + [""]
         no_advance = None if self.has_advance else self.no_advance
-        text = _memory_arguments("\n".join(parts), self.n_memory)
+        text = _without_memory("\n".join(parts))
         src = Source(text + "\n", np.array(self.params, dtype=float),
                      dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
                      no_advance, self.packers,
@@ -1444,35 +1421,15 @@ class _Generator:
         return self._update_function() + [""]
 
 
-def _memory_arguments(text, n):
-    """``text`` with the memory arrays ``A`` spelled out (see :data:`ENTRY_POINTS`).
-
-    ``P, M, A`` becomes ``P, M, A0, ..., A<n-1>`` in the signatures of the
-    entry points, whose body starts ``AA = (A0, ...)``, and ``P, M, AA``
-    everywhere else, each other function unpacking ``A0 = AA[0]``, ... first.
-    Without arrays: ``P, M``.
-    """
-    if not n:
-        return text.replace("P, M, A)", "P, M)").replace("P, M, A,", "P, M,")
-    names = ", ".join(f"A{j}" for j in range(n))
-    out = []
-    for line in text.split("\n"):
-        head = line.lstrip()
-        if head.startswith("def ") and ("P, M, A)" in line or "P, M, A," in line):
-            indent = line[:len(line) - len(head)] + "    "
-            if head[4:].split("(", 1)[0] in ENTRY_POINTS:
-                out.append(line.replace("P, M, A)", f"P, M, {names})")
-                           .replace("P, M, A,", f"P, M, {names},"))
-                out.append(f"{indent}AA = ({names},)")
-            else:
-                out.append(line.replace("P, M, A)", "P, M, AA)").replace("P, M, A,", "P, M, AA,"))
-                out += [f"{indent}A{j} = AA[{j}]" for j in range(n)]
-            continue
-        out.append(line.replace("P, M, A)", "P, M, AA)").replace("P, M, A,", "P, M, AA,"))
-    return "\n".join(out)
+def _without_memory(text):
+    """``text`` with the memory arrays ``A`` out of the signatures and calls: the python
+    module's functions have none (numba's passes view them through their frame)."""
+    return text.replace("P, M, A)", "P, M)").replace("P, M, A,", "P, M,")
 
 
-_FRAME_HEAD = 14
+FRAME_HEAD = 14
+"""Entries of a numba pass's frame before its memory arrays: the addresses and sizes of
+``buf, P, M, TK, HF, w, MEMO`` (``GeneratedContext._frame`` writes it)."""
 
 _F_SIG = "int64(float64, uint64, uint64, uint64)"
 """numba's ``_f(t, x, d, frame)``: the addresses of the state, the derivative and the frame."""

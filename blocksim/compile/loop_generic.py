@@ -8,7 +8,8 @@ and ``g(t, frame)``, where ``frame`` is the address of an int64 vector of the
 addresses and sizes of the arrays they read (``GeneratedContext._frame``).
 The loop below takes them as arguments (numba types them
 ``FunctionType``), so it compiles once, is cached beside the package, and
-serves every plan: a new plan compiles its passes only.
+serves every plan: a new plan compiles its passes only. An adaptive solver's
+RHS is the same ``_f``, called through its address (:func:`rhs_at`, :func:`rhs_with`).
 
 The plan's features the generated loop was written for are arguments here
 (``method`` 0 euler, 1 heun, 2 rk4; ``nw`` witnesses; ``events``: the loop
@@ -28,14 +29,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import carray, literal_unroll, njit
 
-from .loop_jit import (all_finite, any_changed, axpy, copy_into, event_replays, heun_sum,
-                       hit_flags, illinois_point, illinois_update, log_point, masked_changed,
-                       masked_max, next_stop, record_event, replays, rk4_sum, same_signals,
-                       start_location)
+from .loop_jit import (all_finite, any_changed, axpy, call_f, copy_into, event_replays,
+                       frame_pointer, heun_sum, hit_flags, illinois_point, illinois_update,
+                       log_point, masked_changed, masked_max, next_stop, record_event,
+                       replays, rk4_sum, same_signals, start_location)
 
-__all__ = ["advance", "locate"]
+__all__ = ["advance", "locate", "rhs_at", "rhs_with"]
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -387,3 +388,31 @@ def locate(method, nw, f, wit, FR0, ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, 
             hit, g, tc, a, b, fa, fb, side, since, width)
     _at(f, wit, b, xbt, dd, se, sm, fa0)
     return b
+
+
+
+@_jit
+def rhs_at(address, t, xa, da, fa, ma):
+    """The adaptive solver's RHS: the plan's ``_f`` at its ``address`` (``cfunc.address``),
+    from the state at address ``xa`` into the derivative at ``da``, over the frame at
+    ``fa``; ``_f``'s memo (its time at address ``ma``) is forgotten first, as memory may
+    have changed since the last call. Compiled once for every plan and called from
+    Python with integers and a float only, which numba's dispatcher types in well
+    under a microsecond."""
+    carray(frame_pointer(ma), (1,), np.float64)[0] = math.nan
+    return call_f(address, t, xa, da, fa)
+
+
+@_jit
+def rhs_with(address, t, xa, da, ma, F, head, *A):
+    """:func:`rhs_at` where the plan's kernels read memory arrays ``A``, packed for this
+    call: their addresses and two dimensions go into the frame ``F`` from entry
+    ``head`` on (``GeneratedContext._frame``'s layout) first. (Compiled once for each
+    combination of the arrays' types; an address read in Python costs microseconds.)"""
+    o = head
+    for a in literal_unroll(A):
+        F[o] = a.ctypes.data
+        F[o + 1] = a.shape[0]
+        F[o + 2] = a.size // a.shape[0] if a.shape[0] else 1
+        o += 3
+    return rhs_at(address, t, xa, da, F.ctypes.data, ma)

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import types as _types
 
+from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
 from . import loop_kernels as _k
 
-__all__ = list(_k.__all__) + ["frame_pointer"]
+__all__ = list(_k.__all__) + ["frame_pointer", "call_f"]
 
 
 @intrinsic
@@ -28,6 +29,28 @@ def frame_pointer(typingctx, address):
     def codegen(context, builder, signature, args):
         return builder.inttoptr(args[0], context.get_value_type(types.voidptr))
     return sig, codegen
+
+
+@intrinsic
+def call_f(typingctx, address, t, xa, da, fa):
+    """``_f(t, xa, da, fa)`` of the plan's module called at its integer ``address``
+    (a ``cfunc`` of ``codegen._F_SIG``): how ``loop_generic.rhs_at`` calls it from
+    code compiled once, where a ``cfunc`` passed from Python would be typed at
+    every call."""
+    if not all(isinstance(a, types.Integer) and a.bitwidth == 64
+               for a in (address, xa, da, fa)) \
+            or not isinstance(t, types.Float):
+        return None
+    sig = types.int64(address, t, xa, da, fa)
+
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        fnty = ir.FunctionType(i64, [ir.DoubleType(), i64, i64, i64])
+        time = context.cast(builder, args[1], signature.args[1], types.float64)
+        return builder.call(builder.inttoptr(args[0], fnty.as_pointer()),
+                            [time] + list(args[2:]))
+    return sig, codegen
+
 
 _jit = njit(cache=True, error_model="numpy", no_cpython_wrapper=True)
 _namespace = dict(vars(_k))
