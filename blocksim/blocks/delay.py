@@ -17,12 +17,11 @@ __all__ = ["Delay"]
 class _DelayMemory:
     """Per-run history of a :class:`Delay`: accepted times and inputs."""
 
-    __slots__ = ("t", "v", "n", "k", "t_switch", "initial", "j0", "bw", "extrapolations",
-                 "jumps", "jump_times", "meta", "memo_key", "memo")
+    __slots__ = ("t", "v", "tm", "vm", "n", "k", "t_switch", "initial", "j0", "bw",
+                 "extrapolations", "jumps", "jump_times", "meta", "memo_key", "memo")
 
     def __init__(self, capacity, shape, t_switch, initial):
-        self.t = np.empty(capacity)
-        self.v = np.empty((capacity,) + tuple(shape))   # (width,), or (runs, width) in a batch
+        self.store(np.empty(capacity), np.empty((capacity,) + tuple(shape)))
         self.n = 0              # points stored in t[:n], v[:n]
         self.k = 0              # cursor: interval of the last lookup
         self.t_switch = t_switch
@@ -37,6 +36,15 @@ class _DelayMemory:
         # for its midpoint, and the accepted point asks what the last stage asked)
         self.memo_key = None
         self.memo = None
+
+    def store(self, t, v):
+        """Hold the arrays ``t`` (capacity,) and ``v`` (capacity, width) or, in a batch,
+        (capacity, runs, width), with memoryviews ``tm`` of ``t`` and, for one run of
+        width 1, ``vm`` of ``v`` flat (else None): their items are Python floats, read
+        three times faster than ``ndarray.item``."""
+        self.t, self.v = t, v
+        self.tm = memoryview(t)
+        self.vm = memoryview(v.reshape(-1)) if v.shape[1:] == (1,) else None
 
 
 def _close(a, b):
@@ -324,7 +332,7 @@ class Delay(Block):
             v_new = np.empty((cap,) + work.v.shape[1:])
             t_new[:n] = T[:n]
             v_new[:n] = work.v[:n]
-            work.t, work.v = t_new, v_new
+            work.store(t_new, v_new)
 
     def run_notes(self, work):
         # (not how many: the compiled kernel counts every query, the methods each
@@ -342,7 +350,7 @@ class Delay(Block):
         key = (t, work.n, len(work.jumps))
         if key != work.memo_key:
             where = self._stencil(t, work)
-            v = self._scalar_value(where, work) if work.v.shape[1:] == (1,) else None
+            v = self._scalar_value(where, work) if work.vm is not None else None
             if v is None:
                 out = np.empty(work.initial.size)
                 self._array_value(where, out, work)
@@ -389,8 +397,8 @@ class Delay(Block):
         ``V[j0:j0+4]``; ``("bary", j0, m, q)``: the barycentric formula over
         ``T[j0:j0+m]`` at ``q``. Moves the lookup's cursor ``work.k`` and counts
         an extrapolation past the newest point."""
-        T, n = work.t, work.n
-        at = T.item                     # Python floats: cheaper than numpy scalars
+        n = work.n
+        at = work.tm                    # Python floats: cheaper than numpy scalars
         q = float(t) - self.tau
         if work.jumps:
             jt = work.jump_times
@@ -403,34 +411,34 @@ class Delay(Block):
                     j = work.jumps[c]
                     return ("at", j if t >= jt[c] + self.tau else j - 1)
         last = n - 1
-        t_last = at(last)
+        t_last = at[last]
         if q >= t_last:
-            if n == 1 or q - t_last <= 1e-9 * (t_last - at(last - 1)):
+            if n == 1 or q - t_last <= 1e-9 * (t_last - at[last - 1]):
                 return ("at", last)
             work.extrapolations += 1      # only a fixed step dt > tau gets here
-            if t_last <= at(last - 1):    # past a jump at the newest point: held
+            if t_last <= at[last - 1]:    # past a jump at the newest point: held
                 return ("at", last)
-            return ("line", (q - at(last - 1)) / (t_last - at(last - 1)), last, last - 1)
-        if q <= at(0):
+            return ("line", (q - at[last - 1]) / (t_last - at[last - 1]), last, last - 1)
+        if q <= at[0]:
             return ("at", 0)
         # Find k with T[k] <= q < T[k+1], walking from the last interval.
-        k = min(work.k, last - 1)
+        k = work.k if work.k < last else last - 1
         steps = 0
-        while at(k) > q:
+        while at[k] > q:
             k -= 1
             steps += 1
             if steps > 8:
-                k = bisect_right(T, q, 0, n) - 1
+                k = bisect_right(at, q, 0, n) - 1
                 break
-        while at(k + 1) <= q:
+        while at[k + 1] <= q:
             k += 1
             steps += 1
             if steps > 8:
-                k = bisect_right(T, q, 0, n) - 1
+                k = bisect_right(at, q, 0, n) - 1
                 break
         work.k = k
-        tk = at(k)
-        h = at(k + 1) - tk
+        tk = at[k]
+        h = at[k + 1] - tk
         s = q - tk
         if s <= 1e-9 * h:
             return ("at", k)
@@ -444,15 +452,17 @@ class Delay(Block):
             else:
                 hi = i
                 break
-        m = min(self.n_points, hi - lo)
+        m = self.n_points if self.n_points < hi - lo else hi - lo
         if m == 1:
             return ("at", k)
-        j0 = min(max(k - self._below, lo), hi - m)
+        j0 = k - self._below if k - self._below > lo else lo
+        if j0 > hi - m:
+            j0 = hi - m
         if m == 2:
             return ("line", s / h, k + 1, k)
         if m == 4:
             # Cubic (the default): Lagrange weights in scalar arithmetic.
-            a, b, c, e = at(j0), at(j0 + 1), at(j0 + 2), at(j0 + 3)
+            a, b, c, e = at[j0], at[j0 + 1], at[j0 + 2], at[j0 + 3]
             qa, qb, qc, qe = q - a, q - b, q - c, q - e
             return ("cubic", j0, (qb * qc * qe / ((a - b) * (a - c) * (a - e)),
                                   qa * qc * qe / ((b - a) * (b - c) * (b - e)),
@@ -464,17 +474,17 @@ class Delay(Block):
     def _scalar_value(where, work):
         """The value :meth:`_stencil` found, in Python floats (width 1), or None for a
         barycentric stencil (:meth:`_array_value` computes it)."""
-        val = work.v.item
+        val = work.vm
         kind = where[0]
         if kind == "at":
-            return val(where[1], 0)
+            return val[where[1]]
         if kind == "line":
             _, a, j1, j0 = where
-            return val(j1, 0) * a + (1.0 - a) * val(j0, 0)
+            return val[j1] * a + (1.0 - a) * val[j0]
         if kind == "cubic":
             _, j0, (w0, w1, w2, w3) = where
-            return w0 * val(j0, 0) + w1 * val(j0 + 1, 0) + w2 * val(j0 + 2, 0) \
-                + w3 * val(j0 + 3, 0)
+            return w0 * val[j0] + w1 * val[j0 + 1] + w2 * val[j0 + 2] \
+                + w3 * val[j0 + 3]
         return None
 
     @staticmethod
