@@ -122,17 +122,18 @@ def test_numba_backend_equals_interpreted(path):
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
 @pytest.mark.xdist_group(NUMBA_DIAGRAMS["nonlinear.yaml"])
 def test_numba_adaptive_rhs_is_the_loops_f(monkeypatch):
-    """One numba module serves fixed and adaptive steps: an adaptive solver's RHS is the
-    loop's ``_f``, called through its address (``loop_generic.rhs_with``), with the
-    delay's history packed into the frame at each call, its arrays replaced as it grows
-    in the run."""
+    """An adaptive solver's RHS is the loop's ``_f``, called through its address
+    (``loop_generic.rhs_with``), with the delay's history packed into the frame at each
+    call, its arrays replaced as it grows in the run; a plan compiled for fixed steps
+    serves adaptive ones without compiling again."""
     from blocksim.compile import loop_generic
 
     d, _ = _short(os.path.join(ROOT, "diagrams", "nonlinear.yaml"))
     d.blocks["plant.delay"].capacity = 8      # (its least: the history grows in the run)
     plan = blocksim.compile_diagram(d)
-    adaptive = generate(plan, plan.new_context(0.0), "numba", method=None)
-    assert adaptive.text == generate(plan, plan.new_context(0.0), "numba", method="rk4").text
+    fixed, _ = backends.new_context(plan, 0.0, True, ["numba"], "rk4")   # (compiled)
+    adaptive, _ = backends.new_context(plan, 0.0, True, ["numba"], None)
+    assert adaptive.source is fixed.source and not adaptive.can_advance
     histories = set()
     real = loop_generic.rhs_with
 
@@ -147,6 +148,24 @@ def test_numba_adaptive_rhs_is_the_loops_f(monkeypatch):
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]
     assert len(histories) > 1
     assert_same(ref, gen, tol=1e-8)
+
+
+def test_an_adaptive_run_takes_the_fixed_step_module_where_it_is_compiled(monkeypatch):
+    """numba: an adaptive run uses the fixed-step module of its plan where numba has
+    compiled it (its ``_f`` is the RHS), else a module of ``_f`` alone, which compiles
+    less (no loop passes). Generation only: nothing is compiled here."""
+    d, _ = _short(os.path.join(ROOT, "diagrams", "rohrs.yaml"))
+    plan = blocksim.compile_diagram(d)
+    ctx = plan.new_context(0.0)
+    loop = backends._generated(plan, ctx, "numba", True, "rk4")
+    assert "def witness(" in loop.text and "def _f(" in loop.text
+    assert backends._generated(plan, ctx, "numba", True, "euler") is loop
+    monkeypatch.setattr(backends, "is_cached", lambda src: False)
+    alone = backends._generated(plan, ctx, "numba", True, None)
+    assert "def _f(" in alone.text and "def witness(" not in alone.text
+    assert not alone.has_advance
+    monkeypatch.setattr(backends, "is_cached", lambda src: src is loop)
+    assert backends._generated(plan, ctx, "numba", True, None) is loop
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")

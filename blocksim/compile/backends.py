@@ -558,12 +558,22 @@ def _generated(plan, ctx, dialect, zero_crossings, method):
     """The generated module of ``plan`` (made once per plan and settings, then reused).
 
     What the source and ``P`` depend on is the plan (its blocks, configured
-    once), the dialect, the mode locking, the start time and (python) the method:
-    numba's module is the same for every method (fixed steps and adaptive).
+    once), the dialect, the mode locking, the start time and the method (numba:
+    only whether there is one; its module is the same for every fixed-step
+    method). An adaptive run on numba takes the fixed-step module where numba
+    has compiled it already (its ``_f`` is the RHS), else a module of ``_f`` alone
+    (the loop's other passes are not compiled for it).
     """
+    if dialect == "numba" and method is None:
+        try:
+            loop = _generated(plan, ctx, dialect, zero_crossings, "rk4")
+        except Unsupported:
+            loop = None
+        if loop is not None and is_cached(loop):
+            return loop
     per_plan = _SOURCES.setdefault(plan, {})
-    key = (dialect, bool(zero_crossings), method if dialect == "python" else None,
-           float(ctx.t0))
+    key = (dialect, bool(zero_crossings),
+           method if dialect == "python" else method is not None, float(ctx.t0))
     got = per_plan.get(key)
     if got is None:
         try:
@@ -672,8 +682,7 @@ def report(plan, method=None, zero_crossings=True):
                             "crossing": None, "events": None}
             continue
         out[dialect] = {"ok": True, "why": None, "fallbacks": src.fallbacks,
-                        "loop": src.no_advance if not src.has_advance
-                        else "no fixed-step method" if method is None else None,
+                        "loop": None if src.has_advance else src.no_advance,
                         "crossing": src.no_crossing, "events": src.no_loop_events}
     if out["numba"]["ok"] and not numba_available():
         out["numba"].update(ok=False, why=f"numba is not installed: {_PIP_FAST}")

@@ -30,8 +30,9 @@ The fixed-step loop and the location of crossings, the same for every plan,
 are :mod:`blocksim.compile.loop_generic`'s, compiled once and cached beside
 the package; they take the passes as arguments. The RHS of an adaptive
 solver is the same ``_f``, called through its address
-(``loop_generic.rhs_at``), so the module does not depend on the method; the
-python module serves the driver's other calls.
+(``loop_generic.rhs_at``): the fixed-step module serves it where it is compiled
+already, else a module of ``_f`` alone; the python module serves the driver's
+other calls.
 
 ``P`` is the float vector of the run's parameters (fused matrix entries and
 the values kernels asked for: they never enter the source as text, so one
@@ -1351,20 +1352,21 @@ class _Generator:
         if self.dialect == "numba":
             # Only what runs many times is compiled, and of it only what depends on
             # the plan: its passes, cfuncs compiled when the module is imported. ``_f``
-            # is also an adaptive solver's RHS (loop_generic.rhs_at), and the loop's
-            # other passes are written wherever the loop can run, so the module does
-            # not depend on the method: one compile serves fixed and adaptive steps.
-            # The python module serves the rest. (numba plans have states: probe.)
+            # is also an adaptive solver's RHS (loop_generic.rhs_at); with a method,
+            # the loop's other passes too (the same for every method; an adaptive run
+            # takes this module where it is compiled already, see backends). The
+            # python module serves the rest. (numba plans have states: probe.)
             parts += self._state_function() + [""]
-            try:
-                step = self._step_function() if self.ctx.on_step_blocks else None
-                upd = self._update_function() \
-                    if self.no_crossing is None and self.sample_index else None
-                modes = self._pass("_modes", self._mode_lines()) \
-                    if self.no_loop_events is None else None
-                self.has_advance = True
-            except Unsupported as exc:
-                self.no_advance = str(exc)
+            if method is not None:
+                try:
+                    step = self._step_function() if self.ctx.on_step_blocks else None
+                    upd = self._update_function() \
+                        if self.no_crossing is None and self.sample_index else None
+                    modes = self._pass("_modes", self._mode_lines()) \
+                        if self.no_loop_events is None else None
+                    self.has_advance = True
+                except Unsupported as exc:
+                    self.no_advance = str(exc)
             if self.has_advance:
                 parts += self.function("witness") + [""]
                 for name, part in (("_step", step), ("_upd", upd), ("_modes", modes)):
