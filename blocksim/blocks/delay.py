@@ -196,7 +196,7 @@ class Delay(Block):
         if work is None:
             return
         n = work.n
-        if n and t <= work.t[n - 1]:
+        if n and t <= work.tm[n - 1]:
             # Same time again: the engine shows the left limit, then the value at
             # a breakpoint. A different value is a jump, kept as a second point.
             # (a continuous input differs only by rounding: not a jump)
@@ -211,8 +211,11 @@ class Delay(Block):
         if n == work.t.size:
             self._make_room(t, work)
             n = work.n
-        work.t[n] = t
-        work.v[n] = u[0]
+        work.tm[n] = t
+        if work.vm is not None:          # (one run of width 1: Python floats)
+            work.vm[n] = u[0].item(0)
+        else:
+            work.v[n] = u[0]
         work.n = n + 1
 
     # -- the compiled form (numba back end; see delay_kernel) ------------------------
