@@ -390,7 +390,6 @@ def locate(method, nw, f, wit, FR0, ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, 
     return b
 
 
-
 @_jit
 def rhs_at(address, t, xa, da, fa, ma):
     """The adaptive solver's RHS: the plan's ``_f`` at its ``address`` (``cfunc.address``),
