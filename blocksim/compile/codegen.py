@@ -3,13 +3,13 @@
 The module holds the plan's hot passes as straight-line code over scalar
 locals (one local per state, signal and derivative element):
 
-``outputs(t, buf, P, M, A)``
+``outputs(t, buf, P, M)``
     Every signal at ``t`` from the states in ``buf``, written into ``buf``.
-``rhs(t, y, buf, dx, P, M, A)``
+``rhs(t, y, buf, dx, P, M)``
     ``dx/dt`` at the state ``y``, written into ``dx`` (the context's own).
-``derivs(t, buf, dx, P, M, A)``
+``derivs(t, buf, dx, P, M)``
     ``dx/dt`` with the signals already current in ``buf``.
-``witness(t, buf, w, P, M, A)``
+``witness(t, buf, w, P, M)``
     The witness functions with the signals current, written into ``w``.
 
 and, for the fixed-step methods, ``_f`` (the derivative at a state, every
@@ -757,21 +757,21 @@ class _Generator:
         if kind == "outputs":
             body = self._output_pass(fn)
             tail = [f"buf[{ns + k}] = s{k}" for k in sorted(fn.defined)]
-            sig = "outputs(t, buf, P, M, A)"
+            sig = "outputs(t, buf, P, M)"
         elif kind == "rhs":
             body = self._output_pass(fn) + self._deriv_pass(fn)
             if self.fallbacks and ns:
                 head.append(f"buf[:{ns}] = y")
             tail = [f"dx[{k}] = d{k}" for k in sorted(fn.dx_written)]
-            sig = "rhs(t, y, buf, dx, P, M, A)"
+            sig = "rhs(t, y, buf, dx, P, M)"
         elif kind == "derivs":
             body = self._deriv_pass(fn)
             tail = [f"dx[{k}] = d{k}" for k in sorted(fn.dx_written)]
-            sig = "derivs(t, buf, dx, P, M, A)"
+            sig = "derivs(t, buf, dx, P, M)"
         else:
             body = self._witness_pass(fn)
             tail = []
-            sig = "witness(t, buf, w, P, M, A)"
+            sig = "witness(t, buf, w, P, M)"
             if self.dialect == "numba":
                 return self._pass("witness", self._load(fn, "buf") + body)
         head += self._load(fn, "y" if kind == "rhs" else "buf")
@@ -792,7 +792,7 @@ class _Generator:
     def _state_function(self):
         """``_f``: the derivative at the state ``X``, every signal on the way.
 
-        python: ``_f(t, X, P, M, A, buf, store, TK, HF)`` returns the
+        python: ``_f(t, X, P, M, buf, store, TK, HF)`` returns the
         derivative tuple of the state tuple ``X``; numba: the pass ``_f(t, xa,
         da, fa)`` (a ``cfunc``: the addresses of the state, the derivative and
         the frame) writes it into the array at ``da`` from the array at ``xa``
@@ -840,7 +840,7 @@ class _Generator:
         else:
             store = ["if store:"] + ["    " + ln for ln in store]
             ret = [f"return {self._tuple([f'd{i}' for i in range(ns)])}"]
-            sig = "_f(t, X, P, M, A, buf, store, TK, HF)"
+            sig = "_f(t, X, P, M, buf, store, TK, HF)"
         return self._def(sig, head + body + store + ret, internal=True)
 
     def _frame_views(self, body):
@@ -866,7 +866,7 @@ class _Generator:
                 "np.int64)"] + lines
 
     def _update_function(self):
-        """``_upd(t, buf, P, M, A, TK, HF)``: ``on_update`` of the flagged blocks
+        """``_upd(t, buf, P, M, TK, HF)``: ``on_update`` of the flagged blocks
         (signals current in ``buf``), then their ticks advance."""
         fn = _Function(self, lists=self.lists)
         body = []
@@ -876,7 +876,7 @@ class _Generator:
             body += [f"if HF[{j}]:"] + ["    " + ln for ln in lines] + [f"    TK[{j}] += 1"]
         if self.dialect == "numba":
             return self._pass("_upd", self._forget() + self._load(fn) + body)
-        return self._def("_upd(t, buf, P, M, A, TK, HF)", self._load(fn) + body + ["return 0"],
+        return self._def("_upd(t, buf, P, M, TK, HF)", self._load(fn) + body + ["return 0"],
                          internal=True)
 
     def _pass(self, name, lines):
@@ -911,7 +911,7 @@ class _Generator:
         if ns == 0 or method == "euler":
             # (euler has no stages; without states no stage would integrate anything)
             return [f"xn = {self._tuple([f'k1[{i}] * h + x[{i}]' for i in r])}"]
-        f = "P, M, A, buf, False, TK, HZ"
+        f = "P, M, buf, False, TK, HZ"
         if method == "heun":
             k2 = self._tuple([f"k1[{i}] * h + x[{i}]" for i in r])
             return [f"k2 = _f(tl, {k2}, {f})",
@@ -1024,7 +1024,7 @@ class _Generator:
                    # Python floats throughout (numpy scalars are several times slower)
                    "t, t_stop, dt, grid0, snap = float(t), float(t_stop), float(dt), "
                    "float(grid0), float(snap)"])
-        ev = "P, M, A, buf, True, TK, {flags}"
+        ev = "P, M, buf, True, TK, {flags}"
         accept = ["x = xn"]
         take_k1 = ["k1 = k1n"]
         store = ([f"y_arr[{i}] = x[{i}]" for i in r] + [f"k1_arr[{i}] = k1[{i}]" for i in r]
@@ -1069,14 +1069,14 @@ class _Generator:
         boundary = (hooks
                     + ["hit_flags(HF, P, TK, TI, t, snap)"]
                     + [call_f("t", "HF", "x")]         # (x: the state accepted)
-                    + (["witness(t, buf, w, P, M, A)"] if nw else [])
+                    + (["witness(t, buf, w, P, M)"] if nw else [])
                     + changed(5)
                     + [f"if not {finite}:", "    status = 5",
                        "if status == 5:",
                        "    n = int(math.floor((t - grid0 + snap) / dt)) + 1",
                        "    break"]
                     + hooks
-                    + (["_upd(t, buf, P, M, A, TK, HF)"] if self.sample_index else [])
+                    + (["_upd(t, buf, P, M, TK, HF)"] if self.sample_index else [])
                     + hit_replays
                     + ["BT[nb] = t",
                        "nb += 1"]
@@ -1089,7 +1089,7 @@ class _Generator:
         # location off, each switch handed back: one that shows at the accepted point
         # only after on_step (a rate limiter's witnesses read its last point) is
         # handed back accepted (status 8), as the driver's Run._unlocated sees it
-        after_hooks = ((["witness(t, buf, w, P, M, A)"] + changed(8)
+        after_hooks = ((["witness(t, buf, w, P, M)"] + changed(8)
                         + ["if status == 8:", "    break"])
                        if not events and not self.locked and hooks and nw else [])
         body = (load + ["steps = 0", "status = 0", "n_out = out_t.size", "nb = 0", "ib = 0",
@@ -1122,7 +1122,7 @@ class _Generator:
                    "        tl = sm"]
                 + ["    " + ln for ln in self._step_lines(method)]
                 + ["    " + call_f("sm if bound else te", "HZ")]
-                + (["    witness(te, buf, w, P, M, A)"] if nw else [])
+                + (["    witness(te, buf, w, P, M)"] if nw else [])
                 + crossing
                 + [f"    if not {finite}:",
                    "        status = 4",
@@ -1139,7 +1139,7 @@ class _Generator:
         body += self._listed_loop(loop, ["buf", "w", "wp"]) + store \
             + ["return t, n, steps, row, k_out, status, nb, nev, ib, nbp"]
         sig = ("advance(t, n, t_stop, dt, grid0, snap, max_n, y_arr, k1_arr, buf, w, wp, P, "
-               "M, A, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
+               "M, out_t, k_out, every, LT, LD, LI, row, TK, HF, BP, BT, WK, HZ, nbp0, tfin, "
                "BR, BD, RW, RS, EVT, EW, EM, BB, WB, TI)")
         return self._def(sig, body)
 
@@ -1197,7 +1197,7 @@ class _Generator:
                 "same = bool(eq.all()) or bool(np.all(eq | (np.isnan(buf) & "
                 "np.isnan(BB))))"]
         keep = ["BB[:] = buf"]
-        settle_f = "k1 = _f(t, x, P, M, A, buf, True, TK, HZ)"
+        settle_f = "k1 = _f(t, x, P, M, buf, True, TK, HZ)"
         accept = ["x = xn"]
         # modes and outputs until the signals settle (Context._settle_modes), one
         # call site of _f; the last gives k1. (The pass onto the point computed its
@@ -1205,7 +1205,7 @@ class _Generator:
         # differ from them by the time's last bit only.)
         settle = (["it = 0", "while True:"]
                   + ["    " + ln for ln in keep]
-                  + ["    _modes(t, buf, P, M, A)"]
+                  + ["    _modes(t, buf, P, M)"]
                   + ["    " + settle_f, "    it += 1"]
                   + ["    " + ln for ln in same]
                   + ["    if same or it == " + str(n_moded + 1) + ":", "        break"])
@@ -1233,7 +1233,7 @@ class _Generator:
                      "        status = 6",
                      "        break"]
                   + ["    " + ln for ln in log]
-                  + ["    witness(t, buf, w, P, M, A)"]
+                  + ["    witness(t, buf, w, P, M)"]
                   + ["    " + ln for ln in keep_w]
                   + [f"    nbp, full = event_replays(EW, nev - 1, {nw}, RW, t, tfin, BP, BD, BR, "
                      "ib, nbp)",
@@ -1285,8 +1285,8 @@ class _Generator:
 
         def at(tq, xv):     # outputs_left and the witnesses at tq
             return ["tc_l = tq_l = " + tq, "if tq_l >= se:", "    tc_l = sm",
-                    f"_f(tc_l, {xv}, P, M, A, buf, True, TK, HZ)",
-                    "witness(tq_l, buf, w, P, M, A)"]
+                    f"_f(tc_l, {xv}, P, M, buf, True, TK, HZ)",
+                    "witness(tq_l, buf, w, P, M)"]
 
         head = ["x = tuple(xa.tolist())", "k1 = tuple(k1a.tolist())",
                 "M = M.tolist() if hasattr(M, 'tolist') else M",   # (the loop's list)
@@ -1313,7 +1313,7 @@ class _Generator:
                 + at("b", "xbt") + ["xb[:] = xbt", "return b"])
         body = body[:len(head)] + self._listed_loop(body[len(head):], ["buf", "w"])
         return self._def("locate(ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, buf, w, xb, "
-                         "P, M, A, TK, HZ)", body)
+                         "P, M, TK, HZ)", body)
 
     def module(self, method=None):
         self.probe()
@@ -1387,7 +1387,7 @@ class _Generator:
                     if self.ctx.n_witnesses:
                         parts += self.locate(method) + [""]
         no_advance = None if self.has_advance else self.no_advance
-        text = _without_memory("\n".join(parts))
+        text = "\n".join(parts)
         src = Source(text + "\n", np.array(self.params, dtype=float),
                      dict(self.fallbacks), self.dialect, self.n_modes, self.mode_start,
                      no_advance, self.packers,
@@ -1412,7 +1412,7 @@ class _Generator:
         """The python loop ``advance``, handling its own crossings where it can,
         after the ``_modes`` it calls then."""
         events = self.no_loop_events is None
-        modes = (self._def("_modes(t, buf, P, M, A)", self._mode_lines() + ["return 0"],
+        modes = (self._def("_modes(t, buf, P, M)", self._mode_lines() + ["return 0"],
                            internal=True) + [""]) if events else []
         return modes + self.advance(method, events=events)
 
@@ -1421,12 +1421,6 @@ class _Generator:
         if self.no_crossing is not None or not self.sample_index:
             return []
         return self._update_function() + [""]
-
-
-def _without_memory(text):
-    """``text`` with the memory arrays ``A`` out of the signatures and calls: the python
-    module's functions have none (numba's passes view them through their frame)."""
-    return text.replace("P, M, A)", "P, M)").replace("P, M, A,", "P, M,")
 
 
 FRAME_HEAD = 14
