@@ -15,7 +15,6 @@ the outputs of the command line.
 from __future__ import annotations
 
 import os
-import secrets
 
 __all__ = ["atomic_write", "temporary_beside", "discard", "SUFFIX"]
 
@@ -44,6 +43,8 @@ def temporary_beside(path):
     OSError
         The folder does not exist or is not writable.
     """
+    import secrets      # (here: its import, with hmac and random, is 5 ms of blocksim's)
+
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     base = os.path.basename(path)
