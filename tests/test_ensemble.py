@@ -1,13 +1,17 @@
 """Ensembles: batched runs equal single runs; failures, groups, results, memory guard."""
 
+import os
+
 import numpy as np
 import pytest
 
 import blocksim
 from blocksim import OptionError
 from blocksim.blocks.base import block_types
-from blocksim.compile.batch import same_params
+from blocksim.compile.batch import BatchContext, configure_like, same_params
 from blocksim.ensemble import Normal, Uniform, grid, parse_values, sample
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # A loop with every kind of batched part: a fused plant whose matrix depends on a
 # parameter (per-run products), a saturation with per-run limits, a delay, seeded
@@ -406,6 +410,93 @@ def test_function_batched_when_elementwise():
         w = 2 if "inputs" in kw else 1
         b.configure({"in": w} if "inputs" not in kw else {"u": w}, {"out": w})
         assert not b.batched
+
+
+#: Systems of expressions given (x, u) column by column in a batch; the Observer and
+#: ASDSplit those of Example 6 (diagrams/nonlinear.yaml), with a second input and output.
+SYSTEM_CASES = {
+    "NonlinearSystem": dict(f=["x[1]", "-k[0]*sin(x[0]) - c*x[1] + u[0]*where(u[1] > 0, 1, -1)"],
+                            h="[x[0] + u[1], t*x[1]]", x0=[0.3, -0.2], inputs=2,
+                            constants={"k": [9.81, 1.0], "c": 0.5}),
+    "Observer": dict(f="[-x[0] - (1 + th)*x[0]**3, x[0] - 2*x[1]]", b=[[1, 0], [0.5, 1]],
+                     c=[[1, 0], [0, 1]], x0=[0.1, 0.0], constants={"th": 0.2}),
+    "ASDSplit": dict(f="[-x[0] - (1 + th)*x[0]**3, x[0] - 2*x[1]]", b=[[1, 0], [0.5, 1]],
+                     c=[[1, 0.5]], x0=[0.1, 0.0], constants={"th": 0.2}),
+}
+
+
+@pytest.mark.parametrize("type_name", sorted(SYSTEM_CASES))
+def test_systems_of_expressions_batched_when_columnwise(type_name):
+    """NonlinearSystem, Observer and ASDSplit compute M runs in one call where their
+    expressions are elementwise over indexed arguments: each row equals its single
+    call (to round-off: numpy's functions over columns against Python floats)."""
+    cls = block_types()[type_name]
+    m = 4
+    runs = [cls(**SYSTEM_CASES[type_name]) for _ in range(m)]
+    b0 = runs[0]
+    for b in runs:
+        ins = {p: w for p, w in b.expected_input_widths().items()}
+        b.configure(ins, b.output_widths(ins))
+    assert b0.batched and not cls.batched
+    rng = np.random.default_rng(3)
+    n = b0.n_states
+    for t in (0.0, 0.37, 1.5):
+        x = rng.normal(size=(m, n))
+        u = tuple(rng.normal(size=(m, w)) for w in b0.inputs.values())
+        yb = tuple(np.zeros((m, w)) for w in b0.outputs.values())
+        dxb = np.zeros((m, n))
+        b0.output(t, x, u, yb, None)
+        b0.derivative(t, x, u, dxb, None)
+        for k, r in enumerate(runs):
+            ys = tuple(np.zeros(w) for w in r.outputs.values())
+            dx = np.zeros(n)
+            uk = tuple(a[k] for a in u)
+            r.output(t, x[k], uk, ys, None)
+            r.derivative(t, x[k], uk, dx, None)
+            for a, b in zip(yb, ys):
+                np.testing.assert_allclose(a[k], b, rtol=1e-14, atol=1e-15)
+            np.testing.assert_allclose(dxb[k], dx, rtol=1e-14, atol=1e-15)
+
+
+@pytest.mark.parametrize("kw", [
+    dict(f="-x[0] if x[0] > 0 else x[0]"),              # a branch
+    dict(f="-x"),                                        # the whole state
+    dict(f="-sum(x)"),                                   # a reduction over it
+    dict(f="-K*x[0]", constants={"K": [1.0]}),           # a constant vector, whole
+    dict(f="-x[0:1]"),                                   # a slice
+    dict(f="-d", let={"d": "x[0]"}),                     # local definitions
+    dict(f=lambda t, x, u: -x),                          # a callable
+])
+def test_systems_of_expressions_run_by_run_otherwise(kw):
+    b = block_types()["NonlinearSystem"](x0=[1.0], inputs=0, **kw)
+    b.configure({}, b.output_widths({}))
+    assert not b.batched
+
+
+def test_example6_ensemble_calls_every_block_batched():
+    """Example 6 over the saturation level: its Observer, ASDSplit, Function and plant
+    (systems of expressions), the delay, the sines and the saturation (its limits per
+    run) computed for every run at once, no block run by run; with location off (each
+    run's own steps) each run equals its single run to round-off. Over theta_hat,
+    whose value the expressions compile in, those blocks are called run by run."""
+    path = os.path.join(ROOT, "diagrams", "nonlinear.yaml")
+    runs = [{"a": 2.0}, {"a": 0.5}, {"a": 1.0}]
+    opts = dict(solver="rk4", dt=1e-3, t_final=2.0, output_interval=0.01,
+                zero_crossings=False)
+    plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
+    diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
+    assert all(configure_like(plan, d) is None for d in diagrams[1:])
+    assert BatchContext(plan, 0.0, diagrams).looped == []
+    ens = blocksim.simulate_ensemble(path, runs, backend="interpreted", **opts)
+    assert ens.stats["mode"] == "batched" and ens.stats["batches"] == 1
+    for i, p in enumerate(runs):
+        alone = single(path, p, backend="interpreted", **opts)
+        assert max_diff(ens, i, alone) <= 1e-12
+    others = [plan.diagram, blocksim.load(path, overrides={"a": 2.0, "theta_hat": 0.1})]
+    assert configure_like(plan, others[1]) is None
+    looped = {type(plan.diagram.blocks[n]).__name__
+              for n in BatchContext(plan, 0.0, others).looped}
+    assert looped == {"Observer", "ASDSplit", "Function"}, looped
 
 
 def test_to_dataframe_one_row_per_run(path):

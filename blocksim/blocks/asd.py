@@ -100,6 +100,8 @@ class _NominalModelBlock(LinearBlock):
         self._model = None
         self.n_states = self.n
         self.x0 = x0
+        # A batch of runs at once (x of shape (M, n)) when f is columnwise.
+        self.batched = self.fn.columnwise
 
     def kernel(self, k):
         if self._model is not None:
@@ -129,11 +131,16 @@ class _NominalModelBlock(LinearBlock):
             k.line(f"{k.dx(i)} = ({f[i]}) + {bu[i]}")
 
     def _drift(self, t, x, u, dx):
-        """``dx = f(t, x) + B u`` (nonlinear form)."""
-        self.fn.evaluate_into(dx, t, x)
-        if self.B.size == 1:
+        """``dx = f(t, x) + B u`` (nonlinear form; in a batch ``x``, ``u`` and ``dx`` have a
+        row per run)."""
+        if x.ndim == 2:
+            self.fn.evaluate_batch(dx, t, x)
+            dx += u @ self.B.T
+        elif self.B.size == 1:
+            self.fn.evaluate_into(dx, t, x)
             dx[0] += self.B[0, 0] * u[0]
         else:
+            self.fn.evaluate_into(dx, t, x)
             dx += self.B @ u
 
 
@@ -224,7 +231,7 @@ class Observer(_NominalModelBlock):
         if self._model is not None:
             return super().output(t, x, u, y, work)
         y[0][:] = x
-        y[1][:] = u[1] - self.C @ x
+        y[1][:] = u[1] - (x @ self.C.T if x.ndim == 2 else self.C @ x)
 
     def derivative(self, t, x, u, dx, work):
         if self._model is not None:
@@ -333,8 +340,12 @@ class ASDSplit(_NominalModelBlock):
         y[0][:] = x
         np.subtract(u[1], x, out=y[1])
         if self.p:
-            y[2][:] = self.C @ x
-            y[3][:] = self.C @ y[1]
+            if x.ndim == 2:      # (a batch: a row per run)
+                y[2][:] = x @ self.C.T
+                y[3][:] = y[1] @ self.C.T
+            else:
+                y[2][:] = self.C @ x
+                y[3][:] = self.C @ y[1]
 
     def derivative(self, t, x, u, dx, work):
         if self._model is not None:

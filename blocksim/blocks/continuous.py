@@ -547,15 +547,22 @@ class NonlinearSystem(Block):
         else:
             through = [port_of[v] for v, w in ports.items() if w] if ft else []
         self.set_feedthrough([(q, "out") for q in through])
+        # A batch of runs at once (x of shape (M, n)) when f and h are columnwise.
+        self.batched = self.f.columnwise and (self.h is None or self.h.columnwise)
 
     def output(self, t, x, u, y, work):
         if self.h is None:
             y[0][:] = x
+        elif x.ndim == 2:      # (a batch)
+            self.h.evaluate_batch(y[0], t, x, *(u or self._u0))
         else:
             self.h.evaluate_into(y[0], t, x, *(u or self._u0))
 
     def derivative(self, t, x, u, dx, work):
-        self.f.evaluate_into(dx, t, x, *(u or self._u0))
+        if x.ndim == 2:
+            self.f.evaluate_batch(dx, t, x, *(u or self._u0))
+        else:
+            self.f.evaluate_into(dx, t, x, *(u or self._u0))
 
     def kernel(self, k):
         from .kernel_expr import system_function

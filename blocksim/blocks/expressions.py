@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import BlocksimError, ExpressionError, ParameterError, excerpt
 from ..expr import compile_expr
+from ..expr.functions import CONSTANTS, ELEMENTWISE
 from ..expr.validate import validated_tree
 from .checks import show_value
 
@@ -220,6 +221,7 @@ class SystemFunction:
         self.constants = dict(constants)
         self.exprs = None
         self.func = None
+        self.columnwise = False
         self.definitions = definitions or None
         names = list(self.variables) + list(definitions.names if definitions else ())
         if callable(value):
@@ -248,6 +250,11 @@ class SystemFunction:
                              and any(v in e.names for e in compiled)
                              and not self.definitions
                              for v in self.variables)
+        #: Every value is computed elementwise from indexed arguments (``x[0]``), scalar
+        #: constants and ``t``: the runs of a batch at once, one column each
+        #: (:meth:`evaluate_batch`).
+        self.columnwise = not self.definitions and all(
+            _columnwise(src, self.variables, self.constants, self.vector) for src in sources)
 
     def uses(self, name):
         """Whether the variable ``name`` may affect the value.
@@ -332,6 +339,42 @@ class SystemFunction:
         except ExpressionError as err:
             raise ExpressionError(f"{self.param}: {err.message}") from err
 
+    def evaluate_batch(self, out, *args):
+        """:meth:`evaluate_into` for ``M`` runs at once (:attr:`columnwise` only).
+
+        Parameters
+        ----------
+        out : ndarray, shape (M, n)
+            Receives row ``m`` for run ``m``.
+        *args
+            The variables in order: ``t`` a float, the others shape (M, width);
+            the expressions see each one's columns (``x[0]``: the first state of
+            every run, shape (M,)).
+        """
+        env = self._env
+        for name, value in zip(self.variables, args):
+            env[name] = value.T if type(value) is np.ndarray else value
+        try:
+            if not self.vector:
+                for i, e in enumerate(self.exprs):
+                    out[:, i] = e.evaluate(env)
+                return
+            v = self.exprs[0].evaluate(env)
+            if type(v) is list or type(v) is tuple:
+                if len(v) == 1:
+                    v = v[0]
+                else:
+                    if len(v) != out.shape[1]:
+                        raise ExpressionError(f"gives {len(v)} values, expected "
+                                              f"{out.shape[1]}")
+                    for i, vi in enumerate(v):
+                        out[:, i] = vi
+                    return
+            # one value per run, for every element (as evaluate_into broadcasts it)
+            out[:] = v[:, None] if type(v) is np.ndarray and v.ndim == 1 else v
+        except ExpressionError as err:
+            raise ExpressionError(f"{self.param}: {err.message}") from err
+
     def probe(self, *args):
         """Evaluate once at setup; a failure is a :class:`ParameterError`."""
         try:
@@ -343,3 +386,61 @@ class SystemFunction:
             raise ParameterError(f"evaluation at {at} failed: {exc}", param=self.param) from exc
 
 
+
+
+def _columnwise(source, variables, constants, vector):
+    """Whether ``source``, given each variable as its columns over runs, gives each run's
+    value in its column: only arithmetic, single comparisons and the functions of
+    :data:`~blocksim.expr.functions.ELEMENTWISE` (no branches, ``@`` or array
+    construction, but for the list of a vector form) over ``t``, scalar constants and
+    elements ``v[k]`` (``k`` an integer literal) of the variables or of constant
+    vectors. Anything else (a whole array, a slice, a reduction) could mix the runs."""
+    try:
+        root = validated_tree(source).body
+    except BlocksimError:
+        return False
+    items = root.elts if vector and isinstance(root, (ast.List, ast.Tuple)) else [root]
+    parents = {c: n for item in items for n in ast.walk(item) for c in ast.iter_child_nodes(n)}
+    for item in items:
+        for node in ast.walk(item):
+            if isinstance(node, ast.Call):
+                if not (isinstance(node.func, ast.Name) and node.func.id in ELEMENTWISE) \
+                        or node.keywords:
+                    return False
+            elif isinstance(node, ast.Subscript):
+                if not (isinstance(node.value, ast.Name) and _int_literal(node.slice)):
+                    return False
+            elif isinstance(node, ast.Name):
+                if isinstance(parents.get(node), ast.Call) and parents[node].func is node:
+                    continue            # (a function's name)
+                sub = parents.get(node)
+                indexed = isinstance(sub, ast.Subscript) and sub.value is node
+                if node.id == "t" or node.id in CONSTANTS and node.id not in constants:
+                    if indexed:
+                        return False
+                elif node.id in variables:
+                    if not indexed:
+                        return False
+                elif node.id in constants:
+                    ndim = np.ndim(constants[node.id])
+                    if ndim > 1 or (ndim == 1) != indexed:
+                        return False
+                else:
+                    return False
+            elif isinstance(node, ast.Compare):
+                if len(node.ops) > 1:
+                    return False
+            elif isinstance(node, ast.BinOp):
+                if isinstance(node.op, ast.MatMult):
+                    return False
+            elif not isinstance(node, (ast.Constant, ast.UnaryOp, ast.Load, ast.operator,
+                                       ast.unaryop, ast.cmpop)):
+                return False
+    return True
+
+
+def _int_literal(node):
+    """Whether ``node`` is an integer literal, maybe signed."""
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        node = node.operand
+    return isinstance(node, ast.Constant) and type(node.value) is int
