@@ -400,9 +400,29 @@ def test_function_batched_when_elementwise():
         ys = np.zeros(1)
         r.output(0.7, np.zeros(0), (u[k],), (ys,), r.start(0.0))
         assert y[k, 0] == pytest.approx(ys[0], rel=1e-15, abs=0)
-    # other constants: another compiled expression, so the runs are called one by one
-    other = cls(expression="th*sin(u) + u**3 - t", constants={"th": 2.0})
-    assert not same_params(other.params, runs[0].params, runs[0].batch_varying)
+    # other constants: bound per run, a column each
+    other = [cls(expression="th*sin(u) + u**3 - t", constants={"th": th})
+             for th in (0.5, 2.0, -1.0)]
+    for b in other:
+        b.configure({"in": 1}, {"out": 1})
+    assert same_params(other[1].params, other[0].params, other[0].batch_varying)
+    assert other[0].batch_compatible(other)
+    work = other[0].start_batch(0.0, other)
+    other[0].output(0.7, np.zeros((3, 0)), (u,), (y,), work)
+    for k, r in enumerate(other):
+        ys = np.zeros(1)
+        r.output(0.7, np.zeros(0), (u[k],), (ys,), r.start(0.0))
+        assert y[k, 0] == pytest.approx(ys[0], rel=1e-15, abs=0)
+    # ... unless the expression could mix them (a constant vector, whole) or the
+    # constants' shapes differ
+    for a, b in ((dict(expression="K*u", constants={"K": [1.0]}),
+                  dict(expression="K*u", constants={"K": [3.0]})),
+                 (dict(expression="K*u", constants={"K": 1.0}),
+                  dict(expression="K*u", constants={"K": [1.0]}))):
+        pair = [cls(**a), cls(**b)]
+        for r in pair:
+            r.configure({"in": 1}, {"out": 1})
+        assert pair[0].batched and not pair[0].batch_compatible(pair)
     # branches, vectors and local definitions stay run by run
     for kw in (dict(expression="u if u > 0 else -u"), dict(expression="u", inputs={"u": 2}),
                dict(expression="d", let={"d": "2*u"})):
@@ -432,12 +452,29 @@ def test_systems_of_expressions_batched_when_columnwise(type_name):
     call (to round-off: numpy's functions over columns against Python floats)."""
     cls = block_types()[type_name]
     m = 4
-    runs = [cls(**SYSTEM_CASES[type_name]) for _ in range(m)]
+    case = SYSTEM_CASES[type_name]
+    for varying in (False, True):
+        # the runs' constants (a scalar and a vector) and initial states differ
+        kws = [dict(case) for _ in range(m)]
+        if varying:
+            for k, kw in enumerate(kws):
+                kw["x0"] = [0.1 * k, -0.2]
+                kw["constants"] = {name: np.asarray(v, dtype=float) * (1 + 0.5 * k)
+                                   for name, v in case["constants"].items()}
+        _check_system_batch(cls, [cls(**kw) for kw in kws], varying)
+
+
+def _check_system_batch(cls, runs, varying):
+    m = len(runs)
     b0 = runs[0]
     for b in runs:
         ins = {p: w for p, w in b.expected_input_widths().items()}
         b.configure(ins, b.output_widths(ins))
     assert b0.batched and not cls.batched
+    assert all(same_params(r.params, b0.params, b0.batch_varying) for r in runs)
+    assert b0.batch_compatible(runs)
+    work = b0.start_batch(0.0, runs)
+    assert (work is not None) == varying
     rng = np.random.default_rng(3)
     n = b0.n_states
     for t in (0.0, 0.37, 1.5):
@@ -445,8 +482,8 @@ def test_systems_of_expressions_batched_when_columnwise(type_name):
         u = tuple(rng.normal(size=(m, w)) for w in b0.inputs.values())
         yb = tuple(np.zeros((m, w)) for w in b0.outputs.values())
         dxb = np.zeros((m, n))
-        b0.output(t, x, u, yb, None)
-        b0.derivative(t, x, u, dxb, None)
+        b0.output(t, x, u, yb, work)
+        b0.derivative(t, x, u, dxb, work)
         for k, r in enumerate(runs):
             ys = tuple(np.zeros(w) for w in r.outputs.values())
             dx = np.zeros(n)
@@ -477,8 +514,8 @@ def test_example6_ensemble_calls_every_block_batched():
     """Example 6 over the saturation level: its Observer, ASDSplit, Function and plant
     (systems of expressions), the delay, the sines and the saturation (its limits per
     run) computed for every run at once, no block run by run; with location off (each
-    run's own steps) each run equals its single run to round-off. Over theta_hat,
-    whose value the expressions compile in, those blocks are called run by run."""
+    run's own steps) each run equals its single run to round-off; so over theta_hat, a
+    constant of their expressions, bound per run."""
     path = os.path.join(ROOT, "diagrams", "nonlinear.yaml")
     runs = [{"a": 2.0}, {"a": 0.5}, {"a": 1.0}]
     opts = dict(solver="rk4", dt=1e-3, t_final=2.0, output_interval=0.01,
@@ -492,11 +529,14 @@ def test_example6_ensemble_calls_every_block_batched():
     for i, p in enumerate(runs):
         alone = single(path, p, backend="interpreted", **opts)
         assert max_diff(ens, i, alone) <= 1e-12
-    others = [plan.diagram, blocksim.load(path, overrides={"a": 2.0, "theta_hat": 0.1})]
-    assert configure_like(plan, others[1]) is None
-    looped = {type(plan.diagram.blocks[n]).__name__
-              for n in BatchContext(plan, 0.0, others).looped}
-    assert looped == {"Observer", "ASDSplit", "Function"}, looped
+    runs = [{"a": 2.0, "theta_hat": th} for th in (0.0, 0.1, -0.3)]
+    others = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
+    assert all(configure_like(plan, d) is None for d in others[1:])
+    assert BatchContext(plan, 0.0, others).looped == []
+    ens = blocksim.simulate_ensemble(path, runs, backend="interpreted", **opts)
+    assert ens.stats["batches"] == 1
+    for i, p in enumerate(runs):
+        assert max_diff(ens, i, single(path, p, backend="interpreted", **opts)) <= 1e-12
 
 
 def test_to_dataframe_one_row_per_run(path):

@@ -15,7 +15,8 @@ import numpy as np
 
 from .base import REQUIRED, Param, register
 from .checks import as_matrix, as_vector
-from .expressions import Definitions, SystemFunction, parse_constants
+from .expressions import (Definitions, SystemFunction, batch_constants, constants_match,
+                          parse_constants)
 from .linear import LinearBlock
 
 __all__ = ["Observer", "ASDSplit"]
@@ -50,6 +51,9 @@ def _row_matrix(block, name, value, n):
 
 class _NominalModelBlock(LinearBlock):
     """Reads the nominal model ``A``/``f``, ``b``, ``c``, ``x0``, ``constants``."""
+
+    #: (the nonlinear form batched where f is columnwise; the initial state is the batch's)
+    batch_varying = ("x0", "constants")
 
     @classmethod
     def expression_variables(cls, params):
@@ -130,11 +134,18 @@ class _NominalModelBlock(LinearBlock):
         for i in range(n):
             k.line(f"{k.dx(i)} = ({f[i]}) + {bu[i]}")
 
-    def _drift(self, t, x, u, dx):
+    def batch_compatible(self, runs):
+        return constants_match([r.fn for r in runs])
+
+    def start_batch(self, t0, runs):
+        # (the work of a batch: the runs' constants, a column each, or None if equal)
+        return batch_constants([r.fn for r in runs])
+
+    def _drift(self, t, x, u, dx, work):
         """``dx = f(t, x) + B u`` (nonlinear form; in a batch ``x``, ``u`` and ``dx`` have a
-        row per run)."""
+        row per run, and ``work`` holds the runs' constants)."""
         if x.ndim == 2:
-            self.fn.evaluate_batch(dx, t, x)
+            self.fn.evaluate_batch(dx, t, x, constants=work)
             dx += u @ self.B.T
         elif self.B.size == 1:
             self.fn.evaluate_into(dx, t, x)
@@ -236,7 +247,7 @@ class Observer(_NominalModelBlock):
     def derivative(self, t, x, u, dx, work):
         if self._model is not None:
             return super().derivative(t, x, u, dx, work)
-        self._drift(t, x, u[0], dx)
+        self._drift(t, x, u[0], dx, work)
 
     def _output_kernel(self, k):
         from .kernel_expr import linear_terms
@@ -350,7 +361,7 @@ class ASDSplit(_NominalModelBlock):
     def derivative(self, t, x, u, dx, work):
         if self._model is not None:
             return super().derivative(t, x, u, dx, work)
-        self._drift(t, x, u[0], dx)
+        self._drift(t, x, u[0], dx, work)
 
     def _output_kernel(self, k):
         from .kernel_expr import linear_terms

@@ -78,9 +78,10 @@ computes all ``M`` runs in one call of each runtime method: ``x`` is then
 ``work`` comes from :meth:`start_batch`; row ``m`` must be what the single
 run of ``runs[m]`` computes (a scalar fast path must check ``u[0].ndim``).
 Parameters named in ``batch_varying`` may differ between the runs of one
-call (their per-run values live in the batched ``work``); runs that differ
-in any other parameter are called one by one, as are blocks without a
-batched form. Step bounds (:meth:`max_step_after`) return one bound for
+call (their per-run values live in the batched ``work``, or, for an initial
+state ``x0``, in the batch's states); runs that differ in any other
+parameter, or that :meth:`Block.batch_compatible` refuses, are called one by
+one, as are blocks without a batched form. Step bounds (:meth:`max_step_after`) return one bound for
 the batch, and :meth:`update_mode` may return a per-run boolean array.
 
 A block whose dynamics are linear and time-invariant returns its matrices
@@ -571,6 +572,27 @@ class Block:
             raise NotImplementedError(f"{self.type_name} has per-run memory: it must "
                                       "define start_batch to be batched")
         return self.start(t0)
+
+    def batch_compatible(self, runs):
+        """Whether ``M`` runs of this block can be computed in one batched call.
+
+        A block says False where a varying parameter changes more than values its
+        batched form takes per run (an expression constant that is a scalar in one
+        run and a vector in another): the runs are then called one by one.
+
+        Parameters
+        ----------
+        runs : list of Block
+            The ``M`` configured instances, one per run (this block is
+            ``runs[0]``); they differ at most in the parameters of
+            ``batch_varying``.
+
+        Returns
+        -------
+        bool
+            Default True.
+        """
+        return True
 
     def output(self, t, x, u, y, work):
         """Write the outputs at time ``t`` into the arrays of ``y``.

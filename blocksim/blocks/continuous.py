@@ -7,7 +7,8 @@ import numpy as np
 from ..errors import DiagramError, ParameterError
 from .base import REQUIRED, Block, Param, register
 from .checks import as_int, as_positive, as_proper_tf, as_state_space, as_vector, show_value
-from .expressions import Definitions, SystemFunction, parse_constants
+from .expressions import (Definitions, SystemFunction, batch_constants, constants_match,
+                          parse_constants)
 from .linear import LinearBlock, tf_to_ss
 from .lti import system_ss, system_tf
 
@@ -502,6 +503,9 @@ class NonlinearSystem(Block):
               "definitions"),
     )
 
+    #: (batched where the expressions are columnwise; the initial state is the batch's)
+    batch_varying = ("x0", "constants")
+
     @classmethod
     def expression_variables(cls, params):
         """Names the expressions bind themselves (``t``, ``x``, the inputs, ``let``)."""
@@ -550,17 +554,24 @@ class NonlinearSystem(Block):
         # A batch of runs at once (x of shape (M, n)) when f and h are columnwise.
         self.batched = self.f.columnwise and (self.h is None or self.h.columnwise)
 
+    def batch_compatible(self, runs):
+        return constants_match([r.f for r in runs])
+
+    def start_batch(self, t0, runs):
+        # (the work of a batch: the runs' constants, a column each, or None if equal)
+        return batch_constants([r.f for r in runs])
+
     def output(self, t, x, u, y, work):
         if self.h is None:
             y[0][:] = x
         elif x.ndim == 2:      # (a batch)
-            self.h.evaluate_batch(y[0], t, x, *(u or self._u0))
+            self.h.evaluate_batch(y[0], t, x, *(u or self._u0), constants=work)
         else:
             self.h.evaluate_into(y[0], t, x, *(u or self._u0))
 
     def derivative(self, t, x, u, dx, work):
         if x.ndim == 2:
-            self.f.evaluate_batch(dx, t, x, *(u or self._u0))
+            self.f.evaluate_batch(dx, t, x, *(u or self._u0), constants=work)
         else:
             self.f.evaluate_into(dx, t, x, *(u or self._u0))
 

@@ -19,7 +19,7 @@ from ..expr.validate import validated_tree
 from .checks import show_value
 
 __all__ = ["compile_param", "as_output", "run_expr", "parse_constants", "Definitions",
-           "SystemFunction", "free_names"]
+           "SystemFunction", "free_names", "constants_match", "batch_constants", "columnwise"]
 
 
 def free_names(source):
@@ -254,7 +254,7 @@ class SystemFunction:
         #: constants and ``t``: the runs of a batch at once, one column each
         #: (:meth:`evaluate_batch`).
         self.columnwise = not self.definitions and all(
-            _columnwise(src, self.variables, self.constants, self.vector) for src in sources)
+            columnwise(src, self.variables, self.constants, self.vector) for src in sources)
 
     def uses(self, name):
         """Whether the variable ``name`` may affect the value.
@@ -339,7 +339,7 @@ class SystemFunction:
         except ExpressionError as err:
             raise ExpressionError(f"{self.param}: {err.message}") from err
 
-    def evaluate_batch(self, out, *args):
+    def evaluate_batch(self, out, *args, constants=None):
         """:meth:`evaluate_into` for ``M`` runs at once (:attr:`columnwise` only).
 
         Parameters
@@ -350,16 +350,22 @@ class SystemFunction:
             The variables in order: ``t`` a float, the others shape (M, width);
             the expressions see each one's columns (``x[0]``: the first state of
             every run, shape (M,)).
+        constants : dict, optional
+            The runs' own constants, from :func:`batch_constants` (a column per
+            run); None: every run has this function's (compiled in).
         """
-        env = self._env
+        if constants is None:
+            env, exprs = self._env, self.exprs
+        else:
+            env, exprs = dict(constants), self._exprs_of_free_constants()
         for name, value in zip(self.variables, args):
             env[name] = value.T if type(value) is np.ndarray else value
         try:
             if not self.vector:
-                for i, e in enumerate(self.exprs):
+                for i, e in enumerate(exprs):
                     out[:, i] = e.evaluate(env)
                 return
-            v = self.exprs[0].evaluate(env)
+            v = exprs[0].evaluate(env)
             if type(v) is list or type(v) is tuple:
                 if len(v) == 1:
                     v = v[0]
@@ -375,6 +381,15 @@ class SystemFunction:
         except ExpressionError as err:
             raise ExpressionError(f"{self.param}: {err.message}") from err
 
+    def _exprs_of_free_constants(self):
+        """The expressions compiled again with the constants as variables (a batch of
+        runs whose constants differ binds them per run); compiled once."""
+        if getattr(self, "_free", None) is None:
+            names = list(self.variables) + list(self.constants)
+            sources = [self.source] if isinstance(self.source, str) else self.source
+            self._free = [compile_expr(src, names=names) for src in sources]
+        return self._free
+
     def probe(self, *args):
         """Evaluate once at setup; a failure is a :class:`ParameterError`."""
         try:
@@ -388,13 +403,36 @@ class SystemFunction:
 
 
 
-def _columnwise(source, variables, constants, vector):
+def constants_match(functions):
+    """Whether the ``functions`` (one per run of a batch, the same sources; anything
+    with a ``constants`` dict) have constants of the same names and shapes: the runs'
+    constants can then be bound per run (:func:`batch_constants`)."""
+    c0 = functions[0].constants
+    return all(f.constants.keys() == c0.keys()
+               and all(np.shape(f.constants[k]) == np.shape(c0[k]) for k in c0)
+               for f in functions[1:])
+
+
+def batch_constants(functions):
+    """The constants of the runs of ``functions`` (see :func:`constants_match`) for
+    :meth:`SystemFunction.evaluate_batch`: name -> a column per run (a scalar: shape
+    (M,); a vector: (k, M), so that ``K[0]`` is a column); None where every run has the
+    first one's (compiled into its expressions)."""
+    c0 = functions[0].constants
+    if all(all(np.array_equal(f.constants[k], c0[k]) for k in c0) for f in functions[1:]):
+        return None
+    return {k: np.array([np.asarray(f.constants[k], dtype=float) for f in functions]).T
+            for k in c0}
+
+
+def columnwise(source, variables, constants, vector=False, scalars=("t",)):
     """Whether ``source``, given each variable as its columns over runs, gives each run's
     value in its column: only arithmetic, single comparisons and the functions of
     :data:`~blocksim.expr.functions.ELEMENTWISE` (no branches, ``@`` or array
-    construction, but for the list of a vector form) over ``t``, scalar constants and
-    elements ``v[k]`` (``k`` an integer literal) of the variables or of constant
-    vectors. Anything else (a whole array, a slice, a reduction) could mix the runs."""
+    construction, but for the list of a vector form) over the ``scalars`` (one value
+    per run: ``t``), scalar constants and elements ``v[k]`` (``k`` an integer literal)
+    of the ``variables`` or of constant vectors. Anything else (a whole array, a slice,
+    a reduction) could mix the runs."""
     try:
         root = validated_tree(source).body
     except BlocksimError:
@@ -415,7 +453,7 @@ def _columnwise(source, variables, constants, vector):
                     continue            # (a function's name)
                 sub = parents.get(node)
                 indexed = isinstance(sub, ast.Subscript) and sub.value is node
-                if node.id == "t" or node.id in CONSTANTS and node.id not in constants:
+                if node.id in scalars or node.id in CONSTANTS and node.id not in constants:
                     if indexed:
                         return False
                 elif node.id in variables:

@@ -15,7 +15,8 @@ from ..errors import DiagramError, excerpt
 from ..values import describe
 from .base import REQUIRED, Block, Param, register
 from .checks import MAX_PORTS, as_int, as_matrix, as_port_count
-from .expressions import Definitions, as_output, compile_param, parse_constants, run_expr
+from .expressions import (Definitions, as_output, batch_constants, columnwise, compile_param,
+                          constants_match, parse_constants, run_expr)
 from .linear import LinearBlock
 
 __all__ = ["Gain", "Sum", "Product", "Function", "Mux", "Demux", "Selector"]
@@ -317,6 +318,9 @@ class Function(Block):
     block is made; an unknown name is an error then.
     """
 
+    #: (batched where elementwise; constants that differ are bound per run)
+    batch_varying = ("constants",)
+
     parameters = (
         Param("expression", REQUIRED, "expression of the inputs and t", "expr"),
         Param("inputs", 1, "number of inputs, list of input names, or {name: width}",
@@ -401,13 +405,29 @@ class Function(Block):
                         and all(mode == "float" for _, mode in self._bind)
                         and _branch_free(self.expr.source))
 
+    def batch_compatible(self, runs):
+        # constants that differ are bound per run: the expression must then keep the
+        # runs apart (each input and constant one value per run)
+        if not constants_match(runs):
+            return False
+        return batch_constants(runs) is None or columnwise(
+            self.expr.source, (), self.constants, scalars=("t", *self.expr.names))
+
     def start_batch(self, t0, runs):
-        # The runs share the expression and its constants (they are compiled in).
-        return _BatchEnv(dict(self._fast_env))
+        # The runs share the expression; their constants are compiled in where equal,
+        # else bound per run (a column each) in the expression compiled without them.
+        per_run = batch_constants(runs)
+        if per_run is None:
+            return _BatchEnv(dict(self._fast_env), self.expr)
+        if getattr(self, "_free", None) is None:
+            names = [n for ns in self.variables.values() for n in ns] + ["t"]
+            self._free = compile_param("expression", self.params["expression"],
+                                       names + list(self.constants))
+        return _BatchEnv(per_run, self._free)
 
     def output(self, t, x, u, y, work):
         if isinstance(work, _BatchEnv):
-            self._output_batch(t, u, y, work.env)
+            self._output_batch(t, u, y, work)
             return
         env = self._fast_env
         env["t"] = t
@@ -445,23 +465,25 @@ class Function(Block):
             k.line(f"{k.y('out', i)} = {value}")
         return True
 
-    def _output_batch(self, t, u, y, env):
+    def _output_batch(self, t, u, y, work):
         """:meth:`output` for M runs: each float input as its column, shape (M,)."""
+        env = work.env
         env["t"] = t
         for value, (names, _) in zip(u, self._bind):
             col = value[:, 0]
             for n in names:
                 env[n] = col
-        y[0][:, 0] = run_expr(self.expr, env)
+        y[0][:, 0] = run_expr(work.expr, env)
 
 
 class _BatchEnv:
-    """The expression environment of a batch of Function runs."""
+    """A batch of Function runs: the expression's environment (the runs' constants, a
+    column each, where they differ) and the compiled expression it goes with."""
 
-    __slots__ = ("env",)
+    __slots__ = ("env", "expr")
 
-    def __init__(self, env):
-        self.env = env
+    def __init__(self, env, expr):
+        self.env, self.expr = env, expr
 
 
 def _branch_free(source):

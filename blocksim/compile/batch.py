@@ -257,7 +257,7 @@ class BatchContext(Context):
             runs = [d.blocks[name] for d in diagrams]
             b0 = runs[0]
             shared = all(same_params(r.params, b0.params, b0.batch_varying) for r in runs[1:])
-            if b0.batched and shared:
+            if b0.batched and shared and b0.batch_compatible(runs):
                 self.blocks[name] = b0
                 works[name] = b0.start_batch(self.t0, runs)
             else:
