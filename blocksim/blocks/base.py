@@ -81,8 +81,9 @@ Parameters named in ``batch_varying`` may differ between the runs of one
 call (their per-run values live in the batched ``work``, or, for an initial
 state ``x0``, in the batch's states); runs that differ in any other
 parameter, or that :meth:`Block.batch_compatible` refuses, are called one by
-one, as are blocks without a batched form. Step bounds (:meth:`max_step_after`) return one bound for
-the batch, and :meth:`update_mode` may return a per-run boolean array.
+one, as are blocks without a batched form. Step bounds
+(:meth:`max_step_after`) return one bound for the batch, and
+:meth:`update_mode` may return a per-run boolean array.
 
 A block whose dynamics are linear and time-invariant returns its matrices
 from :meth:`linear_model`; the compiler may then fuse it with its linear

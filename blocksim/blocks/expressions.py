@@ -401,8 +401,6 @@ class SystemFunction:
             raise ParameterError(f"evaluation at {at} failed: {exc}", param=self.param) from exc
 
 
-
-
 def constants_match(functions):
     """Whether the ``functions`` (one per run of a batch, the same sources; anything
     with a ``constants`` dict) have constants of the same names and shapes: the runs'
