@@ -15,7 +15,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # A loop with every kind of batched part: a fused plant whose matrix depends on a
 # parameter (per-run products), a saturation with per-run limits, a delay, seeded
-# noise, sources; the Function block is called run by run.
+# noise, sources and an elementwise Function; a delay whose tau differs is called run
+# by run.
 DIAGRAM = """\
 blocksim: 1
 name: ens
