@@ -319,6 +319,11 @@ BATCH_CASES = {
     "Saturation": [dict(lower=-1, upper=1), dict(lower=-0.2, upper=0.3), dict(lower=0, upper=5)],
     "Delay": [dict(delay=0.3, initial=0.0), dict(delay=0.3, initial=1.0),
               dict(delay=0.3, initial=-2.0, buffer=16)],
+    # (runs with delays of their own: each looks the shared history up at its t - tau;
+    # histories of 8 points, so the batch's drops only what the longest delay no
+    # longer needs)
+    "Delay:taus": [dict(delay=0.3, initial=0.0, buffer=8), dict(delay=0.125, initial=1.0,
+                   buffer=8), dict(delay=0.45, initial=-2.0, buffer=8)],
     "BandLimitedWhiteNoise": [dict(power=0.1, sample_time=0.1, seed=s) for s in (1, 2, 3)],
     "UniformNoise": [dict(lower=-1, upper=2, sample_time=0.1, seed=s) for s in (4, 5, 6)],
 }
@@ -326,14 +331,15 @@ BATCH_CASES = {
 
 def test_every_batched_block_has_a_contract_case():
     batched = sorted(n for n, cls in block_types().items() if cls.batched)
-    assert batched == sorted(BATCH_CASES)
+    assert batched == sorted({c.split(":")[0] for c in BATCH_CASES})
 
 
-@pytest.mark.parametrize("type_name", sorted(BATCH_CASES))
+@pytest.mark.parametrize("case", sorted(BATCH_CASES))
 @pytest.mark.parametrize("width", [1, 2, 3])
-def test_batched_calls_equal_single_calls(type_name, width):
+def test_batched_calls_equal_single_calls(case, width):
+    type_name = case.split(":")[0]
     cls = block_types()[type_name]
-    cases = BATCH_CASES[type_name]
+    cases = BATCH_CASES[case]
     if type_name in ("Constant", "Step") and width != 2:
         pytest.skip("width fixed by the parameters")
     if type_name == "Sine" and width != 1:
@@ -538,6 +544,30 @@ def test_example6_ensemble_calls_every_block_batched():
     assert ens.stats["batches"] == 1
     for i, p in enumerate(runs):
         assert max_diff(ens, i, single(path, p, backend="interpreted", **opts)) <= 1e-12
+
+
+def test_runs_with_delays_of_their_own_equal_the_runs_called_one_by_one(monkeypatch):
+    """Example 6 over the input delay tau: the delay batched, each run looking the
+    shared history up at its own t - tau, equals the same batch with the delay called
+    run by run (the same steps: every run's breakpoints t0 + tau and replays are the
+    batch's), to round-off."""
+    from blocksim.blocks.delay import Delay
+
+    path = os.path.join(ROOT, "diagrams", "nonlinear.yaml")
+    runs = [{"tau": 0.1}, {"tau": 0.05}, {"tau": 0.23}]
+    opts = dict(solver="rk4", dt=1e-3, t_final=2.0, output_interval=0.01)
+    plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
+    diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
+    assert all(configure_like(plan, d) is None for d in diagrams[1:])
+    assert BatchContext(plan, 0.0, diagrams).looped == []
+    batched = blocksim.simulate_ensemble(path, runs, backend="interpreted", **opts)
+    monkeypatch.setattr(Delay, "batch_varying", ("initial", "buffer"))
+    assert BatchContext(plan, 0.0, diagrams).looped == ["plant.delay"]
+    looped = blocksim.simulate_ensemble(path, runs, backend="interpreted", **opts)
+    assert batched.stats["batches"] == looped.stats["batches"] == 1
+    for i in range(len(runs)):
+        assert max_diff(batched, i, {n: looped[n][i] for n in looped.signals}) <= 1e-12
+    assert np.ptp([batched["y"][i][-1] for i in range(len(runs))]) > 1e-3   # (they differ)
 
 
 def test_to_dataframe_one_row_per_run(path):

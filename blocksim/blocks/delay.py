@@ -18,7 +18,8 @@ class _DelayMemory:
     """Per-run history of a :class:`Delay`: accepted times and inputs."""
 
     __slots__ = ("t", "v", "tm", "vm", "n", "k", "t_switch", "initial", "j0", "bw",
-                 "extrapolations", "jumps", "jump_times", "meta", "memo_key", "memo")
+                 "extrapolations", "jumps", "jump_times", "meta", "memo_key", "memo",
+                 "taus", "switches", "ks")
 
     def __init__(self, capacity, shape, t_switch, initial):
         self.store(np.empty(capacity), np.empty((capacity,) + tuple(shape)))
@@ -36,6 +37,10 @@ class _DelayMemory:
         # for its midpoint, and the accepted point asks what the last stage asked)
         self.memo_key = None
         self.memo = None
+        # a batch whose runs have delays of their own: each run's tau and lookup cursor
+        self.taus = None
+        self.switches = None
+        self.ks = None
 
     def store(self, t, v):
         """Hold the arrays ``t`` (capacity,) and ``v`` (capacity, width) or, in a batch,
@@ -130,7 +135,7 @@ class Delay(Block):
     outputs_of_time = True
 
     batched = True
-    batch_varying = ("initial", "buffer")
+    batch_varying = ("initial", "buffer", "delay")
     kernel_functions = {"delay_value": "blocksim.blocks.delay_kernel:delay_value",
                         "delay_push": "blocksim.blocks.delay_kernel:delay_push"}
 
@@ -182,15 +187,27 @@ class Delay(Block):
         initial = np.broadcast_to(self.initial, (w,)).astype(float)
         return _DelayMemory(self.capacity, (w,), t0 + self.tau, initial)
 
+    def batch_compatible(self, runs):
+        # (a zero delay is the identity, with feedthrough: another structure)
+        return all((r.tau == 0) == (self.tau == 0) for r in runs)
+
     def start_batch(self, t0, runs):
         # The runs of a batch share the accepted points: one history of times,
-        # the values of every run side by side.
+        # the values of every run side by side; runs whose delays differ each look
+        # it up at their own t - tau.
         if self.tau == 0:
             return None
         w = self.outputs["out"]
         initial = np.array([np.broadcast_to(r.initial, (w,)) for r in runs], dtype=float)
-        return _DelayMemory(max(r.capacity for r in runs), (len(runs), w), t0 + self.tau,
+        work = _DelayMemory(max(r.capacity for r in runs), (len(runs), w), t0 + self.tau,
                             initial)
+        taus = np.array([r.tau for r in runs])
+        if np.any(taus != self.tau):
+            work.taus = taus
+            work.switches = [t0 + r.tau for r in runs]    # (as each run alone has it)
+            work.t_switch = min(work.switches)
+            work.ks = [0] * len(runs)
+        return work
 
     def on_step(self, t, x, u, work):
         if work is None:
@@ -290,15 +307,16 @@ class Delay(Block):
         """
         if work is None:
             return math.inf
+        tau = self.tau if work.taus is None else float(work.taus.min())
         m = self.order + 2
         n = work.n
         if n < 2:
-            return self.tau / 64.0
+            return tau / 64.0
         h_last = float(work.t[n - 1] - work.t[n - 2])
         if n < m:
-            return self.tau / 64.0
+            return tau / 64.0
         if work.jumps and work.jumps[-1] > n - m:
-            return self.tau / 64.0       # just after a jump: start afresh
+            return tau / 64.0       # just after a jump: start afresh
         ts = work.t[n - m:n]
         dd = np.array(work.v[n - m:n], dtype=float)
         trail = (1,) * (dd.ndim - 1)
@@ -308,16 +326,18 @@ class Delay(Block):
         d = float(np.max(np.abs(dd[0])))
         tol = atol + rtol * float(np.max(np.abs(work.v[n - m:n])))
         if d == 0.0 or not math.isfinite(d):
-            return max(2.0 * h_last, self.tau / 64.0)
+            return max(2.0 * h_last, tau / 64.0)
         h = 0.9 * (tol / (self._err_const * d)) ** (1.0 / (self.order + 1))
-        return min(h, max(2.0 * h_last, self.tau / 64.0))
+        return min(h, max(2.0 * h_last, tau / 64.0))
 
     def _make_room(self, t, work):
         """Drop points no future query can reach, else double the capacity."""
         n = work.n
         T = work.t
-        # Future queries are >= t - tau; the stencil reaches `_below` points lower.
-        keep = max(0, int(np.searchsorted(T[:n], t - self.tau, side="right"))
+        # Future queries are >= t - tau (the longest of a batch's); the stencil reaches
+        # `_below` points lower.
+        tau = self.tau if work.taus is None else float(work.taus.max())
+        keep = max(0, int(np.searchsorted(T[:n], t - tau, side="right"))
                    - self._below - 2)
         if keep > 0 and keep >= n // 2:      # (dropping nothing would not make room)
             m = n - keep
@@ -325,6 +345,8 @@ class Delay(Block):
             work.v[:m] = work.v[keep:n]
             work.n = m
             work.k = max(0, work.k - keep)
+            if work.ks is not None:
+                work.ks = [max(0, k - keep) for k in work.ks]
             work.j0 = -1
             kept = [(i - keep, tj) for i, tj in zip(work.jumps, work.jump_times) if i - keep > 0]
             work.jumps = [i for i, _ in kept]
@@ -342,8 +364,9 @@ class Delay(Block):
         # distinct one)
         if not getattr(work, "extrapolations", 0):
             return []
+        tau = self.tau if work.taus is None else float(work.taus.min())   # (a batch's least)
         return [f"the delayed value was extrapolated past the newest accepted point (a "
-                f"fixed step longer than the delay {self.tau:g} s): first order in the "
+                f"fixed step longer than the delay {tau:g} s): first order in the "
                 "step there; choose dt <= the delay"]
 
     def value_at(self, t, work, i):
@@ -378,7 +401,10 @@ class Delay(Block):
             else:
                 np.copyto(out, work.memo)
             return
-        self._lookup(t, out, work)
+        if work.taus is None:
+            self._lookup(t, out, work)
+        else:
+            self._lookup_each_run(t, out, work)
         work.memo_key = key
         work.memo = out.item(0) if out.size == 1 else out.copy()
 
@@ -386,12 +412,25 @@ class Delay(Block):
         """The history at ``t - tau`` into ``out`` (see the class notes)."""
         self._array_value(self._stencil(t, work), out, work)
 
+    def _lookup_each_run(self, t, out, work):
+        """A batch whose runs have delays of their own: row ``m`` of ``out`` is run
+        ``m``'s history at ``t - tau_m`` (its initial output before ``t0 + tau_m``), each
+        run with its own lookup cursor."""
+        for m, tau in enumerate(work.taus.tolist()):
+            if t < work.switches[m]:
+                out[m] = work.initial[m]
+                continue
+            work.k = work.ks[m]
+            where = self._stencil(t, work, tau)
+            work.ks[m] = work.k
+            self._array_value(where, out[m], work, m)
+
     def _scalar_lookup(self, t, work):
         """:meth:`_lookup` of a width-1 history in Python floats (the same
         arithmetic), or None where it takes the array path (a barycentric stencil)."""
         return self._scalar_value(self._stencil(t, work), work)
 
-    def _stencil(self, t, work):
+    def _stencil(self, t, work, tau=None):
         """Where the history at ``t - tau`` comes from, found once for both
         evaluations (:meth:`_array_value`, :meth:`_scalar_value`):
 
@@ -399,10 +438,12 @@ class Delay(Block):
         (1 - a) V[j0]``; ``("cubic", j0, (w0, w1, w2, w3))``: Lagrange weights of
         ``V[j0:j0+4]``; ``("bary", j0, m, q)``: the barycentric formula over
         ``T[j0:j0+m]`` at ``q``. Moves the lookup's cursor ``work.k`` and counts
-        an extrapolation past the newest point."""
+        an extrapolation past the newest point. ``tau``: a run's own delay in a batch
+        (default the block's)."""
+        tau = self.tau if tau is None else tau
         n = work.n
         at = work.tm                    # Python floats: cheaper than numpy scalars
-        q = float(t) - self.tau
+        q = float(t) - tau
         if work.jumps:
             jt = work.jump_times
             i = bisect_right(jt, q)
@@ -412,7 +453,7 @@ class Delay(Block):
                     # At a jump: its side follows t against the replay time t_jump + tau
                     # (the breakpoint the driver landed on), not the rounded q.
                     j = work.jumps[c]
-                    return ("at", j if t >= jt[c] + self.tau else j - 1)
+                    return ("at", j if t >= jt[c] + tau else j - 1)
         last = n - 1
         t_last = at[last]
         if q >= t_last:
@@ -491,9 +532,10 @@ class Delay(Block):
         return None
 
     @staticmethod
-    def _array_value(where, out, work):
-        """The value :meth:`_stencil` found, into ``out`` (any width)."""
-        T, V = work.t, work.v
+    def _array_value(where, out, work, run=None):
+        """The value :meth:`_stencil` found, into ``out`` (any width; ``run``: of that run
+        of a batch only)."""
+        T, V = work.t, (work.v if run is None else work.v[:, run])
         kind = where[0]
         if kind == "at":
             out[:] = V[where[1]]
