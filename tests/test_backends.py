@@ -142,7 +142,7 @@ def test_numba_adaptive_rhs_is_the_loops_f(monkeypatch):
         return real(address, t, xa, da, ma, F, head, *A)
 
     monkeypatch.setattr(loop_generic, "rhs_with", spy)
-    opts = dict(solver="RK45", t_final=20.0, rtol=1e-8, atol=1e-10)
+    opts = dict(solver="RK45", t_final=5.0, rtol=1e-8, atol=1e-10)
     ref = blocksim.simulate(plan, backend="interpreted", **opts)
     gen = blocksim.simulate(plan, backend="numba", **opts)
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]

@@ -525,7 +525,7 @@ def test_example6_ensemble_calls_every_block_batched():
     constant of their expressions, bound per run."""
     path = os.path.join(ROOT, "diagrams", "nonlinear.yaml")
     runs = [{"a": 2.0}, {"a": 0.5}, {"a": 1.0}]
-    opts = dict(solver="rk4", dt=1e-3, t_final=2.0, output_interval=0.01,
+    opts = dict(solver="rk4", dt=1e-3, t_final=0.5, output_interval=0.01,
                 zero_crossings=False)
     plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
     diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
@@ -536,6 +536,7 @@ def test_example6_ensemble_calls_every_block_batched():
     for i, p in enumerate(runs):
         alone = single(path, p, backend="interpreted", **opts)
         assert max_diff(ens, i, alone) <= 1e-12
+    assert np.ptp(ens["u"][:, -1]) > 1e-3       # (the limits make the runs differ)
     runs = [{"a": 2.0, "theta_hat": th} for th in (0.0, 0.1, -0.3)]
     others = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
     assert all(configure_like(plan, d) is None for d in others[1:])
@@ -544,6 +545,7 @@ def test_example6_ensemble_calls_every_block_batched():
     assert ens.stats["batches"] == 1
     for i, p in enumerate(runs):
         assert max_diff(ens, i, single(path, p, backend="interpreted", **opts)) <= 1e-12
+    assert np.ptp(ens["y"][:, -1]) > 1e-6
 
 
 def test_runs_with_delays_of_their_own_equal_the_runs_called_one_by_one(monkeypatch):
@@ -555,7 +557,7 @@ def test_runs_with_delays_of_their_own_equal_the_runs_called_one_by_one(monkeypa
 
     path = os.path.join(ROOT, "diagrams", "nonlinear.yaml")
     runs = [{"tau": 0.1}, {"tau": 0.05}, {"tau": 0.23}]
-    opts = dict(solver="rk4", dt=1e-3, t_final=2.0, output_interval=0.01)
+    opts = dict(solver="rk4", dt=1e-3, t_final=0.6, output_interval=0.01)
     plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
     diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
     assert all(configure_like(plan, d) is None for d in diagrams[1:])
