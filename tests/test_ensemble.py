@@ -324,6 +324,15 @@ BATCH_CASES = {
     # longer needs)
     "Delay:taus": [dict(delay=0.3, initial=0.0, buffer=8), dict(delay=0.125, initial=1.0,
                    buffer=8), dict(delay=0.45, initial=-2.0, buffer=8)],
+    "Ramp": [dict(slope=[1.0, -2.0], start=0.3, initial=[0.5, 0.0])] * 3,
+    "Pulse": [dict(amplitude=[1.0, 2.0], period=0.3, duty_cycle=40, phase_delay=0.1)] * 3,
+    "SignalGenerator": [dict(waveform="triangle", amplitude=[1.0, 0.5], frequency=2.0,
+                             bias=[0.0, 0.1])] * 3,
+    "FromTable": [dict(time=[0.0, 0.4, 1.0], values=[[0.0, 1.0], [1.0, 3.0], [0.5, 0.0]],
+                       extrapolation="linear")] * 3,
+    "Clock": [dict()] * 3,
+    "Product": [dict(inputs="*/*")] * 3,
+    "Product:collapse": [dict(inputs="/")] * 3,
     "BandLimitedWhiteNoise": [dict(power=0.1, sample_time=0.1, seed=s) for s in (1, 2, 3)],
     "UniformNoise": [dict(lower=-1, upper=2, sample_time=0.1, seed=s) for s in (4, 5, 6)],
 }
@@ -340,7 +349,8 @@ def test_batched_calls_equal_single_calls(case, width):
     type_name = case.split(":")[0]
     cls = block_types()[type_name]
     cases = BATCH_CASES[case]
-    if type_name in ("Constant", "Step") and width != 2:
+    if type_name in ("Constant", "Step", "Ramp", "Pulse", "SignalGenerator", "FromTable") \
+            and width != 2 or type_name == "Clock" and width != 1:
         pytest.skip("width fixed by the parameters")
     if type_name == "Sine" and width != 1:
         cases = [dict(c, amplitude=[2.0] * width) for c in cases]

@@ -65,6 +65,9 @@ class SignalGenerator(Block):
 
     outputs_of_time = True
 
+    #: (the runs of a batch share the output: one call writes every row)
+    batched = True
+
     parameters = (
         Param("waveform", "square", "square, sawtooth, triangle or chirp", "str"),
         Param("amplitude", 1.0, "peak value", "vector"),

@@ -166,6 +166,9 @@ class Product(Block):
     simulator reports as a non-finite signal.
     """
 
+    #: (elementwise over a batch's rows; one input: each row's elements)
+    batched = True
+
     parameters = (Param("inputs", 2, "'*'/'/' per input such as '**/', or a count", "any"),)
 
     def setup(self):
@@ -200,6 +203,10 @@ class Product(Block):
     def output(self, t, x, u, y, work):
         # Division by zero: the run's errstate silences numpy, check_finite reports.
         if len(self.ops) == 1:
+            if u[0].ndim == 2:      # (a batch: each run's elements)
+                p = np.prod(u[0], axis=1)
+                y[0][:, 0] = p if self.ops == "*" else 1.0 / p
+                return
             p = np.prod(u[0])
             y[0][0] = p if self.ops == "*" else 1.0 / p
             return

@@ -183,6 +183,9 @@ class Ramp(Block):
 
     outputs_of_time = True
 
+    #: (the runs of a batch share the output: one call writes every row)
+    batched = True
+
     parameters = (
         Param("slope", 1.0, "slope, units/s", "vector"),
         Param("start", 0.0, "start time, s", "number"),
@@ -247,6 +250,9 @@ class Pulse(Block):
     """
 
     outputs_of_time = True
+
+    #: (the runs of a batch share the output: one call writes every row)
+    batched = True
 
     parameters = (
         Param("amplitude", 1.0, "output during a pulse", "vector"),
@@ -332,11 +338,14 @@ class Clock(Block):
 
     outputs_of_time = True
 
+    #: (the runs of a batch share the output: one call writes every row)
+    batched = True
+
     def setup(self):
         self.declare_ports(outputs={"out": 1})
 
     def output(self, t, x, u, y, work):
-        y[0][0] = t
+        y[0][:] = t
 
     def kernel(self, k):
         if k.what != "output":
@@ -494,6 +503,9 @@ class FromTable(Block):
     """
 
     outputs_of_time = True
+
+    #: (the runs of a batch share the output: one call writes every row)
+    batched = True
 
     parameters = (
         Param("time", None, "sample times, s (n,)", "vector"),
