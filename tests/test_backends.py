@@ -123,30 +123,32 @@ def test_numba_backend_equals_interpreted(path):
 @pytest.mark.xdist_group(NUMBA_DIAGRAMS["nonlinear.yaml"])
 def test_numba_adaptive_rhs_is_the_loops_f(monkeypatch):
     """An adaptive solver's RHS is the loop's ``_f``, called through its address
-    (``loop_generic.rhs_with``), with the delay's history packed into the frame at each
-    call, its arrays replaced as it grows in the run; a plan compiled for fixed steps
-    serves adaptive ones without compiling again."""
-    from blocksim.compile import loop_generic
-
+    (``loop_generic.rhs_at``) over a frame of the delay's history, made again where its
+    arrays are replaced as it grows in the run (the delay's packed arrays are otherwise
+    the same from call to call); a plan compiled for fixed steps serves adaptive ones
+    without compiling again."""
     d, _ = _short(os.path.join(ROOT, "diagrams", "nonlinear.yaml"))
     d.blocks["plant.delay"].capacity = 8      # (its least: the history grows in the run)
     plan = blocksim.compile_diagram(d)
     fixed, _ = backends.new_context(plan, 0.0, True, ["numba"], "rk4")   # (compiled)
     adaptive, _ = backends.new_context(plan, 0.0, True, ["numba"], None)
     assert adaptive.source is fixed.source and not adaptive.can_advance
-    histories = set()
-    real = loop_generic.rhs_with
+    histories, contexts = [], []
+    real = backends.GeneratedContext._rhs_frame
 
-    def spy(address, t, xa, da, ma, F, head, *A):
-        histories.add(A[0].ctypes.data)       # (the delay's times)
-        return real(address, t, xa, da, ma, F, head, *A)
+    def spy(ctx, arrays):
+        histories.append(arrays[0].ctypes.data)       # (the delay's times)
+        contexts.append(ctx)
+        return real(ctx, arrays)
 
-    monkeypatch.setattr(loop_generic, "rhs_with", spy)
+    monkeypatch.setattr(backends.GeneratedContext, "_rhs_frame", spy)
     opts = dict(solver="RK45", t_final=5.0, rtol=1e-8, atol=1e-10)
     ref = blocksim.simulate(plan, backend="interpreted", **opts)
     gen = blocksim.simulate(plan, backend="numba", **opts)
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]
-    assert len(histories) > 1
+    assert len(set(histories)) == len(histories) > 1      # (made again only as it grew)
+    assert gen.stats["rhs_evaluations"] > 10 * len(histories)
+    assert not contexts[-1]._rhs_moving
     assert_same(ref, gen, tol=1e-8)
 
 
@@ -427,8 +429,22 @@ def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
     # sample times are off the rk4 grid, so the loop splits steps at the hits too)
     opts.update(dict(dt=4e-3) if solver == "rk4" else dict(rtol=1e-6, atol=1e-8))
     ref = blocksim.simulate(more_kernel_blocks(), backend="interpreted", **opts)
-    gen = blocksim.simulate(more_kernel_blocks(), backend="numba", **opts)
+    from blocksim.compile import loop_generic
+    real, calls = loop_generic.rhs_with, []
+
+    def counted(*args):
+        calls.append(1)
+        return real(*args)
+
+    loop_generic.rhs_with = counted
+    try:
+        gen = blocksim.simulate(more_kernel_blocks(), backend="numba", **opts)
+    finally:
+        loop_generic.rhs_with = real
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]
+    # (its memory blocks pack new arrays at every call: their addresses are written
+    # into the RHS's frame in compiled code)
+    assert (len(calls) > 100) == (solver == "RK45")
     assert ref.warnings == gen.warnings
     if location:
         kinds = {e[1] for e in ref.events}

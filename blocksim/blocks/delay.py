@@ -19,7 +19,7 @@ class _DelayMemory:
 
     __slots__ = ("t", "v", "tm", "vm", "n", "k", "t_switch", "initial", "j0", "bw",
                  "extrapolations", "jumps", "jump_times", "meta", "memo_key", "memo",
-                 "taus", "switches", "ks")
+                 "taus", "switches", "ks", "J", "JT")
 
     def __init__(self, capacity, shape, t_switch, initial):
         self.store(np.empty(capacity), np.empty((capacity,) + tuple(shape)))
@@ -41,6 +41,8 @@ class _DelayMemory:
         self.taus = None
         self.switches = None
         self.ks = None
+        # the jumps as arrays for the kernels (kernel_pack), kept while they have room
+        self.J = self.JT = None
 
     def store(self, t, v):
         """Hold the arrays ``t`` (capacity,) and ``v`` (capacity, width) or, in a batch,
@@ -277,11 +279,14 @@ class Delay(Block):
         work.meta[2] = work.k
         nj = len(work.jumps)
         work.meta[3] = nj
-        J = np.zeros(nj + room + 1, dtype=np.int64)
-        JT = np.zeros(nj + room + 1)
-        J[:nj] = work.jumps
-        JT[:nj] = work.jump_times
-        return (work.t, work.v, work.meta, J, JT)
+        # (the same arrays from call to call while they have room: a caller's frame of
+        # their addresses stays valid)
+        if work.J is None or work.J.size < nj + room + 1:
+            work.J = np.zeros(nj + room + 1, dtype=np.int64)
+            work.JT = np.zeros(nj + room + 1)
+        work.J[:nj] = work.jumps
+        work.JT[:nj] = work.jump_times
+        return (work.t, work.v, work.meta, work.J, work.JT)
 
     def kernel_unpack(self, work, arrays):
         """Take back what the kernels changed (points, extrapolations, jumps)."""

@@ -210,8 +210,11 @@ class GeneratedContext(Context):
         self._TK = np.zeros(len(plan.sampled), dtype=np.int64)
         self._HF = np.zeros(len(plan.sampled), dtype=np.int8)
         self._HZ = np.zeros(len(plan.sampled), dtype=np.int8)      # no hits (the RHS)
-        #: numba's RHS: its frame and the leading arguments of its calls (made at the first)
+        #: numba's RHS: its frame, the addresses its calls take and the packed arrays the
+        #: frame holds (see :meth:`_rhs_frame`)
         self._rhs_F = self._rhs_args = None
+        self._rhs_arrays = ()
+        self._rhs_changed = self._rhs_moving = False
         self._BT = np.empty(0)
         self._WK = np.empty((8, self.x.size))      # the loop's stage arrays (numba)
         # numba: _f's memo of the outputs of time (codegen._Generator.memo_blocks)
@@ -487,11 +490,21 @@ class GeneratedContext(Context):
             except Exception as exc:
                 raise self._blame(t, exc) from exc
             return self.dx
-        f, xa, da, fa, ma = self._rhs_args or self._rhs_frame()
+        args = self._rhs_args
+        arrays = ()
+        if self._packers:
+            arrays = _flat(self._pack(0))       # (packed again: a history may grow)
+            if args is None or not self._rhs_moving and _other_arrays(arrays,
+                                                                      self._rhs_arrays):
+                args = self._rhs_frame(arrays)
+            else:
+                self._rhs_changed = False
+        elif args is None:
+            args = self._rhs_frame(arrays)
+        f, xa, da, fa, ma = args
         try:
-            if self._packers:       # (packed again: a history may have grown)
-                self._rhs_with(f, float(t), xa, da, ma, self._rhs_F, FRAME_HEAD,
-                               *_flat(self._pack(0)))
+            if self._rhs_moving:
+                self._rhs_with(f, float(t), xa, da, ma, self._rhs_F, FRAME_HEAD, *arrays)
             else:
                 self._rhs_at(f, float(t), xa, da, fa, ma)
         except Exception as exc:
@@ -501,11 +514,20 @@ class GeneratedContext(Context):
             self._methods_again(t, restore=True)
         return self.dx
 
-    def _rhs_frame(self):
-        """numba's RHS, at its first call: its frame (:meth:`_frame`, the memory arrays
-        checked) and the addresses ``loop_generic.rhs_at`` takes: of ``_f``, of
-        :attr:`x`, of :attr:`dx`, of the frame and of ``_f``'s memo."""
-        self._rhs_F = self._frame(self._HZ, _flat(self._pack(0)))
+    def _rhs_frame(self, arrays):
+        """numba's RHS: its frame (:meth:`_frame`, the memory arrays ``arrays`` checked)
+        and the addresses ``loop_generic.rhs_at`` takes: of ``_f``, of :attr:`x`, of
+        :attr:`dx`, of the frame and of ``_f``'s memo. Made at the first call and again
+        where a packed array is another one than the last call's (a history grew).
+        Where that happens at two calls in a row, the packers make new arrays at every
+        call: from then on ``loop_generic.rhs_with`` writes their addresses into the
+        frame at each call, in compiled code (an address read in Python costs
+        microseconds)."""
+        if self._rhs_args is not None:
+            self._rhs_moving = self._rhs_changed       # (the last call's changed too)
+        self._rhs_changed = self._rhs_args is not None
+        self._rhs_arrays = arrays
+        self._rhs_F = self._frame(self._HZ, arrays)
         self._rhs_args = (self._nb_rhs, self.x.ctypes.data, self.dx.ctypes.data,
                           self._rhs_F.ctypes.data, self._MEMO.ctypes.data)
         return self._rhs_args
@@ -544,6 +566,16 @@ class GeneratedContext(Context):
             from .runtime import located_error
             raise located_error(exc, None, t, "witness") from exc
         return self.w
+
+
+def _other_arrays(arrays, last):
+    """Whether ``arrays`` are not the very arrays ``last`` (another object anywhere)."""
+    if len(arrays) != len(last):
+        return True
+    for a, b in zip(arrays, last):
+        if a is not b:
+            return True
+    return False
 
 
 def _flat(packs):
