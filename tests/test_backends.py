@@ -408,7 +408,7 @@ MORE_BLOCKS = ("Pulse", "SignalGenerator", "Quantizer", "Lookup1D", "Lookup2D", 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
 @pytest.mark.parametrize("solver, location", [("rk4", True), ("RK45", False)],
                          ids=["rk4-location_on", "RK45-location_off"])
-def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
+def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location, monkeypatch):
     """Pulse, SignalGenerator, Quantizer, the lookup tables (extrapolation error
     included), FromTable, DiscreteIntegrator, Memory, Backlash, RateLimiter, Product
     quotients and a PID with clamping on numba (their kernels, no method called),
@@ -436,11 +436,8 @@ def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location):
         calls.append(1)
         return real(*args)
 
-    loop_generic.rhs_with = counted
-    try:
-        gen = blocksim.simulate(more_kernel_blocks(), backend="numba", **opts)
-    finally:
-        loop_generic.rhs_with = real
+    monkeypatch.setattr(loop_generic, "rhs_with", counted)
+    gen = blocksim.simulate(more_kernel_blocks(), backend="numba", **opts)
     assert gen.stats["backend"] == "numba", gen.stats["warnings"]
     # (its memory blocks pack new arrays at every call: their addresses are written
     # into the RHS's frame in compiled code)

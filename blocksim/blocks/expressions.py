@@ -222,6 +222,7 @@ class SystemFunction:
         self.exprs = None
         self.func = None
         self.columnwise = False
+        self._free = None       # (evaluate_batch's expressions with free constants)
         self.definitions = definitions or None
         names = list(self.variables) + list(definitions.names if definitions else ())
         if callable(value):
@@ -384,7 +385,7 @@ class SystemFunction:
     def _exprs_of_free_constants(self):
         """The expressions compiled again with the constants as variables (a batch of
         runs whose constants differ binds them per run); compiled once."""
-        if getattr(self, "_free", None) is None:
+        if self._free is None:
             names = list(self.variables) + list(self.constants)
             sources = [self.source] if isinstance(self.source, str) else self.source
             self._free = [compile_expr(src, names=names) for src in sources]

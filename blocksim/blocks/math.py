@@ -362,6 +362,7 @@ class Function(Block):
         self.defs = Definitions("let", self.params["let"], names, self.constants)
         self.expr = compile_param("expression", self.params["expression"],
                                   names + list(self.defs.names), self.constants)
+        self._free = None       # (start_batch's expression with free constants)
         w = self.params["width"]
         self.width = None if w is None else as_int("width", w, minimum=1)
         self.declare_ports(inputs=widths or ports, outputs={"out": self.width})
@@ -426,7 +427,7 @@ class Function(Block):
         per_run = batch_constants(runs)
         if per_run is None:
             return _BatchEnv(dict(self._fast_env), self.expr)
-        if getattr(self, "_free", None) is None:
+        if self._free is None:
             names = [n for ns in self.variables.values() for n in ns] + ["t"]
             self._free = compile_param("expression", self.params["expression"],
                                        names + list(self.constants))
