@@ -120,6 +120,26 @@ def test_numba_backend_equals_interpreted(path):
 
 
 @pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
+@pytest.mark.parametrize("user_dir", [False, True], ids=["beside", "NUMBA_CACHE_DIR"])
+def test_the_cache_is_looked_up_where_numba_writes_it(user_dir, tmp_path, monkeypatch):
+    """``is_cached`` looks for numba's index files where numba's own locator puts them:
+    beside the plan modules, or under ``$NUMBA_CACHE_DIR`` where that is set (else an
+    adaptive run would never find a fixed-step module compiled already)."""
+    from numba.core import caching, config
+
+    monkeypatch.setenv("BLOCKSIM_CACHE", str(tmp_path / "plans"))
+    module = os.path.join(backends.cache_dir(), "plan_0123.py")
+    if user_dir:
+        monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+        monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "numba"))
+        expected = caching.UserProvidedCacheLocator(lambda: None, module).get_cache_path()
+    else:
+        monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+        expected = caching.InTreeCacheLocator(lambda: None, module).get_cache_path()
+    assert backends.numba_index_dir() == expected
+
+
+@pytest.mark.skipif(not HAS_NUMBA, reason="numba is not installed")
 @pytest.mark.xdist_group(NUMBA_DIAGRAMS["nonlinear.yaml"])
 def test_numba_adaptive_rhs_is_the_loops_f(monkeypatch):
     """An adaptive solver's RHS is the loop's ``_f``, called through its address

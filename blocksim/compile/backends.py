@@ -39,7 +39,7 @@ from .codegen import FRAME_HEAD, Unsupported, generate, parameter_globals
 from .runtime import Context
 
 __all__ = ["BACKENDS", "GeneratedContext", "check_backend", "choose", "new_context", "report",
-           "numba_available", "is_cached", "cache_dir", "NUMBA_MIN_STEPS",
+           "numba_available", "is_cached", "cache_dir", "numba_index_dir", "NUMBA_MIN_STEPS",
            "NUMBA_CACHED_MIN_STEPS", "PYTHON_MIN_STEPS"]
 
 BACKENDS = ("auto", "interpreted", "python", "numba")
@@ -635,8 +635,21 @@ def _in_cache(src, function):
 
     if src.dialect != "numba":
         return False
-    return bool(glob.glob(os.path.join(cache_dir(), "__pycache__",
+    return bool(glob.glob(os.path.join(numba_index_dir(),
                                        f"plan_{_key(src.text)}.{function}-*.nbi")))
+
+
+def numba_index_dir():
+    """Where numba keeps its compilations of the modules in :func:`cache_dir`:
+    ``__pycache__`` beside them, or under ``$NUMBA_CACHE_DIR`` where that is set
+    (numba's ``UserProvidedCacheLocator``: a folder named after the modules' folder
+    and the SHA-1 of its absolute path)."""
+    folder = os.path.abspath(cache_dir())
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        digest = hashlib.sha1(folder.encode()).hexdigest()
+        return os.path.join(user, f"{os.path.basename(folder)}_{digest}")
+    return os.path.join(folder, "__pycache__")
 
 
 _EMPTY = np.zeros(0)

@@ -143,16 +143,19 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
     for i in range(x.size):
         x[i] = y_arr[i]
         k1[i] = k1_arr[i]
-    steps = 0
+    # (the counters start as int64, not as the literal 0: numba would compile each
+    # helper they are passed to once more for the literal)
+    zero = np.int64(0)
+    steps = zero
     status = 0
     n_out = out_t.size
-    nb = 0
-    ib = 0
+    nb = zero
+    ib = zero
     nbp = nbp0
-    nev = 0
+    nev = zero
     loc = 0
     la = lb = fa = fb = width = 0.0
-    side = since = lit = 0
+    side = since = lit = zero
     sg = WB[0]
     se = _next(cross, t_stop, P, TK, TI, BP, ib, nbp)
     sm = np.nextafter(se, -math.inf)
@@ -255,9 +258,7 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
                 fa, fb = start_location(EM, sg, w, wp, nw)
                 la = t
                 lb = te
-                side = 0
-                since = 0
-                lit = 0
+                side = since = lit = zero
                 width = lb - la
                 loc = 2 if lb - la <= snap else 1
                 continue
@@ -370,8 +371,7 @@ def locate(method, nw, f, wit, FR0, ta, xa, k1a, tb, wa, wb, mask, tol, se, sm, 
     fa = masked_max(mask, sg, wa, nw)
     fb = masked_max(mask, sg, wb, nw)
     _dense(method, f, ta, tb, se, sm, x, k1, xbt, xs, k2, k3, k4, fa0, buf)
-    side = 0
-    since = 0
+    side = since = np.int64(0)      # (int64, not the literal 0: see advance)
     width = b - a
     for _it in range(200):
         if b - a <= tol:
