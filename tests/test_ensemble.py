@@ -333,6 +333,24 @@ BATCH_CASES = {
     "Clock": [dict()] * 3,
     "Product": [dict(inputs="*/*")] * 3,
     "Product:collapse": [dict(inputs="/")] * 3,
+    # blocks with modes: the modes (M, width), and each run's thresholds where they vary
+    "Abs": [dict()] * 3,
+    "Sign": [dict()] * 3,
+    "DeadZone": [dict(start=-0.5, end=0.5), dict(start=-1.0, end=0.2), dict(start=0.0, end=0.0)],
+    "Relay": [dict(on_point=0.5, off_point=-0.5), dict(on_value=2.0, off_value=-1.0),
+              dict(on_point=1.0, off_point=0.2, on_value=3.0)],
+    "Switch": [dict(threshold=0.0), dict(threshold=0.5), dict(threshold=-1.0)],
+    "Switch:strict": [dict(criteria=">", threshold=t) for t in (0.0, 0.3, -0.3)],
+    "Switch:nonzero": [dict(criteria="!=0")] * 3,
+    "MinMax": [dict(function="max", inputs=3)] * 3,
+    "MinMax:reduce": [dict(function="min", inputs=1)] * 3,
+    "Quantizer": [dict(interval=0.5), dict(interval=0.25), dict(interval=1.5)],
+    "Lookup1D": [dict(x=[-1.0, 0.0, 1.5], y=[0.0, 1.0, -1.0], extrapolation="linear")] * 3,
+    "Lookup1D:nearest": [dict(x=[-1.0, 0.0, 1.5], y=[0.0, 1.0, -1.0],
+                              interpolation="nearest")] * 3,
+    "Lookup1D:next": [dict(x=[-1.0, 0.0, 1.5], y=[0.0, 1.0, -1.0], interpolation="next")] * 3,
+    "Lookup2D": [dict(x=[-1.0, 0.0, 1.0], y=[-1.0, 2.0],
+                      z=[[0.0, 1.0], [2.0, 3.0], [1.0, -1.0]])] * 3,
     "BandLimitedWhiteNoise": [dict(power=0.1, sample_time=0.1, seed=s) for s in (1, 2, 3)],
     "UniformNoise": [dict(lower=-1, upper=2, sample_time=0.1, seed=s) for s in (4, 5, 6)],
 }
@@ -390,6 +408,15 @@ def test_batched_calls_equal_single_calls(case, width):
             r.output(t, np.zeros(0), tuple(a[k] for a in u), ys, ws[k])
             for a, b in zip(yb, ys):
                 assert np.array_equal(a[k], b), (type_name, step, k)
+        if b0.has_hook("update_mode") and b0.unlocked_outputs():
+            # location off: the branch chosen from these inputs, the modes kept
+            u = tuple(rng.normal(size=(m, width)) * 2 for _ in b0.inputs)
+            b0.output_unlocked(t, np.zeros((m, 0)), u, yb, wb)
+            for k, r in enumerate(runs):
+                ys = tuple(np.zeros(w) for w in r.outputs.values())
+                r.output_unlocked(t, np.zeros(0), tuple(a[k] for a in u), ys, ws[k])
+                for a, b in zip(yb, ys):
+                    assert np.array_equal(a[k], b), (type_name, "unlocked", step, k)
         if nw:
             wv = np.zeros((m, nw))
             b0.witness(t, np.zeros((m, 0)), u, wb, wv)
@@ -661,3 +688,113 @@ def test_a_zeno_run_fails_alone():
         alone = blocksim.simulate(blocksim.load(path, overrides=runs[i]), t_final=8.0,
                                   output_interval=0.01)
         assert np.max(np.abs(ens["x"][i] - alone["x"])) < 1e-9
+
+
+MODED = """\
+blocksim: 1
+name: moded
+parameters:
+  on: 0.4          # relay on point
+  q: 0.25          # quantizer interval
+  th: 0.0          # switch threshold
+  dz: 0.3          # dead zone half-width
+simulation: {t_final: 2.0, solver: rk4, dt: 0.01}
+blocks:
+  sine: {type: Sine, amplitude: 1.2, frequency: 3.0}
+  cos: {type: Sine, amplitude: 0.9, frequency: 2.0, phase: 1.0}
+  relay: {type: Relay, on_point: on, off_point: -on, on_value: 1.0, off_value: -1.0}
+  quant: {type: Quantizer, interval: q}
+  sw: {type: Switch, threshold: th}
+  dead: {type: DeadZone, start: -dz, end: dz}
+  abs: {type: Abs}
+  sign: {type: Sign}
+  mm: {type: MinMax, function: max, inputs: 2}
+  lut: {type: Lookup1D, x: [-1.0, 0.0, 1.0], y: [1.0, -0.5, 2.0]}
+  lut2: {type: Lookup2D, x: [-1.0, 1.0], y: [-1.0, 0.0, 1.0], z: [[0.0, 1.0, 0.5], [2.0, -1.0, 1.0]]}
+  sum: {type: Sum, signs: "+++++++++"}
+  int: {type: Integrator}
+connections:
+  - sine.out -> relay.in, quant.in, sw.in1, dead.in, abs.in, mm.in1, lut.in, lut2.in1
+  - cos.out -> sw.control, sign.in, mm.in2, lut2.in2
+  - quant.out -> sw.in2
+  - relay.out -> sum.in1
+  - sw.out -> sum.in2
+  - dead.out -> sum.in3
+  - abs.out -> sum.in4
+  - sign.out -> sum.in5
+  - mm.out -> sum.in6
+  - lut.out -> sum.in7
+  - lut2.out -> sum.in8
+  - quant.out -> sum.in9
+  - sum.out -> int.in
+signals:
+  y: int.out
+  relay: relay.out
+  sw: sw.out
+"""
+
+
+MODED_TYPES = ("Abs", "Sign", "DeadZone", "Relay", "Switch", "MinMax", "Quantizer",
+               "Lookup1D", "Lookup2D")
+
+
+@pytest.mark.parametrize("location", [True, False], ids=["location_on", "location_off"])
+def test_blocks_with_modes_are_batched_and_equal_their_single_runs(location, tmp_path,
+                                                                   monkeypatch):
+    """Abs, Sign, DeadZone, Relay, Switch, MinMax, Quantizer and the lookup tables,
+    with their thresholds varied per run: one batched call each (none run by run).
+    Location off, each run of the batch equals the same run alone; located, the runs'
+    crossings are the batch's steps, so the batch equals the same batch with these
+    blocks called run by run, and each run switches as often as alone."""
+    path = tmp_path / "moded.yaml"
+    path.write_text(MODED)
+    path = str(path)
+    runs = [{}, {"on": 0.1, "q": 0.5, "th": 0.3, "dz": 0.05}, {"on": 0.9, "q": 0.1, "th": -0.4}]
+    opts = dict(backend="interpreted", zero_crossings=location, output_interval=0.01)
+    plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
+    diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
+    assert all(configure_like(plan, d) is None for d in diagrams[1:])
+    assert BatchContext(plan, 0.0, diagrams).looped == []
+    ens = blocksim.simulate_ensemble(path, runs, **opts)
+    assert ens.stats["batches"] == 1 and ens.ok.all()
+    assert np.ptp(ens["y"][:, -1]) > 1e-3
+    alone = [single(path, p, **opts) for p in runs]
+    if not location:
+        for i in range(len(runs)):
+            assert max_diff(ens, i, alone[i]) <= 1e-12, i
+        return
+    assert list(ens.events) == [len(a.events) for a in alone]
+    for name in MODED_TYPES:
+        monkeypatch.setattr(block_types()[name], "batched", False)
+    assert len(BatchContext(plan, 0.0, diagrams).looped) == len(MODED_TYPES)
+    looped = blocksim.simulate_ensemble(path, runs, **opts)
+    for i in range(len(runs)):
+        assert max_diff(ens, i, {n: looped[n][i] for n in looped.signals}) <= 1e-12, i
+        assert max_diff(ens, i, alone[i]) <= 1e-6, i       # (rk4 at dt = 0.01)
+
+
+def test_a_batched_table_names_the_run_that_leaves_it(tmp_path):
+    """A table with extrapolation "error" in a batch: the run whose input leaves it
+    fails alone, named by its index; the others run on in the batch."""
+    path = tmp_path / "table.yaml"
+    path.write_text("""\
+blocksim: 1
+name: table
+parameters:
+  a: 0.5
+simulation: {t_final: 1.0, solver: rk4, dt: 0.01}
+blocks:
+  sine: {type: Sine, amplitude: a, frequency: 2.0}
+  lut: {type: Lookup1D, x: [-1.0, 0.0, 1.0], y: [1.0, -0.5, 2.0], extrapolation: error}
+  int: {type: Integrator}
+connections:
+  - sine.out -> lut.in
+  - lut.out -> int.in
+signals:
+  y: int.out
+""")
+    ens = blocksim.simulate_ensemble(str(path), [{"a": 0.5}, {"a": 1.5}, {"a": 0.8}],
+                                     backend="interpreted")
+    assert list(ens.ok) == [True, False, True]
+    assert "block 'lut'" in ens.errors[1] and "outside the table" in ens.errors[1]
+    assert ens.stats["batches"] == 2        # (the first batch stopped at the failure)

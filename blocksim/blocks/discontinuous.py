@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import DiagramError
 from .base import Block, Param, register
 from .checks import as_float, as_vector
-from .modes import Modes, at_least, at_least_line, check_width
+from .modes import BatchModes, Modes, at_least, at_least_line, check_width, run_values
 from .rate_limiter_kernel import rate_limiter_kernel
 
 __all__ = ["Saturation", "DeadZone", "RateLimiter", "Relay", "Switch"]
@@ -227,6 +227,8 @@ class DeadZone(Block):
     modes_follow_witnesses = True
 
     memoryless_modes = True
+    batched = True
+    batch_varying = ("start", "end")
 
     parameters = (
         Param("start", -0.5, "lower end of the dead zone", "vector"),
@@ -251,19 +253,25 @@ class DeadZone(Block):
     def start(self, t0):
         return Modes(self.inputs["in"])
 
+    def start_batch(self, t0, runs):
+        return BatchModes(runs, self.inputs["in"], ("lower", "upper"))
+
     def witness(self, t, x, u, work, w):
-        n = u[0].size
-        np.subtract(u[0], self.upper, out=w[:n])
-        np.subtract(self.lower, u[0], out=w[n:])
+        lo, hi = run_values(self, work, "lower", "upper")
+        n = u[0].shape[-1]
+        np.subtract(u[0], hi, out=w[..., :n])
+        np.subtract(lo, u[0], out=w[..., n:])
 
     def update_mode(self, t, x, u, work):
+        lo, hi = run_values(self, work, "lower", "upper")
         v = u[0]
-        work.m[:] = np.where(v > self.upper, 1, np.where(v < self.lower, -1, 0))
+        work.m[:] = np.where(v > hi, 1, np.where(v < lo, -1, 0))
         return False
 
     def output(self, t, x, u, y, work):
+        lo, hi = run_values(self, work, "lower", "upper")
         v, m = u[0], work.m
-        y[0][:] = np.where(m > 0, v - self.upper, np.where(m < 0, v - self.lower, 0.0))
+        y[0][:] = np.where(m > 0, v - hi, np.where(m < 0, v - lo, 0.0))
 
     def kernel(self, k):
         w = self.inputs["in"]
@@ -566,6 +574,8 @@ class Relay(Block):
     """
 
     modes_follow_witnesses = True
+    batched = True
+    batch_varying = ("on_point", "off_point", "on_value", "off_value")
 
     parameters = (
         Param("on_point", 0.0, "input at or above which the relay turns on", "vector"),
@@ -598,19 +608,25 @@ class Relay(Block):
     def start(self, t0):
         return Modes(self.outputs["out"])
 
+    def start_batch(self, t0, runs):
+        return BatchModes(runs, self.outputs["out"], self.batch_varying)
+
     def witness(self, t, x, u, work, w):
         # active: a switch is due (off and above on_point, or on and below off_point)
+        on_pt, off_pt = run_values(self, work, "on_point", "off_point")
         v = u[0]
-        w[:] = np.where(work.m > 0, at_least(self.off_point, v), at_least(v, self.on_point))
+        w[:] = np.where(work.m > 0, at_least(off_pt, v), at_least(v, on_pt))
 
     def update_mode(self, t, x, u, work):
+        on_pt, off_pt = run_values(self, work, "on_point", "off_point")
         v, on = u[0], work.m > 0
-        on = np.where(v >= self.on_point, True, np.where(v <= self.off_point, False, on))
+        on = np.where(v >= on_pt, True, np.where(v <= off_pt, False, on))
         work.m[:] = on
         return False
 
     def output(self, t, x, u, y, work):
-        y[0][:] = np.where(work.m > 0, self.on_value, self.off_value)
+        on_val, off_val = run_values(self, work, "on_value", "off_value")
+        y[0][:] = np.where(work.m > 0, on_val, off_val)
 
     def kernel(self, k):
         w = self.outputs["out"]
@@ -670,6 +686,8 @@ class Switch(Block):
     modes_follow_witnesses = True
 
     memoryless_modes = True
+    batched = True
+    batch_varying = ("threshold",)
 
     parameters = (
         Param("criteria", ">=", "pass in1 when: '>=' or '>' threshold, or '!=0'", "str"),
@@ -704,9 +722,13 @@ class Switch(Block):
     def start(self, t0):
         return Modes(self.inputs["control"])
 
+    def start_batch(self, t0, runs):
+        return BatchModes(runs, self.inputs["control"], ("threshold",))
+
     def witness(self, t, x, u, work, w):
         # active: the control crossed the threshold away from the current input
-        c, th, take = u[1], self.threshold, work.m > 0
+        (th,) = run_values(self, work, "threshold")
+        c, take = u[1], work.m > 0
         if self.criteria == ">=":
             w[:] = np.where(take, th - c, at_least(c, th))
         elif self.criteria == ">":
@@ -714,15 +736,16 @@ class Switch(Block):
         else:
             w[:] = np.where(take, at_least(0.0, np.abs(c)), np.abs(c))
 
-    def _take(self, c):
+    def _take(self, c, work):
+        (th,) = run_values(self, work, "threshold")
         if self.criteria == ">=":
-            return c >= self.threshold
+            return c >= th
         if self.criteria == ">":
-            return c > self.threshold
+            return c > th
         return c != 0
 
     def update_mode(self, t, x, u, work):
-        work.m[:] = self._take(u[1])
+        work.m[:] = self._take(u[1], work)
         return False
 
     def output(self, t, x, u, y, work):
@@ -732,7 +755,7 @@ class Switch(Block):
         # the input chosen from the control at this evaluation; the mode (and
         # with it the witnesses, which depend on it) stays that of the last
         # accepted point, so a switch inside a step is seen and counted there
-        y[0][:] = np.where(self._take(u[1]), u[0], u[2])
+        y[0][:] = np.where(self._take(u[1], work), u[0], u[2])
 
     def kernel(self, k):
         w = self.outputs["out"]

@@ -5,6 +5,7 @@ lies) is the block's mode, watched by witnesses on the cell's two
 boundaries, so every kink (linear interpolation) or jump (nearest, previous,
 next) is located as a zero crossing; within a solver step the cell's affine
 piece is extended (see the block contract in :mod:`blocksim.blocks.base`).
+Both compute a batch of runs of the same table at once (``batched``).
 """
 
 from __future__ import annotations
@@ -55,15 +56,16 @@ class _Cells:
         return np.searchsorted(self.b, v, side=self.side)
 
     def witness(self, v, k, out):
-        """Two witnesses per element: above the cell's top / below its bottom."""
-        n = v.size
+        """Two witnesses per element: above the cell's top / below its bottom (the
+        last axis of ``v``, ``k`` and ``out``: the elements of a run)."""
+        n = v.shape[-1]
         hi, lo = self.hi[k], self.lo[k]
         if self.side == "right":
-            out[:n] = np.where(np.isfinite(hi), at_least(v, hi), -1.0)
-            out[n:] = np.where(np.isfinite(lo), lo - v, -1.0)
+            out[..., :n] = np.where(np.isfinite(hi), at_least(v, hi), -1.0)
+            out[..., n:] = np.where(np.isfinite(lo), lo - v, -1.0)
         else:
-            out[:n] = np.where(np.isfinite(hi), v - hi, -1.0)
-            out[n:] = np.where(np.isfinite(lo), at_least(lo, v), -1.0)
+            out[..., :n] = np.where(np.isfinite(hi), v - hi, -1.0)
+            out[..., n:] = np.where(np.isfinite(lo), at_least(lo, v), -1.0)
 
 
 def _linear_axis(x, extrapolation):
@@ -87,12 +89,18 @@ def _fraction(x, seg, clamp, v):
 
 
 def _check_range(block, axes, t):
+    """Raise where an input is outside its axis (in a batch, ``(M, width)`` inputs:
+    the error's ``run`` is the first run outside)."""
     for name, x, v in axes:
-        if np.any(v < x[0]) or np.any(v > x[-1]):
-            bad = v[(v < x[0]) | (v > x[-1])][0]
-            raise SimulationError(f"input {bad:.10g} is outside the table's {name} range "
+        outside = (v < x[0]) | (v > x[-1])
+        if np.any(outside):
+            bad = v[outside][0]
+            err = SimulationError(f"input {bad:.10g} is outside the table's {name} range "
                                   f"[{x[0]:.10g}, {x[-1]:.10g}] (extrapolation: error)",
                                   time=t)
+            if v.ndim == 2:
+                err.run = int(np.flatnonzero(outside.any(axis=1))[0])
+            raise err
 
 
 def _cell_witness_lines(k, side, v, bottom, top, above, below):
@@ -125,7 +133,8 @@ def _axis_rows(x, cells, seg, clamp):
 
 
 class _Cell:
-    """Per-run memory of a lookup block: the cell index per element and axis."""
+    """Per-run memory of a lookup block: the cell index per element and axis (a batch
+    of ``M`` runs: per run too, ``(M, width)``, or ``(2, M, width)`` over two axes)."""
 
     __slots__ = ("k",)
 
@@ -170,6 +179,7 @@ class Lookup1D(Block):
     """
 
     memoryless_modes = True
+    batched = True
 
     parameters = (
         Param("x", REQUIRED, "breakpoints (n,), strictly increasing", "vector"),
@@ -213,6 +223,9 @@ class Lookup1D(Block):
 
     def start(self, t0):
         return _Cell(self.inputs["in"])
+
+    def start_batch(self, t0, runs):
+        return _Cell((len(runs), self.inputs["in"]))
 
     def witness(self, t, x, u, work, w):
         self.cells.witness(u[0], work.k, w)
@@ -306,6 +319,7 @@ class Lookup2D(Block):
     """
 
     memoryless_modes = True
+    batched = True
 
     parameters = (
         Param("x", REQUIRED, "breakpoints of the first input (n,), increasing", "vector"),
@@ -341,15 +355,18 @@ class Lookup2D(Block):
         self.n_witnesses = 4 * w
 
     def _coords(self, u):
-        return [np.broadcast_to(v, (self.width,)) for v in u]
+        return [np.broadcast_to(v, v.shape[:-1] + (self.width,)) for v in u]
 
     def start(self, t0):
         return _Cell((2, self.width))
 
+    def start_batch(self, t0, runs):
+        return _Cell((2, len(runs), self.width))
+
     def witness(self, t, x, u, work, w):
         n = 2 * self.width
         for a, (v, (cells, _, _)) in enumerate(zip(self._coords(u), self.axes)):
-            cells.witness(v, work.k[a], w[a * n:(a + 1) * n])
+            cells.witness(v, work.k[a], w[..., a * n:(a + 1) * n])
 
     def update_mode(self, t, x, u, work):
         for a, (v, (cells, _, _)) in enumerate(zip(self._coords(u), self.axes)):

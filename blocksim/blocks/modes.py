@@ -1,7 +1,9 @@
 """Per-run modes of blocks with branches, and the helpers of their witnesses.
 
 A block with a discontinuity keeps its branch (its *mode*) in a :class:`Modes`
-and declares witness functions (see :mod:`blocksim.blocks.base`).
+and declares witness functions (see :mod:`blocksim.blocks.base`). In a batch of
+``M`` runs (:meth:`Block.start_batch`) the modes are shaped ``(M, width)``, and a
+:class:`BatchModes` holds each run's values of the parameters that may differ.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import numpy as np
 
 from ..errors import DiagramError
 
-__all__ = ["Modes", "at_least", "at_least_line", "check_width"]
+__all__ = ["Modes", "BatchModes", "run_values", "at_least", "at_least_line", "check_width"]
 
 
 class Modes:
@@ -24,6 +26,40 @@ class Modes:
 
     def __init__(self, width):
         self.m = np.zeros(width, dtype=np.int8)
+
+
+class BatchModes(Modes):
+    """Modes of ``M`` runs computed at once, shape ``(M, width)``, with each run's
+    values of the block's varying parameters.
+
+    Parameters
+    ----------
+    runs : list of Block
+        The configured instances, one per run.
+    width : int
+        Elements per run.
+    names : tuple of str
+        Attributes of the blocks that may differ between runs (scalars or vectors
+        of ``width``), each held as ``values[name]``, shape ``(M, width)``.
+    dtype : numpy dtype, default int8
+        Of the modes.
+    """
+
+    __slots__ = ("values",)
+
+    def __init__(self, runs, width, names=(), dtype=np.int8):
+        self.m = np.zeros((len(runs), width), dtype=dtype)
+        self.values = {n: np.array([np.broadcast_to(getattr(r, n), (width,)) for r in runs],
+                                   dtype=float) for n in names}
+
+
+def run_values(block, work, *names):
+    """The values of the attributes ``names`` a runtime call computes with: each
+    run's rows, shape ``(M, width)``, where ``work`` is a :class:`BatchModes`, else
+    ``block``'s own (scalars or vectors)."""
+    if isinstance(work, BatchModes):
+        return tuple(work.values[n] for n in names)
+    return tuple(getattr(block, n) for n in names)
 
 
 _TINY = float(np.finfo(float).tiny)

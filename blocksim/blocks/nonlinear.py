@@ -5,6 +5,8 @@ Each keeps a *mode* per element (which branch it is on) in its per-run
 jump at the time the input crosses it (see the block contract in
 :mod:`blocksim.blocks.base`). Abs, Sign, MinMax and Quantizer are functions of
 the input alone (``memoryless_modes``); Backlash remembers its output.
+Abs, Sign, MinMax and Quantizer also compute a batch of runs at once
+(``batched``; a Quantizer's ``interval`` may differ between the runs).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 from ..errors import DiagramError
 from .base import Block, Param, register
 from .checks import as_port_count, as_vector
-from .modes import Modes, at_least, at_least_line, check_width
+from .modes import BatchModes, Modes, at_least, at_least_line, check_width, run_values
 
 __all__ = ["Abs", "Sign", "MinMax", "Quantizer", "Backlash"]
 
@@ -46,6 +48,7 @@ class Abs(Block):
     memoryless_modes = True
 
     modes_follow_witnesses = True      # the mode is 1 exactly where the witness is active
+    batched = True
 
     def setup(self):
         self.declare_ports(inputs=["in"], outputs=["out"])
@@ -56,6 +59,9 @@ class Abs(Block):
 
     def start(self, t0):
         return Modes(self.inputs["in"])
+
+    def start_batch(self, t0, runs):
+        return BatchModes(runs, self.inputs["in"])
 
     def witness(self, t, x, u, work, w):
         w[:] = at_least(u[0], 0.0)
@@ -110,6 +116,7 @@ class Sign(Block):
     memoryless_modes = True
 
     modes_follow_witnesses = True      # +1, -1: the first or second witness active; 0: neither
+    batched = True
 
     def setup(self):
         self.declare_ports(inputs=["in"], outputs=["out"])
@@ -121,10 +128,13 @@ class Sign(Block):
     def start(self, t0):
         return Modes(self.inputs["in"])
 
+    def start_batch(self, t0, runs):
+        return BatchModes(runs, self.inputs["in"])
+
     def witness(self, t, x, u, work, w):
-        n = u[0].size
-        w[:n] = u[0]
-        np.negative(u[0], out=w[n:])
+        n = u[0].shape[-1]
+        w[..., :n] = u[0]
+        np.negative(u[0], out=w[..., n:])
 
     def update_mode(self, t, x, u, work):
         work.m[:] = np.sign(u[0])
@@ -185,6 +195,7 @@ class MinMax(Block):
     """
 
     memoryless_modes = True
+    batched = True
 
     parameters = (
         Param("function", "max", "min or max", "str"),
@@ -227,29 +238,45 @@ class MinMax(Block):
         self._cols = np.arange(w)
 
     def _candidates(self, u):
-        """Shape ``(n_candidates, width)``: the values compared, times ``sign``."""
+        """Shape ``(n_candidates, width)``, or ``(M, n_candidates, width)`` for a batch
+        of ``M`` runs: the values compared, times ``sign``."""
         if self.n_inputs == 1:
-            return self.sign * u[0][:, None]
+            return self.sign * u[0][..., None]
         w = self.outputs["out"]
-        return self.sign * np.vstack([np.broadcast_to(v, (w,)) for v in u])
+        lead = u[0].shape[:-1]
+        return self.sign * np.stack([np.broadcast_to(v, lead + (w,)) for v in u], axis=-2)
 
     def start(self, t0):
         return Modes(self.outputs["out"]) if self.n_candidates < 128 else _WideModes(
             self.outputs["out"])
 
+    def start_batch(self, t0, runs):
+        return BatchModes(runs, self.outputs["out"],
+                          dtype=np.int8 if self.n_candidates < 128 else np.intp)
+
     def witness(self, t, x, u, work, w):
         c = self._candidates(u)
+        if c.ndim == 3:         # a batch: (M, candidates, width)
+            at = work.m[:, None, :]
+            d = c - np.take_along_axis(c, at, axis=1)
+            np.put_along_axis(d, at, -1.0, axis=1)
+            w[:] = d.reshape(d.shape[0], -1)
+            return
         chosen = c[work.m, self._cols]
         d = c - chosen
         d[work.m, self._cols] = -1.0
         w[:] = d.ravel()
 
     def update_mode(self, t, x, u, work):
-        work.m[:] = np.argmax(self._candidates(u), axis=0)
+        work.m[:] = np.argmax(self._candidates(u), axis=-2)
         return False
 
     def output(self, t, x, u, y, work):
-        y[0][:] = self.sign * self._candidates(u)[work.m, self._cols]
+        c = self._candidates(u)
+        if c.ndim == 3:
+            y[0][:] = self.sign * np.take_along_axis(c, work.m[:, None, :], axis=1)[:, 0, :]
+        else:
+            y[0][:] = self.sign * c[work.m, self._cols]
 
     def kernel(self, k):
         if k.what not in ("output", "witness"):
@@ -298,6 +325,17 @@ class _Levels:
         self.n = np.zeros(width)
 
 
+class _BatchLevels(BatchModes):
+    """The levels of ``M`` Quantizers, shape ``(M, width)``, and each run's interval
+    (``values["q"]``)."""
+
+    __slots__ = ("n",)
+
+    def __init__(self, runs, width):
+        super().__init__(runs, width, ("q",))
+        self.n = np.zeros((len(runs), width))
+
+
 @register
 class Quantizer(Block):
     """Round the input to a multiple of ``interval``, elementwise.
@@ -326,6 +364,8 @@ class Quantizer(Block):
     """
 
     memoryless_modes = True
+    batched = True
+    batch_varying = ("interval",)
 
     parameters = (Param("interval", 0.5, "quantization interval q (> 0), input units",
                         "vector"),)
@@ -345,17 +385,22 @@ class Quantizer(Block):
     def start(self, t0):
         return _Levels(self.inputs["in"])
 
+    def start_batch(self, t0, runs):
+        return _BatchLevels(runs, self.inputs["in"])
+
     def witness(self, t, x, u, work, w):
-        k = u[0].size
-        w[:k] = at_least(u[0], (work.n + 0.5) * self.q)
-        w[k:] = (work.n - 0.5) * self.q - u[0]
+        (q,) = run_values(self, work, "q")
+        k = u[0].shape[-1]
+        w[..., :k] = at_least(u[0], (work.n + 0.5) * q)
+        w[..., k:] = (work.n - 0.5) * q - u[0]
 
     def update_mode(self, t, x, u, work):
+        (q,) = run_values(self, work, "q")
         v = u[0]
-        n = np.floor(v / self.q + 0.5)
+        n = np.floor(v / q + 0.5)
         # the boundaries exactly as the witnesses compute them
-        n = np.where(v >= (n + 0.5) * self.q, n + 1, n)
-        n = np.where(v < (n - 0.5) * self.q, n - 1, n)
+        n = np.where(v >= (n + 0.5) * q, n + 1, n)
+        n = np.where(v < (n - 0.5) * q, n - 1, n)
         work.n[:] = n
         return False
 
@@ -363,7 +408,8 @@ class Quantizer(Block):
         return (work.n,)
 
     def output(self, t, x, u, y, work):
-        np.multiply(work.n, self.q, out=y[0])
+        (q,) = run_values(self, work, "q")
+        np.multiply(work.n, q, out=y[0])
 
     kernel_functions = {"quantizer_level": "blocksim.blocks.table_kernels:quantizer_level"}
 
