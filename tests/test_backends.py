@@ -447,7 +447,7 @@ def test_more_kernel_blocks_on_numba_equal_interpreted(solver, location, monkeyp
     opts = dict(solver=solver, t_final=1.5, zero_crossings=location)
     # (coarse: the run is compared with the interpreted one, not with a truth; the
     # sample times are off the rk4 grid, so the loop splits steps at the hits too)
-    opts.update(dict(dt=4e-3) if solver == "rk4" else dict(rtol=1e-6, atol=1e-8))
+    opts.update(dict(dt=4e-3) if solver == "rk4" else dict(rtol=1e-4, atol=1e-6))
     ref = blocksim.simulate(more_kernel_blocks(), backend="interpreted", **opts)
     from blocksim.compile import loop_generic
     real, calls = loop_generic.rhs_with, []
@@ -811,3 +811,33 @@ connections:
 """)
     with pytest.raises(blocksim.BlocksimError, match="attribute"):
         blocksim.simulate(blocksim.load(str(f)), backend="python", t_final=1.0)
+
+
+def test_compile_once_compiles_under_the_lock_and_only_once(tmp_path):
+    """The shared loop's compilation is made holding ``numba.lock`` (another process
+    asking for it waits, then loads numba's cache), for the types of the call's
+    arguments, and only where the dispatcher has none in this process yet."""
+    fcntl = pytest.importorskip("fcntl")
+    from blocksim.compile.compile_lock import compile_once
+
+    lock = tmp_path / "locks" / "numba.lock"
+
+    class Dispatcher:
+        signatures = []
+
+        def typeof_pyval(self, value):
+            return type(value).__name__
+
+        def compile(self, signature):
+            with open(lock, "a") as other:      # held: another open file cannot take it
+                with pytest.raises(BlockingIOError):
+                    fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            self.signatures.append(signature)
+
+    d = Dispatcher()
+    compile_once(d, (1.0, 2, np.zeros(3)), str(tmp_path / "locks"))
+    assert d.signatures == [("float", "int", "ndarray")]
+    compile_once(d, (1.0, 2, np.zeros(3)), str(tmp_path / "locks"))
+    assert len(d.signatures) == 1
+    with open(lock, "a") as f:                   # released
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)

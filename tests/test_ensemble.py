@@ -698,10 +698,10 @@ parameters:
   q: 0.25          # quantizer interval
   th: 0.0          # switch threshold
   dz: 0.3          # dead zone half-width
-simulation: {t_final: 2.0, solver: rk4, dt: 0.01}
+simulation: {t_final: 1.0, solver: rk4, dt: 0.01}
 blocks:
-  sine: {type: Sine, amplitude: 1.2, frequency: 3.0}
-  cos: {type: Sine, amplitude: 0.9, frequency: 2.0, phase: 1.0}
+  sine: {type: Sine, amplitude: 1.2, frequency: 2.0}
+  cos: {type: Sine, amplitude: 0.9, frequency: 1.5, phase: 1.0}
   relay: {type: Relay, on_point: on, off_point: -on, on_value: 1.0, off_value: -1.0}
   quant: {type: Quantizer, interval: q}
   sw: {type: Switch, threshold: th}

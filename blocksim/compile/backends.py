@@ -36,6 +36,7 @@ import numpy as np
 
 from ..errors import OptionError
 from .codegen import FRAME_HEAD, Unsupported, generate, parameter_globals
+from .compile_lock import compile_once
 from .runtime import Context
 
 __all__ = ["BACKENDS", "GeneratedContext", "check_backend", "choose", "new_context", "report",
@@ -195,6 +196,7 @@ class GeneratedContext(Context):
         else:
             self._g_advance = mod.get("advance") if src.has_advance else None
             self._nb_locate = None
+            self._passes = ()
         self._n_located = 0
         if py is None:     # the interpreted passes, where numba does not serve
             base = super()
@@ -318,15 +320,17 @@ class GeneratedContext(Context):
             A = ()
         else:
             head = ()
-        try:
-            # (every scalar of one type: numba compiles once per combination)
-            t, n, steps, row, k_out, status, nb, nev, ib, nbp = self._g_advance(
-                *head, float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
+        # (every scalar of one type: numba compiles once per combination)
+        args = (*head, float(solver.t), int(solver.n), float(t_stop), float(solver.dt),
                 float(solver.grid0), float(solver.snap), int(max_n), solver.y, solver.k1,
                 self.buf, self.w, w_prev, self._P_loop, self.M, *A,
                 times, int(k_out), bool(every), rec.t, rec.data, rec.index, int(rec.n), TK,
                 self._HF, BP, self._BT, self._WK, self._HZ, int(len(pending)),
                 float(t_final), BR, BD, RW, RS, EVT, EW, EM, BB, WB, self.source.ticks)
+        try:
+            if self._passes:        # loop_generic's: compiled once by processes together
+                compile_once(self._g_advance, args, cache_dir())
+            t, n, steps, row, k_out, status, nb, nev, ib, nbp = self._g_advance(*args)
         except Exception as exc:
             raise self._blame(solver.t, exc) from exc
         finally:
@@ -412,10 +416,12 @@ class GeneratedContext(Context):
         try:
             if fn is self._nb_locate:     # loop_generic's, over the plan's passes
                 f, wit = self._passes[:2]
-                t = fn(_METHOD_ID[self.method], self.n_witnesses, f, wit,
-                       self._frame(self._HZ, _flat(packs)), float(t_a), solver.y_old,
-                       solver.k1, float(t_b), w_a, w_b, mask, float(tol), float(self.seg_end),
-                       float(self.seg_end_minus), self.buf, self.w, xb)
+                args = (_METHOD_ID[self.method], self.n_witnesses, f, wit,
+                        self._frame(self._HZ, _flat(packs)), float(t_a), solver.y_old,
+                        solver.k1, float(t_b), w_a, w_b, mask, float(tol),
+                        float(self.seg_end), float(self.seg_end_minus), self.buf, self.w, xb)
+                compile_once(fn, args, cache_dir())
+                t = fn(*args)
             else:
                 t = fn(float(t_a), solver.y_old, solver.k1, float(t_b), w_a, w_b, mask,
                        float(tol), float(self.seg_end), float(self.seg_end_minus), self.buf,
