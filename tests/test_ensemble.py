@@ -351,13 +351,60 @@ BATCH_CASES = {
     "Lookup1D:next": [dict(x=[-1.0, 0.0, 1.5], y=[0.0, 1.0, -1.0], interpolation="next")] * 3,
     "Lookup2D": [dict(x=[-1.0, 0.0, 1.0], y=[-1.0, 2.0],
                       z=[[0.0, 1.0], [2.0, 3.0], [1.0, -1.0]])] * 3,
+    # discrete blocks: held outputs and states (M, width), per-run initial values,
+    # gains, limits and matrices (stacked where they differ, shared where not)
+    "ZeroOrderHold": [dict(sample_time=0.1, initial=v) for v in (0.0, 1.0, -2.0)],
+    "UnitDelay": [dict(sample_time=0.1, offset=0.05, initial=v) for v in (0.0, 1.0, -2.0)],
+    "DiscreteTransferFunction": [dict(num=[1.0, 0.5], den=[1.0, -0.8, 0.1], sample_time=0.1),
+                                 dict(num=[0.3, 0.2], den=[1.0, -0.5, 0.2], sample_time=0.1),
+                                 dict(num=[1.0, 0.0], den=[1.0, 0.9, 0.3], sample_time=0.1)],
+    "DiscreteTransferFunction:shared": [dict(num=[0.5, 1.0, 0.5], den=[1.0, -0.8, 0.1],
+                                             sample_time=0.2)] * 3,
+    "DiscreteStateSpace": [dict(A=[[0.9, 0.1], [-0.2, 0.8]], B=[[1.0, 0.0], [0.5, 1.0]],
+                                C=[[1.0, -1.0]], D=[[0.1, 0.0]], x0=[1.0, 0.0], sample_time=0.1),
+                           dict(A=[[0.5, 0.0], [0.3, 0.7]], B=[[0.2, 0.1], [0.0, 1.0]],
+                                C=[[0.0, 2.0]], D=[[0.0, 0.3]], x0=[0.0, -1.0], sample_time=0.1),
+                           dict(A=[[0.9, 0.1], [-0.2, 0.8]], B=[[1.0, 0.0], [0.5, 1.0]],
+                                C=[[1.0, -1.0]], D=[[0.1, 0.2]], sample_time=0.1)],
+    "DiscreteIntegrator": [dict(method="trapezoidal", gain=g, lower=lo, upper=0.7,
+                                sample_time=0.1, x0=0.1) for g, lo in ((1.0, -0.5),
+                                                                      (3.0, -2.0), (-2.0, 0.0))],
+    "DiscreteIntegrator:forward": [dict(gain=g, upper=1.0, sample_time=0.1)
+                                   for g in (1.0, 2.0, 0.5)],
+    "DiscreteIntegrator:backward": [dict(method="backward_euler", gain=2.0, x0=x0,
+                                         lower=-1.0, sample_time=0.1) for x0 in (0.0, 0.5, -1.0)],
+    "Memory": [dict(initial=v) for v in (0.0, 1.0, -2.0)],
+    "Integrator": [dict(lower=lo, upper=hi, x0=x0) for lo, hi, x0 in ((-0.5, 0.5, 0.0),
+                                                                      (-1.0, 0.2, 0.1),
+                                                                      (0.0, 2.0, 1.0))],
+    "Backlash": [dict(deadband=d, initial=y0) for d, y0 in ((1.0, 0.0), (0.4, 0.5), (2.0, -1.0))],
+    "RateLimiter": [dict(rising=r, falling=f) for r, f in ((1.0, -1.0), (5.0, -0.5),
+                                                          (float("inf"), -2.0))],
+    "RateLimiter:initial": [dict(rising=2.0, falling=-3.0, initial=y0) for y0 in (0.0, 1.0, -1.0)],
+    # PIDs: limited (each anti-windup scheme, the gains and limits per run) and discrete
+    "PID": [dict(Kp=kp, Ki=ki, Kd=0.05, N=20.0, lower=lo, upper=1.0)
+            for kp, ki, lo in ((2.0, 1.0, -1.0), (1.0, 3.0, -0.5), (0.5, 0.2, -2.0))],
+    "PID:clamping": [dict(Kp=kp, Ki=2.0, b=b, lower=-0.8, upper=0.8, anti_windup="clamping")
+                     for kp, b in ((2.0, 0.0), (1.0, 0.0), (3.0, 0.0))],
+    "PID:back_calculation": [dict(Kp=1.0, Ki=ki, Kd=0.1, c=0.5, lower=-1.0, upper=1.0, Kb=kb,
+                                  anti_windup="back_calculation", form="ideal")
+                             for ki, kb in ((1.0, 1.0), (2.0, 0.5), (0.5, 3.0))],
+    "PID:discrete": [dict(Kp=kp, Ki=1.0, Kd=0.02, N=30.0, lower=-1.0, upper=up,
+                          anti_windup="clamping", sample_time=0.1)
+                     for kp, up in ((2.0, 1.0), (1.0, 0.5), (4.0, 2.0))],
     "BandLimitedWhiteNoise": [dict(power=0.1, sample_time=0.1, seed=s) for s in (1, 2, 3)],
     "UniformNoise": [dict(lower=-1, upper=2, sample_time=0.1, seed=s) for s in (4, 5, 6)],
 }
 
 
+#: Types whose instances say whether they are batched (a limited Integrator is, one
+#: with a reset input is not; the fused linear one is never called).
+INSTANCE_BATCHED = ("Integrator",)
+
+
 def test_every_batched_block_has_a_contract_case():
-    batched = sorted(n for n, cls in block_types().items() if cls.batched)
+    batched = sorted([n for n, cls in block_types().items() if cls.batched]
+                     + list(INSTANCE_BATCHED))
     assert batched == sorted({c.split(":")[0] for c in BATCH_CASES})
 
 
@@ -367,8 +414,9 @@ def test_batched_calls_equal_single_calls(case, width):
     type_name = case.split(":")[0]
     cls = block_types()[type_name]
     cases = BATCH_CASES[case]
-    if type_name in ("Constant", "Step", "Ramp", "Pulse", "SignalGenerator", "FromTable") \
-            and width != 2 or type_name == "Clock" and width != 1:
+    if type_name in ("Constant", "Step", "Ramp", "Pulse", "SignalGenerator", "FromTable",
+                     "DiscreteStateSpace") and width != 2 \
+            or type_name in ("Clock", "DiscreteTransferFunction") and width != 1:
         pytest.skip("width fixed by the parameters")
     if type_name == "Sine" and width != 1:
         cases = [dict(c, amplitude=[2.0] * width) for c in cases]
@@ -384,50 +432,67 @@ def test_batched_calls_equal_single_calls(case, width):
                 for p, w in b.output_widths(ins).items()}
         b.configure(ins, outs)
     b0 = runs[0]
+    assert b0.batched
     assert all(same_params(r.params, b0.params, b0.batch_varying) for r in runs)
     rng = np.random.default_rng(0)
     wb = b0.start_batch(0.0, runs)
     ws = [r.start(0.0) for r in runs]
     nw = int(b0.n_witnesses)
+    ns = int(b0.n_states)
     for step, t in enumerate(np.linspace(0.0, 1.0, 41)):
         u = tuple(rng.normal(size=(m, width)) * 2 for _ in b0.inputs)
+        xb = rng.normal(size=(m, ns))
         yb = tuple(np.zeros((m, w)) for w in b0.outputs.values())
+        hit = None
         if b0.sample_time is not None:
-            tick = int(round(t / b0.sample_time[0]))
-            if abs(tick * b0.sample_time[0] - t) < 1e-9:
+            ts, offset = b0.sample_time
+            tick = int(round((t - offset) / ts))
+            if tick >= 0 and abs(offset + tick * ts - t) < 1e-9:
+                hit = tick
                 b0.on_sample(t, tick, u, wb)
                 for k, r in enumerate(runs):
                     r.on_sample(t, tick, tuple(a[k] for a in u), ws[k])
         if b0.has_hook("update_mode"):
-            b0.update_mode(t, np.zeros((m, 0)), u, wb)
+            b0.update_mode(t, xb, u, wb)
             for k, r in enumerate(runs):
-                r.update_mode(t, np.zeros(0), tuple(a[k] for a in u), ws[k])
-        b0.output(t, np.zeros((m, 0)), u, yb, wb)
+                r.update_mode(t, xb[k], tuple(a[k] for a in u), ws[k])
+        b0.output(t, xb, u, yb, wb)
         for k, r in enumerate(runs):
             ys = tuple(np.zeros(w) for w in r.outputs.values())
-            r.output(t, np.zeros(0), tuple(a[k] for a in u), ys, ws[k])
+            r.output(t, xb[k], tuple(a[k] for a in u), ys, ws[k])
             for a, b in zip(yb, ys):
                 assert np.array_equal(a[k], b), (type_name, step, k)
         if b0.has_hook("update_mode") and b0.unlocked_outputs():
             # location off: the branch chosen from these inputs, the modes kept
             u = tuple(rng.normal(size=(m, width)) * 2 for _ in b0.inputs)
-            b0.output_unlocked(t, np.zeros((m, 0)), u, yb, wb)
+            b0.output_unlocked(t, xb, u, yb, wb)
             for k, r in enumerate(runs):
                 ys = tuple(np.zeros(w) for w in r.outputs.values())
-                r.output_unlocked(t, np.zeros(0), tuple(a[k] for a in u), ys, ws[k])
+                r.output_unlocked(t, xb[k], tuple(a[k] for a in u), ys, ws[k])
                 for a, b in zip(yb, ys):
                     assert np.array_equal(a[k], b), (type_name, "unlocked", step, k)
         if nw:
             wv = np.zeros((m, nw))
-            b0.witness(t, np.zeros((m, 0)), u, wb, wv)
+            b0.witness(t, xb, u, wb, wv)
             for k, r in enumerate(runs):
                 w1 = np.zeros(nw)
-                r.witness(t, np.zeros(0), tuple(a[k] for a in u), ws[k], w1)
+                r.witness(t, xb[k], tuple(a[k] for a in u), ws[k], w1)
                 assert np.array_equal(wv[k], w1)
-        if b0.has_hook("on_step"):
-            b0.on_step(t, np.zeros((m, 0)), u, wb)
+        if ns:
+            db = np.zeros((m, ns))
+            b0.derivative(t, xb, u, db, wb)
             for k, r in enumerate(runs):
-                r.on_step(t, np.zeros(0), tuple(a[k] for a in u), ws[k])
+                d1 = np.zeros(ns)
+                r.derivative(t, xb[k], tuple(a[k] for a in u), d1, ws[k])
+                assert np.array_equal(db[k], d1), (type_name, "derivative", step, k)
+        if hit is not None and b0.has_hook("on_update"):
+            b0.on_update(t, hit, u, wb)
+            for k, r in enumerate(runs):
+                r.on_update(t, hit, tuple(a[k] for a in u), ws[k])
+        if b0.has_hook("on_step"):
+            b0.on_step(t, xb, u, wb)
+            for k, r in enumerate(runs):
+                r.on_step(t, xb[k], tuple(a[k] for a in u), ws[k])
 
 
 def test_function_batched_when_elementwise():
@@ -734,22 +799,79 @@ signals:
 """
 
 
-MODED_TYPES = ("Abs", "Sign", "DeadZone", "Relay", "Switch", "MinMax", "Quantizer",
-               "Lookup1D", "Lookup2D")
+MEMORY = """\
+blocksim: 1
+name: memory
+parameters:
+  kp: 2.0          # PID gain
+  lim: 0.8         # PID output limit
+  d: 0.4           # backlash deadband
+  rate: 2.0        # rate limit
+  y0: 0.0          # memory's initial output
+simulation: {t_final: 1.0, solver: rk4, dt: 0.01}
+blocks:
+  sine: {type: Sine, amplitude: 1.2, frequency: 2.0}
+  tri: {type: SignalGenerator, waveform: triangle, frequency: 1.5, amplitude: 0.9}
+  pid: {type: PID, Kp: kp, Ki: 1.0, Kd: 0.05, N: 30.0, b: 0.0, lower: -lim, upper: lim,
+        anti_windup: clamping}
+  pidd: {type: PID, Kp: kp, Ki: 0.5, lower: -lim, upper: lim, sample_time: 0.05}
+  lash: {type: Backlash, deadband: d}
+  rl: {type: RateLimiter, rising: rate, falling: -rate}
+  mem: {type: Memory, initial: y0}
+  dint: {type: DiscreteIntegrator, method: trapezoidal, gain: kp, lower: -lim, upper: lim,
+         sample_time: 0.05}
+  ud: {type: UnitDelay, sample_time: 0.05, initial: y0}
+  held: {type: Integrator, lower: -lim, upper: lim}
+  sum: {type: Sum, signs: "++++++++"}
+  int: {type: Integrator}
+connections:
+  - sine.out -> pid.r, pidd.r, rl.in, mem.in, dint.in, ud.in, held.in
+  - tri.out -> pid.y, pidd.y, lash.in
+  - pid.u -> sum.in1
+  - pidd.u -> sum.in2
+  - lash.out -> sum.in3
+  - rl.out -> sum.in4
+  - mem.out -> sum.in5
+  - dint.out -> sum.in6
+  - ud.out -> sum.in7
+  - held.out -> sum.in8
+  - sum.out -> int.in
+signals:
+  y: int.out
+  pid: pid.u
+  rl: rl.out
+"""
+
+BATCHED_DIAGRAMS = {
+    # blocks with modes: their thresholds varied
+    "modes": (MODED, [{}, {"on": 0.1, "q": 0.5, "th": 0.3, "dz": 0.05},
+                      {"on": 0.9, "q": 0.1, "th": -0.4}],
+              ("Abs", "Sign", "DeadZone", "Relay", "Switch", "MinMax", "Quantizer",
+               "Lookup1D", "Lookup2D")),
+    # blocks with memory: gains, limits, deadband, rates and initial outputs varied
+    "memory": (MEMORY, [{}, {"kp": 1.0, "lim": 0.5, "d": 0.2, "rate": 4.0, "y0": 1.0},
+                        {"kp": 3.0, "lim": 1.5, "d": 0.8, "rate": 1.0, "y0": -0.5}],
+               ("PID", "Backlash", "RateLimiter", "Memory", "DiscreteIntegrator",
+                "UnitDelay", "Integrator")),
+}
 
 
 @pytest.mark.parametrize("location", [True, False], ids=["location_on", "location_off"])
-def test_blocks_with_modes_are_batched_and_equal_their_single_runs(location, tmp_path,
-                                                                   monkeypatch):
-    """Abs, Sign, DeadZone, Relay, Switch, MinMax, Quantizer and the lookup tables,
-    with their thresholds varied per run: one batched call each (none run by run).
-    Location off, each run of the batch equals the same run alone; located, the runs'
-    crossings are the batch's steps, so the batch equals the same batch with these
-    blocks called run by run, and each run switches as often as alone."""
-    path = tmp_path / "moded.yaml"
-    path.write_text(MODED)
+@pytest.mark.parametrize("diagram", sorted(BATCHED_DIAGRAMS))
+def test_blocks_with_modes_or_memory_are_batched_and_equal_their_single_runs(
+        diagram, location, tmp_path, monkeypatch):
+    """Blocks with modes (Abs, Sign, DeadZone, Relay, Switch, MinMax, Quantizer, the
+    lookup tables) and with memory (the limited and the discrete PID, Backlash,
+    RateLimiter, Memory, DiscreteIntegrator, UnitDelay, a limited Integrator), their
+    parameters varied per
+    run: one batched call each (none run by run). Location off, each run of the batch
+    equals the same run alone; located, the runs' crossings are the batch's steps, so
+    the batch equals the same batch with these blocks called run by run, and each run
+    switches as often as alone."""
+    text, runs, types = BATCHED_DIAGRAMS[diagram]
+    path = tmp_path / f"{diagram}.yaml"
+    path.write_text(text)
     path = str(path)
-    runs = [{}, {"on": 0.1, "q": 0.5, "th": 0.3, "dz": 0.05}, {"on": 0.9, "q": 0.1, "th": -0.4}]
     opts = dict(backend="interpreted", zero_crossings=location, output_interval=0.01)
     plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
     diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
@@ -763,14 +885,18 @@ def test_blocks_with_modes_are_batched_and_equal_their_single_runs(location, tmp
         for i in range(len(runs)):
             assert max_diff(ens, i, alone[i]) <= 1e-12, i
         return
-    assert list(ens.events) == [len(a.events) for a in alone]
-    for name in MODED_TYPES:
-        monkeypatch.setattr(block_types()[name], "batched", False)
-    assert len(BatchContext(plan, 0.0, diagrams).looped) == len(MODED_TYPES)
+    # (switches counted per run: located ones, and those not located)
+    assert list(ens.events + ens.unlocated) == [len(a.events) for a in alone]
+    for name in types:      # (called run by run)
+        monkeypatch.setattr(block_types()[name], "batch_compatible", lambda self, runs: False)
+    assert len(BatchContext(plan, 0.0, diagrams).looped) == \
+        sum(type(plan.diagram.blocks[n]).type_name in types for n in plan.called)
     looped = blocksim.simulate_ensemble(path, runs, **opts)
     for i in range(len(runs)):
         assert max_diff(ens, i, {n: looped[n][i] for n in looped.signals}) <= 1e-12, i
-        assert max_diff(ens, i, alone[i]) <= 1e-6, i       # (rk4 at dt = 0.01)
+        if diagram == "modes":      # (within rk4's error at dt = 0.01; a memory's output
+            # is the input at its last accepted step, which the other runs' crossings move)
+            assert max_diff(ens, i, alone[i]) <= 1e-6, i
 
 
 def test_a_batched_table_names_the_run_that_leaves_it(tmp_path):
@@ -798,3 +924,21 @@ signals:
     assert list(ens.ok) == [True, False, True]
     assert "block 'lut'" in ens.errors[1] and "outside the table" in ens.errors[1]
     assert ens.stats["batches"] == 2        # (the first batch stopped at the failure)
+
+
+def test_discrete_controllers_are_batched_and_equal_their_single_runs():
+    """bdsim's sampled PI loop over its gains: the zero-order hold and the discrete
+    transfer function (its numerator differing per run) called once per batch, each
+    run equal to the same run alone."""
+    path = os.path.join(ROOT, "diagrams", "examples", "discrete_pi_zoh.yaml")
+    runs = grid(Kp=[5.0, 10.0], Ki=[1.0, 3.0])
+    opts = dict(solver="rk4", dt=0.01, t_final=3.0, backend="interpreted")
+    plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
+    diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
+    assert all(configure_like(plan, d) is None for d in diagrams[1:])
+    assert BatchContext(plan, 0.0, diagrams).looped == []
+    ens = blocksim.simulate_ensemble(path, runs, **opts)
+    assert ens.ok.all() and ens.stats["batches"] == 1
+    for i, p in enumerate(runs):
+        assert max_diff(ens, i, single(path, p, **opts)) <= 1e-12
+    assert np.ptp(ens["y"][:, 150]) > 1e-3          # (t = 1.5 s: the gains tell)

@@ -260,6 +260,7 @@ class Integrator(LinearBlock):
                                        f"limits [{show_value(lo)}, {show_value(hi)}]")
             self.lower, self.upper = lo, hi
             self._model = None
+            self.batched = not self.resets
             self.n_states = w
             self.x0 = x0.astype(float)
             self.n_witnesses = (2 * w if self.limited else 0) + self.n_triggers
@@ -274,18 +275,35 @@ class Integrator(LinearBlock):
     def linear_model(self):
         return None if (self.limited or self.resets) else self._model
 
+    #: (a limited integrator is batched, with each run's limits, see configure; one
+    #: with a reset input is called run by run: its resets are per run)
+    batch_varying = ("x0", "lower", "upper")
+
+    def batch_compatible(self, runs):
+        return all(r.limited == self.limited for r in runs)
+
     def start(self, t0):
         if not (self.limited or self.resets):
             return None
         return _IntegratorModes(self.n_states, self.n_triggers)
 
+    def start_batch(self, t0, runs):
+        work = _IntegratorModes((len(runs), self.n_states), 0)
+        work.limits = tuple(np.array([getattr(r, n) for r in runs], dtype=float)
+                            for n in ("lower", "upper"))
+        return work
+
+    def _limits(self, work):
+        return (self.lower, self.upper) if work.limits is None else work.limits
+
     def witness(self, t, x, u, work, w):
         n = self.n_states
         if self.limited:
+            lo, hi = self._limits(work)
             m, v = work.m, u[0]
             # w[:n]: free -> reaching upper; held -> input turning inwards
-            w[:n] = np.where(m == 0, x - self.upper, np.where(m > 0, -v, v))
-            w[n:2 * n] = np.where(m == 0, self.lower - x, -1.0)
+            w[..., :n] = np.where(m == 0, x - hi, np.where(m > 0, -v, v))
+            w[..., n:2 * n] = np.where(m == 0, lo - x, -1.0)
         if self.n_triggers:
             w[w.size - self.n_triggers:] = u[1]
 
@@ -308,13 +326,14 @@ class Integrator(LinearBlock):
             work.trigger[:] = active
             work.started = True
         if self.limited:
+            lo, hi = self._limits(work)
             v, m = u[0], work.m
-            out = np.clip(x, self.lower, self.upper)
+            out = np.clip(x, lo, hi)
             if np.any(out != x):
                 x[:] = out
                 reset = reset or True
-            hit_hi = (x >= self.upper) & ((m > 0) | (v > 0) | (x > self.upper))
-            hit_lo = (x <= self.lower) & ((m < 0) | (v < 0) | (x < self.lower))
+            hit_hi = (x >= hi) & ((m > 0) | (v > 0) | (x > hi))
+            hit_lo = (x <= lo) & ((m < 0) | (v < 0) | (x < lo))
             new = np.where(hit_hi & ~((m > 0) & (v < 0)), 1,
                            np.where(hit_lo & ~((m < 0) & (v > 0)), -1, 0))
             m[:] = new
@@ -322,7 +341,8 @@ class Integrator(LinearBlock):
 
     def output(self, t, x, u, y, work):
         if self.limited:
-            np.clip(x, self.lower, self.upper, out=y[0])
+            lo, hi = self._limits(work)
+            np.clip(x, lo, hi, out=y[0])
         else:
             y[0][:] = x
 
@@ -372,12 +392,13 @@ class _IntegratorModes:
     activity (``> 0``) of the reset trigger at the last accepted point.
     """
 
-    __slots__ = ("m", "trigger", "started")
+    __slots__ = ("m", "trigger", "started", "limits")
 
     def __init__(self, n, n_triggers):
         self.m = np.zeros(n, dtype=np.int8)
         self.trigger = np.zeros(n_triggers, dtype=bool)
         self.started = False
+        self.limits = None
 
 
 @register

@@ -302,17 +302,20 @@ class _RateMemory(Modes):
     ``m[i]``: 0 tracking the input, +1/-1 on the rising/falling ramp (set by
     ``update_mode`` only). ``t``, ``y``, ``u``: time, output and input at the
     last accepted step (``t`` is None before the first); ``t_prev``,
-    ``u_prev``: time and input at the accepted step before it.
+    ``u_prev``: time and input at the accepted step before it. In a batch
+    (``width`` a shape ``(M, width)``) one row per run, the runs sharing their
+    steps, and ``values`` the runs' ``rising``, ``falling`` and ``initial``.
     """
 
-    __slots__ = ("t", "y", "u", "t_prev", "u_prev")
+    __slots__ = ("t", "y", "u", "t_prev", "u_prev", "values")
 
-    def __init__(self, width):
+    def __init__(self, width, values=None):
         super().__init__(width)
         self.t = self.t_prev = None
         self.y = np.zeros(width)
         self.u = np.zeros(width)
         self.u_prev = np.zeros(width)
+        self.values = values
 
 
 #: A jump of the input at an instant (a breakpoint) smaller than this times
@@ -386,6 +389,9 @@ class RateLimiter(Block):
     summary counts the switches, first order in the step.
     """
 
+    batched = True
+    batch_varying = ("rising", "falling", "initial")
+
     parameters = (
         Param("rising", 1.0, "largest rate of increase, units/s (> 0; inf: none)", "vector",
               allow_inf=True),
@@ -421,29 +427,49 @@ class RateLimiter(Block):
     def start(self, t0):
         return _RateMemory(self.outputs["out"])
 
-    def _bands(self, h):
+    def batch_compatible(self, runs):
+        # (an initial output in every run or in none)
+        return all((r.initial is None) == (self.initial is None) for r in runs)
+
+    def start_batch(self, t0, runs):
+        w = self.outputs["out"]
+        names = ("rising", "falling") + (() if self.initial is None else ("initial",))
+        return _RateMemory((len(runs), w), {n: np.array(
+            [np.broadcast_to(getattr(r, n), (w,)) for r in runs], dtype=float) for n in names})
+
+    def _rates(self, work):
+        """``(rising, falling)``: the block's, or in a batch the runs' rows."""
+        v = work.values
+        return (self.rising, self.falling) if v is None else (v["rising"], v["falling"])
+
+    def _initial(self, work):
+        return self.initial if work.values is None else work.values.get("initial")
+
+    def _bands(self, h, work):
         """The change allowed over ``h`` s: ``(rising * h, falling * h)`` (``h = 0``: none,
         or unlimited where the rate is infinite)."""
+        rising, falling = self._rates(work)
         if h > 0:
-            return self.rising * h, self.falling * h
-        return (np.where(np.isinf(self.rising), np.inf, 0.0),
-                np.where(np.isinf(self.falling), -np.inf, 0.0))
+            return rising * h, falling * h
+        return (np.where(np.isinf(rising), np.inf, 0.0),
+                np.where(np.isinf(falling), -np.inf, 0.0))
 
     def _limited(self, t, u, work):
         """Simulink's per-step rule: ``u`` limited relative to the last accepted step."""
         if work.t is None:
-            return u if self.initial is None else self.initial
+            initial = self._initial(work)
+            return u if initial is None else initial
         h = t - work.t
         if h <= 0:
             return work.y
-        up, down = self._bands(h)
+        up, down = self._bands(h, work)
         delta = u - work.y
         return np.where(delta > up, work.y + up, np.where(delta < down, work.y + down, u))
 
-    def _secant(self, v, t, t_ref, u_ref):
+    def _secant(self, v, t, t_ref, u_ref, work):
         """How far the input's secant since ``(t_ref, u_ref)`` exceeds the rates:
         ``(rising, falling)`` arrays, positive beyond (never for an infinite rate)."""
-        up, down = self._bands(t - t_ref)
+        up, down = self._bands(t - t_ref, work)
         return (np.where(np.isinf(up), -1.0, v - u_ref - up),
                 np.where(np.isinf(down), -1.0, u_ref + down - v))
 
@@ -451,11 +477,11 @@ class RateLimiter(Block):
         """At the instant of the last accepted step: how far the rule's output there
         is off the input (a jump, beyond round-off) or the input's secant over the
         step before beyond the rates; positive: the limit is on."""
-        up, down = self._bands(0.0)
+        up, down = self._bands(0.0, work)
         slack = _JUMP * (1.0 + np.abs(v))
         rise, fall = v - work.y - slack - up, work.y - v - slack + down
         if work.t_prev is not None:
-            s_rise, s_fall = self._secant(v, t, work.t_prev, work.u_prev)
+            s_rise, s_fall = self._secant(v, t, work.t_prev, work.u_prev, work)
             rise, fall = np.maximum(rise, s_rise), np.maximum(fall, s_fall)
         return rise, fall
 
@@ -464,14 +490,14 @@ class RateLimiter(Block):
         if work.t is None or not m.any():
             y[0][:] = u[0]
             return
-        up, down = self._bands(t - work.t)
+        up, down = self._bands(t - work.t, work)
         y[0][:] = np.where(m > 0, work.y + up, np.where(m < 0, work.y + down, u[0]))
 
     def output_unlocked(self, t, x, u, y, work):
         y[0][:] = self._limited(t, u[0], work)
 
     def witness(self, t, x, u, work, w):
-        v, m, n = u[0], work.m, u[0].size
+        v, m, n = u[0], work.m, u[0].shape[-1]
         if work.t is None:
             w[:] = -1.0
             return
@@ -479,29 +505,30 @@ class RateLimiter(Block):
         if h > 0:
             # tracking: the input's secant since the last step beyond a rate;
             # on a ramp: the input back across it
-            enter_up, enter_down = self._secant(v, t, work.t, work.u)
-            up, down = self._bands(h)
+            enter_up, enter_down = self._secant(v, t, work.t, work.u, work)
+            up, down = self._bands(h, work)
             leave_up, leave_down = work.y + up - v, v - work.y - down
         else:
             # at the last step's instant: as update_mode decides there
             enter_up, enter_down = self._entering_now(v, t, work)
             leave_up, leave_down = at_least(work.y, v), at_least(v, work.y)
-        w[:n] = np.where(m == 0, enter_up, -1.0)
-        w[n:2 * n] = np.where(m == 0, enter_down, -1.0)
-        w[2 * n:] = np.where(m > 0, leave_up, np.where(m < 0, leave_down, -1.0))
+        w[..., :n] = np.where(m == 0, enter_up, -1.0)
+        w[..., n:2 * n] = np.where(m == 0, enter_down, -1.0)
+        w[..., 2 * n:] = np.where(m > 0, leave_up, np.where(m < 0, leave_down, -1.0))
 
     def update_mode(self, t, x, u, work):
         v, m = u[0], work.m
         if work.t is None:          # the start: the output is `initial`
+            initial = self._initial(work)
             work.t = t
-            work.y[:] = v if self.initial is None else self.initial
+            work.y[:] = v if initial is None else initial
             work.u[:] = v
         h = t - work.t
         if h > 0:
             # tracking: the input's secant since the last step (as the witnesses);
             # on a ramp: the input against the ramp (Simulink's rule)
-            s_rise, s_fall = self._secant(v, t, work.t, work.u)
-            up, down = self._bands(h)
+            s_rise, s_fall = self._secant(v, t, work.t, work.u, work)
+            up, down = self._bands(h, work)
             rise = np.where(m == 0, s_rise > 0, v - work.y > up)
             fall = np.where(m == 0, s_fall > 0, v - work.y < down)
         else:

@@ -1,4 +1,11 @@
-"""Discrete-time blocks: outputs held between sample hits."""
+"""Discrete-time blocks: outputs held between sample hits.
+
+Every one also computes a batch of ``M`` runs at once (``batched``): the held
+outputs and discrete states are then rows, ``(M, width)``; the initial values,
+a discrete integrator's gain and limits and a discrete system's matrices may
+differ between the runs (matrices that differ are stacked, ``(M, rows, cols)``,
+and applied run by run in one ``matmul``).
+"""
 
 from __future__ import annotations
 
@@ -22,13 +29,40 @@ def _sample_time(block):
 
 
 class _Held:
-    """Per-run memory of a discrete block: held output and discrete state."""
+    """Per-run memory of a discrete block: held output and discrete state (in a
+    batch, one row per run; ``values``: the runs' parameters, see :func:`_per_run`)."""
 
-    __slots__ = ("y", "x")
+    __slots__ = ("y", "x", "values")
 
-    def __init__(self, y, x):
+    def __init__(self, y, x, values=None):
         self.y = y
         self.x = x
+        self.values = values
+
+
+def _rows(runs, name, width):
+    """Attribute ``name`` of each run broadcast to ``width``: shape ``(M, width)``."""
+    return np.array([np.broadcast_to(getattr(r, name), (width,)) for r in runs], dtype=float)
+
+
+def _mv(matrix, v):
+    """``matrix @ v[m]`` for every row ``m`` of ``v`` (``matrix`` shared, ``(rows, cols)``,
+    or one per run, ``(M, rows, cols)``): ``(M, rows)``, each row bit for bit the
+    single run's product."""
+    return np.matmul(matrix, v[:, :, None])[:, :, 0]
+
+
+def _per_run(runs, names):
+    """The attributes ``names`` of the runs: one array where every run has the same
+    value, else the runs' values stacked, ``(M, ...)``."""
+    out = {}
+    for n in names:
+        first = np.asarray(getattr(runs[0], n), dtype=float)
+        if all(np.array_equal(np.asarray(getattr(r, n), dtype=float), first) for r in runs[1:]):
+            out[n] = first
+        else:
+            out[n] = np.array([np.asarray(getattr(r, n), dtype=float) for r in runs])
+    return out
 
 
 @register
@@ -54,6 +88,9 @@ class ZeroOrderHold(Block):
     ``in -> out`` (the output at a hit is the input at that instant).
     """
 
+    batched = True
+    batch_varying = ("initial",)
+
     parameters = (
         Param("sample_time", 1.0, "period, s", "number"),
         Param("offset", 0.0, "first sample time, s", "number"),
@@ -68,6 +105,9 @@ class ZeroOrderHold(Block):
     def start(self, t0):
         w = self.outputs["out"]
         return _Held(np.broadcast_to(self.initial, (w,)).astype(float), None)
+
+    def start_batch(self, t0, runs):
+        return _Held(_rows(runs, "initial", self.outputs["out"]), None)
 
     def on_sample(self, t, tick, u, work):
         work.y[:] = u[0]
@@ -132,6 +172,8 @@ class UnitDelay(Block):
     """
 
     parameters = ZeroOrderHold.parameters
+    batched = True
+    batch_varying = ("initial",)
 
     def setup(self):
         self.sample_time = _sample_time(self)
@@ -142,6 +184,10 @@ class UnitDelay(Block):
     def start(self, t0):
         w = self.outputs["out"]
         x = np.broadcast_to(self.initial, (w,)).astype(float)
+        return _Held(x.copy(), x)
+
+    def start_batch(self, t0, runs):
+        x = _rows(runs, "initial", self.outputs["out"])
         return _Held(x.copy(), x)
 
     def on_sample(self, t, tick, u, work):
@@ -184,19 +230,46 @@ class _DiscreteLinear(Block):
         self._direct = bool(np.any(D != 0))
         self.set_feedthrough([("in", "out")] if self._direct else ())
 
+    batched = True
+
     def start(self, t0):
         x = self.x0_discrete.copy()
         return _Held(self.C @ x if x.size else np.zeros(self.C.shape[0]), x)
 
+    def batch_compatible(self, runs):
+        # (the matrices' shapes and the feedthrough are the plan's)
+        return all(r.A.shape == self.A.shape and r.B.shape == self.B.shape
+                   and r.C.shape == self.C.shape and r._direct == self._direct
+                   for r in runs)
+
+    def start_batch(self, t0, runs):
+        x = np.array([r.x0_discrete for r in runs], dtype=float).reshape(
+            len(runs), self.A.shape[0])
+        work = _Held(None, x, _per_run(runs, ("A", "B", "C", "D")))
+        work.y = _mv(work.values["C"], x) if x.shape[1] else np.zeros((len(runs),
+                                                                         self.C.shape[0]))
+        return work
+
     def on_sample(self, t, tick, u, work):
         # Without feedthrough the input may not be current yet: leave it out.
+        if work.values is not None:
+            mats = work.values
+            y = _mv(mats["C"], work.x) if work.x.shape[1] else np.zeros(work.y.shape)
+            if self._direct:
+                y += _mv(mats["D"], u[0])
+            work.y[:] = y
+            return
         y = self.C @ work.x if work.x.size else np.zeros(self.C.shape[0])
         if self._direct:
             y += self.D @ u[0]
         work.y[:] = y
 
     def on_update(self, t, tick, u, work):
-        if work.x.size:
+        if work.values is not None:
+            if work.x.shape[1]:
+                mats = work.values
+                work.x[:] = _mv(mats["A"], work.x) + _mv(mats["B"], u[0])
+        elif work.x.size:
             work.x[:] = self.A @ work.x + self.B @ u[0]
 
     def output(self, t, x, u, y, work):
@@ -275,6 +348,8 @@ class DiscreteTransferFunction(_DiscreteLinear):
     Fcn); before the first hit the output is 0.
     """
 
+    batch_varying = ("num", "den")
+
     parameters = (
         Param("num", REQUIRED, "numerator, descending powers of z", "vector"),
         Param("den", REQUIRED, "denominator, descending powers of z", "vector"),
@@ -328,6 +403,8 @@ class DiscreteStateSpace(_DiscreteLinear):
     recursion). The output is held until the next hit (Simulink's Discrete
     State-Space); before the first hit it is ``C x0``.
     """
+
+    batch_varying = ("A", "B", "C", "D", "x0")
 
     parameters = (
         Param("A", REQUIRED, "state matrix (n, n)", "matrix"),
@@ -444,31 +521,45 @@ class DiscreteIntegrator(Block):
                                    f"limits [{show_value(self.lower)}, {show_value(self.upper)}]")
         self.x_init = x0
 
+    batched = True
+    batch_varying = ("gain", "x0", "lower", "upper")
+
     def start(self, t0):
         # the held output and the state: rows of one array (numba's kernel packs it)
         both = np.tile(self.x_init, (2, 1))
         return _Held(both[0], both[1])
 
-    def _clip(self, v):
-        return np.clip(v, self.lower, self.upper)
+    def start_batch(self, t0, runs):
+        w = self.outputs["out"]
+        x = _rows(runs, "x_init", w)
+        kt = np.array([[r.gain * r.sample_time[0]] for r in runs])
+        return _Held(x.copy(), x, {"lower": _rows(runs, "lower", w),
+                                   "upper": _rows(runs, "upper", w), "kt": kt})
+
+    def _gain_limits(self, work):
+        """``K T``, ``lower`` and ``upper``: the runs' rows in a batch."""
+        if work.values is not None:
+            v = work.values
+            return v["kt"], v["lower"], v["upper"]
+        return self.gain * self.sample_time[0], self.lower, self.upper
 
     def on_sample(self, t, tick, u, work):
-        kt = self.gain * self.sample_time[0]
+        kt, lo, hi = self._gain_limits(work)
         if self.method == "forward_euler":
             work.y[:] = work.x
         elif self.method == "backward_euler":
-            work.y[:] = self._clip(work.x + kt * u[0])
+            work.y[:] = np.clip(work.x + kt * u[0], lo, hi)
         else:
-            work.y[:] = self._clip(work.x + 0.5 * kt * u[0])
+            work.y[:] = np.clip(work.x + 0.5 * kt * u[0], lo, hi)
 
     def on_update(self, t, tick, u, work):
-        kt = self.gain * self.sample_time[0]
+        kt, lo, hi = self._gain_limits(work)
         if self.method == "forward_euler":
-            work.x[:] = self._clip(work.x + kt * u[0])
+            work.x[:] = np.clip(work.x + kt * u[0], lo, hi)
         elif self.method == "backward_euler":
             work.x[:] = work.y
         else:
-            work.x[:] = self._clip(work.y + 0.5 * kt * u[0])
+            work.x[:] = np.clip(work.y + 0.5 * kt * u[0], lo, hi)
 
     def output(self, t, x, u, y, work):
         y[0][:] = work.y

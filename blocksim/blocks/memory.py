@@ -12,12 +12,14 @@ __all__ = ["Memory"]
 
 
 class _Steps:
-    """Per-run memory: the inputs at the last two accepted points and the last time."""
+    """Per-run memory: the inputs at the last two accepted points, the last time and
+    the initial output (in a batch: one row per run; the runs share their steps)."""
 
-    __slots__ = ("t", "last", "prev")
+    __slots__ = ("t", "last", "prev", "initial")
 
     def __init__(self, y):
         self.t = None
+        self.initial = y.copy()
         self.last = y.copy()
         self.prev = y
 
@@ -53,6 +55,8 @@ class Memory(Block):
     """
 
     parameters = (Param("initial", 0.0, "output at the start time", "vector"),)
+    batched = True
+    batch_varying = ("initial",)
 
     def setup(self):
         self.initial = as_vector("initial", self.params["initial"])
@@ -74,6 +78,10 @@ class Memory(Block):
     def start(self, t0):
         return _Steps(np.broadcast_to(self.initial, (self.inputs["in"],)).astype(float))
 
+    def start_batch(self, t0, runs):
+        w = self.inputs["in"]
+        return _Steps(np.array([np.broadcast_to(r.initial, (w,)) for r in runs], dtype=float))
+
     def output(self, t, x, u, y, work):
         # at the last accepted time itself the previous step's input
         y[0][:] = work.prev if (work.t is None or t <= work.t) else work.last
@@ -82,7 +90,7 @@ class Memory(Block):
         if work.t is None or t > work.t:
             work.prev[:] = work.last
             if work.t is None:
-                work.prev[:] = np.broadcast_to(self.initial, work.prev.shape)
+                work.prev[:] = work.initial
             work.t = t
         work.last[:] = u[0]
 

@@ -436,13 +436,15 @@ class Quantizer(Block):
 
 
 class _Backlash:
-    """Per-run memory of a Backlash: mode ``m`` and output ``y`` at the last accepted step."""
+    """Per-run memory of a Backlash: mode ``m`` and output ``y`` at the last accepted
+    step (in a batch: one row per run, and ``half`` the runs' half deadbands)."""
 
-    __slots__ = ("m", "y")
+    __slots__ = ("m", "y", "half")
 
-    def __init__(self, y):
-        self.m = np.zeros(y.size, dtype=np.int8)
+    def __init__(self, y, half=None):
+        self.m = np.zeros(y.shape, dtype=np.int8)
         self.y = y
+        self.half = half
 
 
 @register
@@ -483,6 +485,9 @@ class Backlash(Block):
     is followed exactly.
     """
 
+    batched = True
+    batch_varying = ("deadband", "initial")
+
     parameters = (
         Param("deadband", 1.0, "width of the play d (>= 0), input units", "vector"),
         Param("initial", 0.0, "output at the start time", "vector"),
@@ -510,20 +515,31 @@ class Backlash(Block):
         w = self.inputs["in"]
         return _Backlash(np.broadcast_to(self.initial, (w,)).astype(float))
 
+    def start_batch(self, t0, runs):
+        w = self.inputs["in"]
+        rows = [np.array([np.broadcast_to(getattr(r, n), (w,)) for r in runs], dtype=float)
+                for n in ("initial", "half")]
+        return _Backlash(*rows)
+
+    def _half(self, work):
+        return self.half if work.half is None else work.half
+
     def _value(self, u, work):
-        m = work.m
-        return np.where(m > 0, u - self.half, np.where(m < 0, u + self.half, work.y))
+        m, half = work.m, self._half(work)
+        return np.where(m > 0, u - half, np.where(m < 0, u + half, work.y))
 
     def witness(self, t, x, u, work, w):
-        v, m, held, k = u[0], work.m, work.y, u[0].size
-        up, down = v - self.half, v + self.half
-        w[:k] = np.where(m == 0, up - held, -1.0)
-        w[k:2 * k] = np.where(m == 0, held - down, -1.0)
-        w[2 * k:] = np.where(m < 0, down - held, np.where(m > 0, held - up, -1.0))
+        v, m, held, k = u[0], work.m, work.y, u[0].shape[-1]
+        half = self._half(work)
+        up, down = v - half, v + half
+        w[..., :k] = np.where(m == 0, up - held, -1.0)
+        w[..., k:2 * k] = np.where(m == 0, held - down, -1.0)
+        w[..., 2 * k:] = np.where(m < 0, down - held, np.where(m > 0, held - up, -1.0))
 
     def update_mode(self, t, x, u, work):
         v, m, held = u[0], work.m, work.y
-        up, down = v - self.half, v + self.half
+        half = self._half(work)
+        up, down = v - half, v + half
         keep_up = (m > 0) & (up >= held)
         keep_down = (m < 0) & (down <= held)
         m[:] = np.where(keep_up | (up > held), 1,

@@ -4,7 +4,8 @@ One block, continuous or discrete (with ``sample_time``). Without output
 limits the continuous controller is linear and the compiler may fuse it; with
 limits it has a saturation mode per element, located as a zero crossing like
 :class:`~blocksim.blocks.discontinuous.Saturation`, and the anti-windup scheme
-acts on its integral state.
+acts on its integral state. The limited and the discrete controllers also compute
+a batch of ``M`` runs at once (``batched``), with each run's gains and limits.
 """
 
 from __future__ import annotations
@@ -30,18 +31,22 @@ class _PIDModes:
     flag per element (1: integration stopped), so that all of them are the
     generated back ends' mode vector. For the discrete controller also the
     integral ``i``, the filter state ``f`` and the values of the last hit
-    (``f_new``, ``v`` unsaturated and ``y`` held output).
+    (``f_new``, ``v`` unsaturated and ``y`` held output). In a batch of ``runs``
+    runs each has one row per run, and ``gains`` the runs' gains and limits
+    (see :meth:`PID._gains`), each of shape ``(M, 1)``.
     """
 
-    __slots__ = ("m", "i", "f", "f_new", "v", "y")
+    __slots__ = ("m", "i", "f", "f_new", "v", "y", "gains")
 
-    def __init__(self, w, clamping=False):
-        self.m = np.zeros(2 * w if clamping else w, dtype=np.int8)
-        self.i = np.zeros(w)
-        self.f = np.zeros(w)
-        self.f_new = np.zeros(w)
-        self.v = np.zeros(w)
-        self.y = np.zeros(w)
+    def __init__(self, w, clamping=False, runs=None):
+        lead = () if runs is None else (runs,)
+        self.m = np.zeros(lead + (2 * w if clamping else w,), dtype=np.int8)
+        self.i = np.zeros(lead + (w,))
+        self.f = np.zeros(lead + (w,))
+        self.f_new = np.zeros(lead + (w,))
+        self.v = np.zeros(lead + (w,))
+        self.y = np.zeros(lead + (w,))
+        self.gains = None
 
 
 @register
@@ -132,6 +137,8 @@ class PID(LinearBlock):
     #: The saturation mode is +1 (-1) exactly where the upper (lower) witness is
     #: active, and the clamp flag where the third one is.
     modes_follow_witnesses = True
+    batched = True
+    batch_varying = ("Kp", "Ki", "Kd", "N", "b", "c", "lower", "upper", "Kb")
 
     parameters = (
         Param("form", "parallel", "parallel (Kp + Ki/s + Kd D) or ideal (Kp (1 + Ki/s + Kd D))",
@@ -183,6 +190,7 @@ class PID(LinearBlock):
             if offset < 0:
                 raise self.param_error("offset", f"must be >= 0, got {offset}")
             self.sample_time = (ts, offset)
+        self._own = (self.P, self.I, self.D, self.N, self.b, self.c, self.Kb, lo, hi)
         self.declare_ports(inputs=["r", "y"], outputs=["u"])
         pairs = []
         if self.P * self.b != 0 or self.D * self.c != 0:
@@ -245,33 +253,57 @@ class PID(LinearBlock):
             work.y[:] = min(max(0.0, self.lower), self.upper)
         return work
 
-    def _unsaturated(self, x, u):
+    def batch_compatible(self, runs):
+        # (the form of the controller and its feedthrough are the plan's)
+        return all(r.limited == self.limited and r.has_filter == self.has_filter
+                   and r.feedthrough() == self.feedthrough() for r in runs)
+
+    def start_batch(self, t0, runs):
+        work = _PIDModes(self.width, clamping=self.anti_windup == "clamping", runs=len(runs))
+        work.gains = tuple(np.array([[r._own[j]] for r in runs], dtype=float)
+                           for j in range(len(self._own)))
+        if self.discrete:
+            lo, hi = work.gains[7:]
+            work.y[:] = np.minimum(np.maximum(0.0, lo), hi)
+        return work
+
+    def _gains(self, work):
+        """``(P, I, D, N, b, c, Kb, lower, upper)``: the block's own, or in a batch
+        the runs' columns, ``(M, 1)`` each."""
+        return self._own if work.gains is None else work.gains
+
+    def _unsaturated(self, x, u, g):
+        P, _, D, N, b, c = g[:6]
         r, y = u
         w = self.width
-        v = self.P * (self.b * r - y) + x[:w]
+        v = P * (b * r - y) + x[..., :w]
         if self.has_filter:
-            v = v + self.D * self.N * (self.c * r - y - x[w:])
+            v = v + D * N * (c * r - y - x[..., w:])
         return v
 
     def witness(self, t, x, u, work, w):
+        g = self._gains(work)
+        lo, hi = g[7:]
         n = self.width
-        v = self._unsaturated(x, u)
-        w[:n] = v - self.upper
-        w[n:2 * n] = self.lower - v
+        v = self._unsaturated(x, u, g)
+        w[..., :n] = v - hi
+        w[..., n:2 * n] = lo - v
         if self.anti_windup == "clamping":
-            push = self.I * (u[0] - u[1])
-            m = work.m[:n]
-            w[2 * n:] = np.where(m != 0, m * push, -1.0)
+            push = g[1] * (u[0] - u[1])
+            m = work.m[..., :n]
+            w[..., 2 * n:] = np.where(m != 0, m * push, -1.0)
 
     def update_mode(self, t, x, u, work):
         if self.discrete or self._model is not None:
             return False
-        v = self._unsaturated(x, u)
+        g = self._gains(work)
+        lo, hi = g[7:]
+        v = self._unsaturated(x, u, g)
         n = self.width
-        m = work.m[:n]
-        m[:] = np.where(v > self.upper, 1, np.where(v < self.lower, -1, 0))
+        m = work.m[..., :n]
+        m[...] = np.where(v > hi, 1, np.where(v < lo, -1, 0))
         if self.anti_windup == "clamping":    # the clamp flags, after the saturation modes
-            work.m[n:] = (m != 0) & (m * self.I * (u[0] - u[1]) > 0)
+            work.m[..., n:] = (m != 0) & (m * g[1] * (u[0] - u[1]) > 0)
         return False
 
     def output_unlocked(self, t, x, u, y, work):
@@ -287,27 +319,30 @@ class PID(LinearBlock):
         elif self._model is not None:
             super().output(t, x, u, y, work)
         else:
-            m = work.m[:self.width]
-            y[0][:] = np.where(m > 0, self.upper, np.where(m < 0, self.lower,
-                                                           self._unsaturated(x, u)))
+            g = self._gains(work)
+            lo, hi = g[7:]
+            m = work.m[..., :self.width]
+            y[0][:] = np.where(m > 0, hi, np.where(m < 0, lo, self._unsaturated(x, u, g)))
 
     def derivative(self, t, x, u, dx, work):
         if self._model is not None:
             super().derivative(t, x, u, dx, work)
             return
+        g = self._gains(work)
         r, y = u
         n = self.width
-        di = self.I * (r - y)
+        di = g[1] * (r - y)
         if self.anti_windup == "back_calculation":
-            m = work.m[:n]
-            v = self._unsaturated(x, u)
-            sat = np.where(m > 0, self.upper, np.where(m < 0, self.lower, v))
-            di = di + self.Kb * (sat - v)
+            lo, hi = g[7:]
+            m = work.m[..., :n]
+            v = self._unsaturated(x, u, g)
+            sat = np.where(m > 0, hi, np.where(m < 0, lo, v))
+            di = di + g[6] * (sat - v)
         elif self.anti_windup == "clamping":
-            di = np.where(work.m[n:] != 0, 0.0, di)
-        dx[:n] = di
+            di = np.where(work.m[..., n:] != 0, 0.0, di)
+        dx[..., :n] = di
         if self.has_filter:
-            dx[n:] = self.N * (self.c * r - y - x[n:])
+            dx[..., n:] = g[3] * (g[5] * r - y - x[..., n:])
 
     def kernel(self, k):
         """The continuous PID with limits, every anti-windup scheme (both dialects).
@@ -373,24 +408,26 @@ class PID(LinearBlock):
 
     # -- discrete ------------------------------------------------------------------
     def on_sample(self, t, tick, u, work):
+        P, _, D, N, b, c, _, lo, hi = self._gains(work)
         r, y = u
         ts = self.sample_time[0]
-        v = self.P * (self.b * r - y) + work.i
+        v = P * (b * r - y) + work.i
         if self.has_filter:
-            ed = self.c * r - y
-            work.f_new[:] = (work.f + ts * self.N * ed) / (1.0 + ts * self.N)
-            v = v + self.D * self.N * (ed - work.f_new)
+            ed = c * r - y
+            work.f_new[:] = (work.f + ts * N * ed) / (1.0 + ts * N)
+            v = v + D * N * (ed - work.f_new)
         work.v[:] = v
-        work.y[:] = np.clip(v, self.lower, self.upper)
+        work.y[:] = np.clip(v, lo, hi)
 
     def on_update(self, t, tick, u, work):
+        _, I, _, _, _, _, Kb, lo, hi = self._gains(work)
         r, y = u
         ts = self.sample_time[0]
-        di = self.I * (r - y)
+        di = I * (r - y)
         if self.anti_windup == "back_calculation":
-            di = di + self.Kb * (work.y - work.v)
+            di = di + Kb * (work.y - work.v)
         elif self.anti_windup == "clamping":
-            m = np.where(work.v > self.upper, 1, np.where(work.v < self.lower, -1, 0))
+            m = np.where(work.v > hi, 1, np.where(work.v < lo, -1, 0))
             di = np.where(m * di > 0, 0.0, di)
         work.i += ts * di
         work.f[:] = work.f_new
