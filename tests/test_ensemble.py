@@ -10,6 +10,7 @@ from blocksim import OptionError
 from blocksim.blocks.base import block_types
 from blocksim.compile.batch import BatchContext, configure_like, same_params
 from blocksim.ensemble import Normal, Uniform, grid, parse_values, sample
+from blocksim.ensemble.batches import SHARED_STEPS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -73,6 +74,7 @@ def test_fixed_step_runs_equal_single_runs_to_round_off(path):
     assert ens.ok.all() and ens.stats["batches"] == 1
     for i, p in enumerate(runs):
         assert max_diff(ens, i, single(path, p, zero_crossings=False)) <= 1e-12
+    assert not any("share their steps" in w for w in ens.stats["warnings"])
     assert np.array_equal(ens["y"][0], ens["y"][3])
 
 
@@ -180,7 +182,9 @@ def test_switches_not_located_are_counted_per_run_and_reported(path, backend):
     warning, = ens.stats["warnings"]
     assert f"{ens.unlocated.sum()} switches in 2 of 3 runs were not located" in warning
     located = blocksim.simulate_ensemble(path, runs, backend=backend)
-    assert not located.stats["warnings"] and not located.unlocated.any()
+    assert not located.unlocated.any()
+    # batched, the runs' located switches split each other's steps: said so
+    assert located.stats["warnings"] == ([SHARED_STEPS] if backend == "auto" else [])
 
 
 @pytest.mark.parametrize("backend", ["auto", "python"])
@@ -206,9 +210,11 @@ signals: {z: i.out}
             "<= the delay")
     ens = blocksim.simulate_ensemble(str(path), [{"tau": 0.01}, {"tau": 0.01}, {"tau": 0.05}],
                                      backend=backend)
-    assert ens.stats["warnings"] == [note]
+    # (batched, the runs' delays differ: their steps are shared, which is said too)
+    shared = [SHARED_STEPS] if backend == "auto" else []
+    assert ens.stats["warnings"] == [note] + shared
     assert blocksim.simulate_ensemble(str(path), [{"tau": 0.05}, {"tau": 0.04}],
-                                      backend=backend).stats["warnings"] == []
+                                      backend=backend).stats["warnings"] == shared
 
 
 def test_runs_of_different_structure_get_their_own_plan(path):
@@ -374,6 +380,9 @@ BATCH_CASES = {
     "DiscreteIntegrator:backward": [dict(method="backward_euler", gain=2.0, x0=x0,
                                          lower=-1.0, sample_time=0.1) for x0 in (0.0, 0.5, -1.0)],
     "Memory": [dict(initial=v) for v in (0.0, 1.0, -2.0)],
+    "FromExpression": [dict(expression="c * sin(2*t) + t", constants={"c": 0.5})] * 3,
+    "FromExpression:vector": [dict(expression="[sin(t), k * t]", constants={"k": 2.0},
+                                   let={"s": "t * t"})] * 3,
     "Integrator": [dict(lower=lo, upper=hi, x0=x0) for lo, hi, x0 in ((-0.5, 0.5, 0.0),
                                                                       (-1.0, 0.2, 0.1),
                                                                       (0.0, 2.0, 1.0))],
@@ -416,7 +425,9 @@ def test_batched_calls_equal_single_calls(case, width):
     cases = BATCH_CASES[case]
     if type_name in ("Constant", "Step", "Ramp", "Pulse", "SignalGenerator", "FromTable",
                      "DiscreteStateSpace") and width != 2 \
-            or type_name in ("Clock", "DiscreteTransferFunction") and width != 1:
+            or type_name in ("Clock", "DiscreteTransferFunction") and width != 1 \
+            or case == "FromExpression" and width != 1 \
+            or case == "FromExpression:vector" and width != 2:
         pytest.skip("width fixed by the parameters")
     if type_name == "Sine" and width != 1:
         cases = [dict(c, amplitude=[2.0] * width) for c in cases]
@@ -665,6 +676,8 @@ def test_runs_with_delays_of_their_own_equal_the_runs_called_one_by_one(monkeypa
     assert all(configure_like(plan, d) is None for d in diagrams[1:])
     assert BatchContext(plan, 0.0, diagrams).looped == []
     batched = blocksim.simulate_ensemble(path, runs, backend="interpreted", **opts)
+    # (each run's switch at t0 + tau splits the others' steps: the summary says so)
+    assert any("share their steps" in w for w in batched.stats["warnings"])
     monkeypatch.setattr(Delay, "batch_varying", ("initial", "buffer"))
     assert BatchContext(plan, 0.0, diagrams).looped == ["plant.delay"]
     looped = blocksim.simulate_ensemble(path, runs, backend="interpreted", **opts)
@@ -881,10 +894,13 @@ def test_blocks_with_modes_or_memory_are_batched_and_equal_their_single_runs(
     assert ens.stats["batches"] == 1 and ens.ok.all()
     assert np.ptp(ens["y"][:, -1]) > 1e-3
     alone = [single(path, p, **opts) for p in runs]
+    shared = [w for w in ens.stats["warnings"] if "share their steps" in w]
     if not location:
         for i in range(len(runs)):
             assert max_diff(ens, i, alone[i]) <= 1e-12, i
+        assert not shared
         return
+    assert len(shared) == 1         # (the runs' crossings differ: the summary says so)
     # (switches counted per run: located ones, and those not located)
     assert list(ens.events + ens.unlocated) == [len(a.events) for a in alone]
     for name in types:      # (called run by run)

@@ -439,6 +439,13 @@ class FromExpression(Block):
     def start(self, t0):
         return dict(self.constants)  # the evaluation environment of this run
 
+    #: (in a batch whose runs share the constants: evaluated once, the value in every
+    #: row; runs with constants of their own are called one by one)
+    batched = True
+
+    def start_batch(self, t0, runs):
+        return self.start(t0)
+
     def output(self, t, x, u, y, work):
         work["t"] = t
         if self.defs.items:

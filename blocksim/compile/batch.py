@@ -328,6 +328,42 @@ class BatchContext(Context):
             out.update(self.plan.breakpoint_sources(t0, t_final, diagram=d, counted=len(out)))
         return sorted(out)
 
+    def steps_split(self, events, t0, t_final):
+        """Whether the runs' own step boundaries differ, so that a fixed-step batch
+        split some runs' steps at others' (see the module docstring): their
+        breakpoints, their delays (replays at ``t + tau``) or the times of their
+        located ``events`` (``(t, owner, kind)``, owners :class:`RunLabel`).
+
+        Parameters
+        ----------
+        events : list of tuple
+            The batch run's events.
+        t0, t_final : float
+            The run's interval, s.
+
+        Returns
+        -------
+        bool
+        """
+        if self.n_runs < 2:
+            return False
+        own = {tuple(t for t, _ in self.plan.breakpoint_sources(t0, t_final, diagram=d))
+               for d in self.diagrams}
+        if len(own) > 1:
+            return True
+        for entries in self.delay_reach.values():
+            taus = {}
+            for delay, tau in entries:
+                taus.setdefault(delay, set()).add(tau)
+            if any(len(v) > 1 for v in taus.values()):
+                return True
+        times = [[] for _ in range(self.n_runs)]
+        for t, owner, kind in events:
+            run = getattr(owner, "run", None)
+            if kind != "unlocated" and run is not None:
+                times[run].append(t)
+        return len({tuple(v) for v in times}) > 1
+
     @property
     def delay_reach(self):
         reach = {}

@@ -259,6 +259,16 @@ def _run_alone(diagram, i, comp, opts, signals, out):
     out.put([i], res.t, {name: res[name][None] for name, _ in logged}, located, unlocated)
 
 
+#: The note of a fixed-step batch whose runs' breakpoints, delays or located switches
+#: differ (``BatchContext.steps_split``).
+SHARED_STEPS = ("the runs of a batch share their steps, and their breakpoints, delays or "
+                "located switches differ: each run's fixed steps were also split where the "
+                "others' are, so a run agrees with the same run alone to the method's "
+                "accuracy, not to round-off (a Memory, a Backlash's release or a "
+                "RateLimiter's entry into its limit, which follow the accepted steps, by "
+                "the change of the step); simulate a run alone for its own steps")
+
+
 def _run_group(plan, diagrams, index, opts, signals, out):
     """Run one group as a batch; drop the runs that fail and go on with the others."""
     logged = logged_signals(plan, signals)
@@ -294,6 +304,8 @@ def _run_group(plan, diagrams, index, opts, signals, out):
         out.steps += run.stats["steps"]
         for text in run.block_notes():
             out.note(text)
+        if opts.solver in FIXED_METHODS and ctx.steps_split(run.events, opts.t0, opts.t_final):
+            out.note(SHARED_STEPS)
         t, data = run.rec.columns()
         m = len(alive)
         per = data.reshape(data.shape[0], m, -1)        # (T, M, k): run-major log
