@@ -254,9 +254,11 @@ class PID(LinearBlock):
         return work
 
     def batch_compatible(self, runs):
-        # (the form of the controller and its feedthrough are the plan's)
-        return all(r.limited == self.limited and r.has_filter == self.has_filter
-                   and r.feedthrough() == self.feedthrough() for r in runs)
+        # (the form of the controller and its feedthrough are the plan's; a linear
+        # one called unfused is LinearBlock's, run by run)
+        return self._model is None and all(
+            r.limited == self.limited and r.has_filter == self.has_filter
+            and r.feedthrough() == self.feedthrough() for r in runs)
 
     def start_batch(self, t0, runs):
         work = _PIDModes(self.width, clamping=self.anti_windup == "clamping", runs=len(runs))
