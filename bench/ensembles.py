@@ -25,6 +25,11 @@ dask   the cart sweep (location off) on a local Dask cluster of 1 and of 2 worke
 peers  a plain Python loop over blocksim.simulate and PathSim looping the same design
        (bench/pathsim_paper.py), each timed over --loop-runs runs and scaled to the
        ensemble's size (said in the table).
+blocks --block-runs runs (default 50) of shipped examples whose blocks have modes or
+       memory (thermostat: Relay; rate_limiter: RateLimiter; discrete_pi_zoh:
+       ZeroOrderHold and DiscreteTransferFunction), interpreted, rk4, location off,
+       their batched forms against the same batch with those blocks called run by
+       run (the form they had before they were batched), alternated, best of 2.
 """
 
 from __future__ import annotations
@@ -189,8 +194,41 @@ def section_peers(args):
         f"{ps / te:.1f}x ({ps:.0f} s, from {kp} runs, vs {te:.1f} s)")
 
 
+#: Shipped examples with blocks that have modes or memory: (file, varied parameter and
+#: its range, the block types, rk4's step).
+BLOCK_SWEEPS = [("thermostat", "H", (3.0, 8.0), ("Relay",), 1e-3),
+                ("rate_limiter", "rise", (0.5, 2.0), ("RateLimiter",), 1e-3),
+                ("discrete_pi_zoh", "Kp", (5.0, 15.0),
+                 ("ZeroOrderHold", "DiscreteTransferFunction"), 1e-3)]
+
+
+def section_blocks(args):
+    from blocksim.blocks.base import Block, block_types
+
+    for name, param, (lo, hi), types, dt in BLOCK_SWEEPS:
+        path = os.path.join(ROOT, "diagrams", "examples", f"{name}.yaml")
+        runs = blocksim.grid(**{param: np.linspace(lo, hi, args.block_runs)})
+        opts = dict(backend="interpreted", solver="rk4", dt=dt, zero_crossings=False)
+        times, results = {"batched": [], "run by run": []}, {}
+        for _ in range(2):
+            for mode in ("batched", "run by run"):
+                if mode == "run by run":
+                    for t in types:
+                        block_types()[t].batch_compatible = lambda self, runs: False
+                te, results[mode] = ensemble(path, runs, **opts)
+                for t in types:
+                    block_types()[t].batch_compatible = Block.batch_compatible
+                times[mode].append(te)
+        b, lo_ = min(times["batched"]), min(times["run by run"])
+        dev = max(float(np.max(np.abs(results["batched"][k] - results["run by run"][k])))
+                  for k in results["batched"].signals)
+        row("INFO", f"{name}: {len(runs)} runs over {param}, {'/'.join(types)} batched",
+            "faster than run by run", f"{lo_ / b:.2f}x ({b:.2f} s against {lo_:.2f} s; "
+            f"the two differ by {dev:.1e})")
+
+
 SECTIONS = {"rohrs": section_rohrs, "cart": section_cart, "alone": section_alone,
-            "dask": section_dask, "peers": section_peers}
+            "dask": section_dask, "peers": section_peers, "blocks": section_blocks}
 
 
 def main():
@@ -201,6 +239,7 @@ def main():
     ap.add_argument("--cart-runs", type=int, default=1000)
     ap.add_argument("--loop-runs", type=int, default=5)
     ap.add_argument("--alone-runs", type=int, default=200)
+    ap.add_argument("--block-runs", type=int, default=50)
     ap.add_argument("--cart-runs-located", type=int,
                     help="runs of the location-on cart sweep (default --cart-runs)")
     ap.add_argument("--t-final-located", type=float,
