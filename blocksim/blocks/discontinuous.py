@@ -9,7 +9,9 @@ the input crosses the threshold (see the block contract in
 at the first accepted step past the threshold. RateLimiter limits the
 slope relative to the last accepted step (Simulink's semantics); its modes
 (tracking, on a ramp) are locked too, leaving a ramp is located, entering
-one is decided on the step by the secant rule and reported.
+one is decided on the step by the secant rule and reported. Each also computes a
+batch of runs at once (``batched``), with each run's limits, ends, points and
+values, threshold or rates.
 """
 
 from __future__ import annotations

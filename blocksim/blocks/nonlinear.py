@@ -5,8 +5,9 @@ Each keeps a *mode* per element (which branch it is on) in its per-run
 jump at the time the input crosses it (see the block contract in
 :mod:`blocksim.blocks.base`). Abs, Sign, MinMax and Quantizer are functions of
 the input alone (``memoryless_modes``); Backlash remembers its output.
-Abs, Sign, MinMax and Quantizer also compute a batch of runs at once
-(``batched``; a Quantizer's ``interval`` may differ between the runs).
+Every one also computes a batch of runs at once (``batched``; a Quantizer's
+``interval`` and a Backlash's ``deadband`` and ``initial`` may differ between the
+runs).
 """
 
 from __future__ import annotations
