@@ -386,6 +386,10 @@ BATCH_CASES = {
     "Integrator": [dict(lower=lo, upper=hi, x0=x0) for lo, hi, x0 in ((-0.5, 0.5, 0.0),
                                                                       (-1.0, 0.2, 0.1),
                                                                       (0.0, 2.0, 1.0))],
+    # resets: each run's own (to its own x0, or to the input), limits or not
+    "Integrator:reset": [dict(reset="rising", x0=x0) for x0 in (0.0, 1.0, -1.0)],
+    "Integrator:reset_input": [dict(reset="either", reset_to="input", lower=-1.0, upper=hi)
+                               for hi in (1.0, 2.0, 0.5)],
     "Backlash": [dict(deadband=d, initial=y0) for d, y0 in ((1.0, 0.0), (0.4, 0.5), (2.0, -1.0))],
     "RateLimiter": [dict(rising=r, falling=f) for r, f in ((1.0, -1.0), (5.0, -0.5),
                                                           (float("inf"), -2.0))],
@@ -406,8 +410,8 @@ BATCH_CASES = {
 }
 
 
-#: Types whose instances say whether they are batched (a limited Integrator is, one
-#: with a reset input is not; the fused linear one is never called).
+#: Types whose instances say whether they are batched (a limited or resettable
+#: Integrator is; the linear one is fused, never called).
 INSTANCE_BATCHED = ("Integrator",)
 
 
@@ -464,9 +468,14 @@ def test_batched_calls_equal_single_calls(case, width):
                 for k, r in enumerate(runs):
                     r.on_sample(t, tick, tuple(a[k] for a in u), ws[k])
         if b0.has_hook("update_mode"):
-            b0.update_mode(t, xb, u, wb)
-            for k, r in enumerate(runs):
-                r.update_mode(t, xb[k], tuple(a[k] for a in u), ws[k])
+            xs = xb.copy()          # (the single runs' own states: a reset acts on them)
+            rb = b0.update_mode(t, xb, u, wb)
+            reset = [k for k, r in enumerate(runs)
+                     if r.update_mode(t, xs[k], tuple(a[k] for a in u), ws[k]) == "reset"]
+            assert np.array_equal(xb, xs), (type_name, "states after update_mode", step)
+            assert (rb == "reset") == bool(reset)
+            if reset:               # the runs reset, named for their events
+                assert list(getattr(wb, "reset_runs", range(m))) == reset
         b0.output(t, xb, u, yb, wb)
         for k, r in enumerate(runs):
             ys = tuple(np.zeros(w) for w in r.outputs.values())
@@ -958,3 +967,23 @@ def test_discrete_controllers_are_batched_and_equal_their_single_runs():
     for i, p in enumerate(runs):
         assert max_diff(ens, i, single(path, p, **opts)) <= 1e-12
     assert np.ptp(ens["y"][:, 150]) > 1e-3          # (t = 1.5 s: the gains tell)
+
+
+def test_resets_are_batched_and_counted_per_run():
+    """The bouncing ball from three heights: the reset integrator called once per
+    batch, each run's bounces its own (events of kind "reset" per run, as many as
+    the run alone has), its height within the solver's tolerance of the run alone."""
+    path = os.path.join(ROOT, "diagrams", "examples", "bouncing_ball.yaml")
+    runs = grid(h0=[10.0, 5.0, 2.0])
+    opts = dict(backend="interpreted", t_final=4.0, output_interval=0.01)
+    plan = blocksim.compile_diagram(blocksim.load(path, overrides=runs[0]))
+    diagrams = [plan.diagram] + [blocksim.load(path, overrides=r) for r in runs[1:]]
+    assert all(configure_like(plan, d) is None for d in diagrams[1:])
+    assert BatchContext(plan, 0.0, diagrams).looped == []
+    ens = blocksim.simulate_ensemble(path, runs, **opts)
+    assert ens.ok.all() and ens.stats["batches"] == 1
+    alone = [single(path, p, **opts) for p in runs]
+    bounces = [len(a.event_times("vel", kind="reset")) for a in alone]
+    assert list(ens.events) == bounces and len(set(bounces)) == 3     # (their own)
+    for i in range(len(runs)):
+        assert max_diff(ens, i, alone[i]) <= 1e-5, i

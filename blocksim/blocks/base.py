@@ -83,7 +83,9 @@ state ``x0``, in the batch's states); runs that differ in any other
 parameter, or that :meth:`Block.batch_compatible` refuses, are called one by
 one, as are blocks without a batched form. Step bounds
 (:meth:`max_step_after`) return one bound for the batch, and
-:meth:`update_mode` may return a per-run boolean array.
+:meth:`update_mode` may return a per-run boolean array; where it returns
+``"reset"``, the batched ``work``'s ``reset_runs`` names the runs it reset (all of
+them where it has none).
 
 A block whose dynamics are linear and time-invariant returns its matrices
 from :meth:`linear_model`; the compiler may then fuse it with its linear

@@ -260,7 +260,7 @@ class Integrator(LinearBlock):
                                        f"limits [{show_value(lo)}, {show_value(hi)}]")
             self.lower, self.upper = lo, hi
             self._model = None
-            self.batched = not self.resets
+            self.batched = True
             self.n_states = w
             self.x0 = x0.astype(float)
             self.n_witnesses = (2 * w if self.limited else 0) + self.n_triggers
@@ -275,8 +275,8 @@ class Integrator(LinearBlock):
     def linear_model(self):
         return None if (self.limited or self.resets) else self._model
 
-    #: (a limited integrator is batched, with each run's limits, see configure; one
-    #: with a reset input is called run by run: its resets are per run)
+    #: (a limited or resettable integrator is batched, see configure: each run's
+    #: limits and initial state, its resets per run)
     batch_varying = ("x0", "lower", "upper")
 
     def batch_compatible(self, runs):
@@ -288,9 +288,11 @@ class Integrator(LinearBlock):
         return _IntegratorModes(self.n_states, self.n_triggers)
 
     def start_batch(self, t0, runs):
-        work = _IntegratorModes((len(runs), self.n_states), 0)
+        m = len(runs)
+        work = _IntegratorModes((m, self.n_states), (m, self.n_triggers))
         work.limits = tuple(np.array([getattr(r, n) for r in runs], dtype=float)
                             for n in ("lower", "upper"))
+        work.x0 = np.array([r.x0 for r in runs], dtype=float)
         return work
 
     def _limits(self, work):
@@ -305,7 +307,7 @@ class Integrator(LinearBlock):
             w[..., :n] = np.where(m == 0, x - hi, np.where(m > 0, -v, v))
             w[..., n:2 * n] = np.where(m == 0, lo - x, -1.0)
         if self.n_triggers:
-            w[w.size - self.n_triggers:] = u[1]
+            w[..., w.shape[-1] - self.n_triggers:] = u[1]
 
     def update_mode(self, t, x, u, work):
         reset = False
@@ -319,7 +321,10 @@ class Integrator(LinearBlock):
                 else:
                     fire = active != work.trigger
                 if fire.any():
-                    new = u[2] if self.reset_input else self.x0
+                    new = u[2] if self.reset_input else (
+                        self.x0 if work.x0 is None else work.x0)
+                    if fire.ndim == 2:      # a batch: the runs whose trigger fired
+                        work.reset_runs = np.flatnonzero(fire.any(axis=1)).tolist()
                     fire = np.broadcast_to(fire, x.shape)
                     x[fire] = np.broadcast_to(new, x.shape)[fire]
                     reset = "reset"
@@ -389,16 +394,19 @@ class _IntegratorModes:
     """Per-run modes of a limited or resettable Integrator.
 
     ``m[i]``: 0 free, +1/-1 held at the upper/lower limit; ``trigger``: the
-    activity (``> 0``) of the reset trigger at the last accepted point.
+    activity (``> 0``) of the reset trigger at the last accepted point. In a batch
+    (shapes ``(M, n)`` and ``(M, n_triggers)``) also the runs' ``limits`` and ``x0``,
+    and ``reset_runs``: the runs the last reset acted on.
     """
 
-    __slots__ = ("m", "trigger", "started", "limits")
+    __slots__ = ("m", "trigger", "started", "limits", "x0", "reset_runs")
 
     def __init__(self, n, n_triggers):
         self.m = np.zeros(n, dtype=np.int8)
         self.trigger = np.zeros(n_triggers, dtype=bool)
         self.started = False
-        self.limits = None
+        self.limits = self.x0 = None
+        self.reset_runs = ()
 
 
 @register

@@ -311,8 +311,13 @@ class BatchContext(Context):
                 self.witness_exact[s] = exact
 
     def _note_reset(self, name):
+        # (the runs reset: a looped block's, or those a batched block's work names)
         b = self.blocks[name]
-        runs = b.reset_runs if isinstance(b, LoopedBlock) else range(self.n_runs)
+        if isinstance(b, LoopedBlock):
+            runs = b.reset_runs
+        else:
+            runs = getattr(self.works[name], "reset_runs", None)
+            runs = range(self.n_runs) if runs is None else runs
         self.resets.update(RunLabel(name, m) for m in runs)
 
     def _mode(self, block, name, t):
