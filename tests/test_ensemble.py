@@ -381,6 +381,9 @@ BATCH_CASES = {
                                          lower=-1.0, sample_time=0.1) for x0 in (0.0, 0.5, -1.0)],
     "Memory": [dict(initial=v) for v in (0.0, 1.0, -2.0)],
     "FromExpression": [dict(expression="c * sin(2*t) + t", constants={"c": 0.5})] * 3,
+    "FromExpression:constants": [dict(expression="c * sin(w*t) + (t > c)",
+                                      constants={"c": c, "w": w})
+                                 for c, w in ((0.5, 2.0), (0.2, 1.0), (0.8, 3.0))],
     "FromExpression:vector": [dict(expression="[sin(t), k * t]", constants={"k": 2.0},
                                    let={"s": "t * t"})] * 3,
     "Integrator": [dict(lower=lo, upper=hi, x0=x0) for lo, hi, x0 in ((-0.5, 0.5, 0.0),
@@ -430,7 +433,7 @@ def test_batched_calls_equal_single_calls(case, width):
     if type_name in ("Constant", "Step", "Ramp", "Pulse", "SignalGenerator", "FromTable",
                      "DiscreteStateSpace") and width != 2 \
             or type_name in ("Clock", "DiscreteTransferFunction") and width != 1 \
-            or case == "FromExpression" and width != 1 \
+            or case in ("FromExpression", "FromExpression:constants") and width != 1 \
             or case == "FromExpression:vector" and width != 2:
         pytest.skip("width fixed by the parameters")
     if type_name == "Sine" and width != 1:
@@ -447,7 +450,7 @@ def test_batched_calls_equal_single_calls(case, width):
                 for p, w in b.output_widths(ins).items()}
         b.configure(ins, outs)
     b0 = runs[0]
-    assert b0.batched
+    assert b0.batched and b0.batch_compatible(runs)
     assert all(same_params(r.params, b0.params, b0.batch_varying) for r in runs)
     rng = np.random.default_rng(0)
     wb = b0.start_batch(0.0, runs)
@@ -987,3 +990,25 @@ def test_resets_are_batched_and_counted_per_run():
     assert list(ens.events) == bounces and len(set(bounces)) == 3     # (their own)
     for i in range(len(runs)):
         assert max_diff(ens, i, alone[i]) <= 1e-5, i
+
+
+def test_from_expression_with_constants_of_its_own_batched_where_columnwise():
+    """A FromExpression whose runs differ in their constants: batched where the
+    expression keeps the runs apart (a scalar, arithmetic and single comparisons), run
+    by run where it could mix them (a branch, a vector value, local definitions, a
+    constant vector used whole, constants of different shapes); shared constants are
+    always batched."""
+    cls = block_types()["FromExpression"]
+
+    def pair(**kw):
+        a, b = kw.pop("a"), kw.pop("b")
+        runs = [cls(constants=a, **kw), cls(constants=b, **kw)]
+        return runs[0].batch_compatible(runs)
+
+    assert pair(expression="c * sin(t) + (t > c)", a={"c": 0.5}, b={"c": 2.0})
+    assert pair(expression="[sin(t), c]", a={"c": 1.0}, b={"c": 1.0})      # (shared)
+    assert not pair(expression="c if t > 1 else 0", a={"c": 0.5}, b={"c": 2.0})
+    assert not pair(expression="[sin(t), c]", a={"c": 1.0}, b={"c": 2.0})
+    assert not pair(expression="d", let={"d": "c * t"}, a={"c": 1.0}, b={"c": 2.0})
+    assert not pair(expression="sum(K) * t", a={"K": [1.0, 2.0]}, b={"K": [1.0, 3.0]})
+    assert not pair(expression="K * t", a={"K": 1.0}, b={"K": [1.0]})

@@ -9,7 +9,8 @@ import numpy as np
 from ..errors import BlocksimError, excerpt
 from .base import REQUIRED, Block, Param, register
 from .checks import as_float, as_int, as_positive, as_vector, broadcast_params
-from .expressions import Definitions, as_output, compile_param, parse_constants, run_expr
+from .expressions import (Definitions, as_output, batch_constants, columnwise, compile_param,
+                          constants_match, parse_constants, run_expr)
 
 __all__ = ["Constant", "Step", "Sine", "Ramp", "Pulse", "Clock", "FromExpression", "FromTable",
            "BandLimitedWhiteNoise", "SampledNoise", "NoiseMemory"]
@@ -439,14 +440,31 @@ class FromExpression(Block):
     def start(self, t0):
         return dict(self.constants)  # the evaluation environment of this run
 
-    #: (in a batch whose runs share the constants: evaluated once, the value in every
-    #: row; runs with constants of their own are called one by one)
+    #: (in a batch: evaluated once, the value in every row; where the runs' constants
+    #: differ, a scalar expression that keeps the runs apart takes them as columns)
     batched = True
+    batch_varying = ("constants",)
+
+    def batch_compatible(self, runs):
+        if not constants_match(runs):
+            return False
+        return batch_constants(runs) is None or (
+            self.width == 1 and not self.defs.items
+            and columnwise(self.params["expression"], (), self.constants))
 
     def start_batch(self, t0, runs):
-        return self.start(t0)
+        per_run = batch_constants(runs)
+        if per_run is None:
+            return self.start(t0)
+        # the expression again with its constants free: each a column, one value per run
+        free = compile_param("expression", self.params["expression"], ["t", *self.constants])
+        return _RunConstants(per_run, free)
 
     def output(self, t, x, u, y, work):
+        if isinstance(work, _RunConstants):
+            work.env["t"] = t
+            y[0][:, 0] = run_expr(work.expr, work.env)
+            return
         work["t"] = t
         if self.defs.items:
             self.defs.apply(work)
@@ -466,6 +484,16 @@ class FromExpression(Block):
             k.fail("a vector expression")
         k.line(f"{k.y('out', 0)} = {scalar(k, self.expr, {'t': k.t}, self.constants)}")
         return True
+
+
+class _RunConstants:
+    """A batch of FromExpression runs with constants of their own: the environment
+    (each constant a column over the runs) and the expression compiled with them free."""
+
+    __slots__ = ("env", "expr")
+
+    def __init__(self, env, expr):
+        self.env, self.expr = env, expr
 
 
 _EXTRAPOLATIONS = ("hold", "linear", "zero")
