@@ -224,7 +224,9 @@ def test_the_python_backend_gives_the_interpreted_run():
     # plan (one numba compile for every kernel there)
     d = two_limiters()
     for zc in (True, False):
-        for opts in ({"solver": "rk4", "dt": 1e-3}, {"solver": "RK45"}):
+        # (the back ends compared step for step: a coarse rk4 step serves, every switch
+        # of the 4 s still in it)
+        for opts in ({"solver": "rk4", "dt": 2e-3}, {"solver": "RK45"}):
             ref = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend="interpreted",
                                     **opts)
             gen = blocksim.simulate(d, t_final=4.0, zero_crossings=zc, backend="python",
