@@ -35,7 +35,7 @@ import weakref
 import numpy as np
 
 from ..errors import OptionError
-from .codegen import FRAME_HEAD, Unsupported, generate, parameter_globals
+from .codegen import FRAME_HEAD, FRAME_STORE, Unsupported, generate, parameter_globals
 from .compile_lock import compile_once
 from .runtime import Context
 
@@ -436,15 +436,16 @@ class GeneratedContext(Context):
     def _frame(self, H, arrays):
         """The frame of the numba passes (see ``codegen._Generator._frame_views``):
         the addresses and sizes of ``[buf, P, M, TK, H, w, MEMO]`` (``H`` the hit
-        flags, ``MEMO`` the memo of ``_f``, forgotten here), then of each packed
-        memory array (its address and two dimensions, checked against the types
-        the passes were written for)."""
+        flags, ``MEMO`` the memo of ``_f``, forgotten here), ``_f``'s store flag (on),
+        then of each packed memory array (its address and two dimensions, checked
+        against the types the passes were written for)."""
         types = self.source.memory_types
         F = np.empty(FRAME_HEAD + 3 * len(types), dtype=np.int64)
         self._MEMO[0] = np.nan           # (memory may have changed since the last call)
         for j, a in enumerate((self.buf, self._P_loop, self.M, self._TK, H, self.w,
                                self._MEMO)):
             F[2 * j], F[2 * j + 1] = a.ctypes.data, a.size
+        F[FRAME_STORE] = 1
         if len(arrays) != len(types):
             raise RuntimeError(f"internal error: {len(arrays)} memory arrays packed, "
                                f"{len(types)} expected by the numba passes")

@@ -70,7 +70,7 @@ from ..model import PortRef
 from . import loop_kernels
 
 __all__ = ["Unsupported", "KernelWriter", "Source", "generate", "parameter_globals",
-           "FRAME_HEAD", "UNROLL_LIMIT"]
+           "FRAME_HEAD", "FRAME_STORE", "UNROLL_LIMIT"]
 
 UNROLL_LIMIT = 4000
 """Most nonzero entries of a fused product written out as products (numba)."""
@@ -798,9 +798,9 @@ class _Generator:
         the frame) writes it into the array at ``da`` from the array at ``xa``
         (a loop over arrays compiles much faster than tuples); the fixed-step
         loop and the adaptive solver's RHS (``loop_generic.rhs_at``, through
-        its address) both call it. With ``store`` (numba: always) the states and every
-        signal are also written into ``buf`` (an accepted point: one pass gives
-        the outputs and ``k1``). Where the loop passes sample hits, the blocks
+        its address) both call it. With ``store`` (numba: the frame's
+        :data:`FRAME_STORE`) the states and every signal are also written into ``buf``
+        (an accepted point: one pass gives the outputs and ``k1``). Where the loop passes sample hits, the blocks
         flagged in ``HF`` sample first (as :meth:`Context.major` does at a
         hit); the stages pass no flags.
         """
@@ -831,8 +831,10 @@ class _Generator:
         store = ([] if self.fallbacks else [f"buf[{i}] = x{i}" for i in range(ns)]) \
             + [f"buf[{ns + k}] = s{k}" for k in sorted(fn.defined)]
         if numba:
-            # (always stored: a store flag would be a literal at each call, and
-            # numba would compile _f once for True and once for False)
+            # (the store flag is read from the frame at run time: as an argument it
+            # would be a literal at each call, and numba would compile _f twice)
+            store = [f"if F[{FRAME_STORE}] != 0:"] + ["    " + ln for ln in store] \
+                if store else []
             ret = [f"D[{i}] = d{i}" for i in range(ns)] + ["return 0"]
             lines = head + body + store + ret
             return self._def("_f(t, xa, da, fa)", self._frame_views(lines) + lines,
@@ -1423,9 +1425,15 @@ class _Generator:
         return self._update_function() + [""]
 
 
-FRAME_HEAD = 14
+FRAME_STORE = 14
+"""The entry of a numba pass's frame that says whether ``_f`` writes the signals into
+``buf`` (1, where ``GeneratedContext._frame`` makes it; the fixed-step loop sets 0 for
+the stages of a step, whose signals nothing reads)."""
+
+FRAME_HEAD = 15
 """Entries of a numba pass's frame before its memory arrays: the addresses and sizes of
-``buf, P, M, TK, HF, w, MEMO`` (``GeneratedContext._frame`` writes it)."""
+``buf, P, M, TK, HF, w, MEMO``, then :data:`FRAME_STORE` (``GeneratedContext._frame``
+writes it)."""
 
 _F_SIG = "int64(float64, uint64, uint64, uint64)"
 """numba's ``_f(t, x, d, frame)``: the addresses of the state, the derivative and the frame."""

@@ -19,7 +19,8 @@ one shows at an accepted point only after ``on_step``; ``cross``: it passes samp
 breakpoints; ``hooks``: ``on_step`` kernels; ``hits``: ``on_update`` at
 sample hits; ``replays``: it schedules the delays' replays; ``settle``: most
 evaluations until the modes settle; ``checked``: a stage with a non-finite
-signal ends the loop, status 4). The arithmetic is the generated loop's,
+signal ends the loop, status 4; else the stages' ``_f`` stores no signals, the
+frame's ``FRAME_STORE`` off). The arithmetic is the generated loop's,
 step for step (see :meth:`blocksim.compile.codegen._Generator.advance` and
 ``locate``).
 """
@@ -31,6 +32,7 @@ import math
 import numpy as np
 from numba import carray, literal_unroll, njit
 
+from .codegen import FRAME_STORE
 from .loop_jit import (all_finite, any_changed, axpy, call_f, copy_into, event_replays,
                        frame_pointer, heun_sum, hit_flags, illinois_point, illinois_update,
                        log_point, masked_changed, masked_max, next_stop, record_event,
@@ -186,7 +188,11 @@ def advance(method, nw, events, cross, hooks, hits, replay, settle, checked,
         tl = t + h
         if bound and tl >= se:
             tl = sm
-        if not _stages(method, f, t, h, tl, x, k1, xn, xs, k2, k3, k4, fa0, buf, checked):
+        if not checked:
+            FR0[FRAME_STORE] = 0        # (the stages' signals: nothing reads them)
+        ok = _stages(method, f, t, h, tl, x, k1, xn, xs, k2, k3, k4, fa0, buf, checked)
+        FR0[FRAME_STORE] = 1
+        if not ok:
             status = 4
             break
         f(sm if bound else te, xn.ctypes.data, k1n.ctypes.data, fa0)
