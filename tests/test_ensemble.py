@@ -800,7 +800,8 @@ blocks:
   sign: {type: Sign}
   mm: {type: MinMax, function: max, inputs: 2}
   lut: {type: Lookup1D, x: [-1.0, 0.0, 1.0], y: [1.0, -0.5, 2.0]}
-  lut2: {type: Lookup2D, x: [-1.0, 1.0], y: [-1.0, 0.0, 1.0], z: [[0.0, 1.0, 0.5], [2.0, -1.0, 1.0]]}
+  lut2: {type: Lookup2D, x: [-1.0, 1.0], y: [-1.0, 0.0, 1.0],
+         z: [[0.0, 1.0, 0.5], [2.0, -1.0, 1.0]]}
   sum: {type: Sum, signs: "+++++++++"}
   int: {type: Integrator}
 connections:
@@ -888,11 +889,10 @@ def test_blocks_with_modes_or_memory_are_batched_and_equal_their_single_runs(
     """Blocks with modes (Abs, Sign, DeadZone, Relay, Switch, MinMax, Quantizer, the
     lookup tables) and with memory (the limited and the discrete PID, Backlash,
     RateLimiter, Memory, DiscreteIntegrator, UnitDelay, a limited Integrator), their
-    parameters varied per
-    run: one batched call each (none run by run). Location off, each run of the batch
-    equals the same run alone; located, the runs' crossings are the batch's steps, so
-    the batch equals the same batch with these blocks called run by run, and each run
-    switches as often as alone."""
+    parameters varied per run: one batched call each (none run by run). Location off,
+    each run of the batch equals the same run alone; located, the runs' crossings are
+    the batch's steps (the summary says so), so the batch equals the same batch with
+    these blocks called run by run, and each run switches as often as alone."""
     text, runs, types = BATCHED_DIAGRAMS[diagram]
     path = tmp_path / f"{diagram}.yaml"
     path.write_text(text)

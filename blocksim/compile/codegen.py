@@ -799,10 +799,10 @@ class _Generator:
         (a loop over arrays compiles much faster than tuples); the fixed-step
         loop and the adaptive solver's RHS (``loop_generic.rhs_at``, through
         its address) both call it. With ``store`` (numba: the frame's
-        :data:`FRAME_STORE`) the states and every signal are also written into ``buf``
-        (an accepted point: one pass gives the outputs and ``k1``). Where the loop passes sample hits, the blocks
-        flagged in ``HF`` sample first (as :meth:`Context.major` does at a
-        hit); the stages pass no flags.
+        :data:`FRAME_STORE`) the states and every signal are also written into
+        ``buf`` (an accepted point: one pass gives the outputs and ``k1``). Where
+        the loop passes sample hits, the blocks flagged in ``HF`` sample first (as
+        :meth:`Context.major` does at a hit); the stages pass no flags.
         """
         ns = self.ns
         numba = self.dialect == "numba"
