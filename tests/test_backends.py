@@ -841,3 +841,10 @@ def test_compile_once_compiles_under_the_lock_and_only_once(tmp_path):
     assert len(d.signatures) == 1
     with open(lock, "a") as f:                   # released
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    # a folder where the lock cannot be made (a file in its way): compiled all the same
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    d.signatures.clear()
+    d.compile = lambda signature: d.signatures.append(signature)
+    compile_once(d, (1.0,), str(blocked / "locks"))
+    assert d.signatures == [("float",)]

@@ -42,14 +42,17 @@ def compile_once(dispatcher, args, folder):
 
 @contextlib.contextmanager
 def _locked(path):
-    """An exclusive ``flock`` on ``path`` (where the OS has none: no lock)."""
+    """An exclusive ``flock`` on ``path`` (where the OS has none, or the file cannot
+    be made, a read-only home say: no lock, each process compiles)."""
     try:
         import fcntl
-    except ImportError:
+
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        f = open(path, "a")
+    except (ImportError, OSError):
         yield
         return
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    with open(path, "a") as f:
+    with f:
         fcntl.flock(f, fcntl.LOCK_EX)
         try:
             yield
