@@ -50,6 +50,8 @@ def _locked(path):
         os.makedirs(os.path.dirname(path), exist_ok=True)
         f = open(path, "a")
     except (ImportError, OSError):
+        f = None
+    if f is None:       # (outside the handler: an error of the body is not chained to it)
         yield
         return
     with f:
