@@ -2,7 +2,7 @@
 
     python bench/ensembles.py                      # the sizes (~30-60 min here)
     python bench/ensembles.py --runs 200 --t-final 20   # smaller
-    python bench/ensembles.py --only rohrs --only cart  # sections: rohrs, cart, dask, peers
+    python bench/ensembles.py --only rohrs --only cart  # sections: rohrs, cart, alone, dask, peers, blocks
 
 Sections, all ratios measured side by side in this run:
 
