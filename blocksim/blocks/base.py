@@ -113,6 +113,7 @@ __all__ = [
     "block_types",
     "get_block_type",
     "port_offsets",
+    "run_rows",
     "REQUIRED",
 ]
 
@@ -181,6 +182,26 @@ class LinearModel:
         self.B = np.asarray(self.B, dtype=float)
         self.C = np.asarray(self.C, dtype=float)
         self.D = np.asarray(self.D, dtype=float)
+
+
+def run_rows(runs, name, width):
+    """Attribute ``name`` of each run's block (a scalar or a vector of ``width``)
+    broadcast to ``width``: the runs' rows of a batched ``work``, shape ``(M, width)``.
+
+    Parameters
+    ----------
+    runs : list of Block
+        The configured instances, one per run (see :meth:`Block.start_batch`).
+    name : str
+        The attribute.
+    width : int
+        Elements per run.
+
+    Returns
+    -------
+    ndarray of float, shape (M, width)
+    """
+    return np.array([np.broadcast_to(getattr(r, name), (width,)) for r in runs], dtype=float)
 
 
 _REGISTRY: dict[str, type] = {}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DiagramError, ParameterError
-from .base import REQUIRED, Block, Param, register
+from .base import REQUIRED, Block, Param, register, run_rows
 from .checks import as_int, as_positive, as_proper_tf, as_state_space, as_vector, show_value
 from .expressions import (Definitions, SystemFunction, batch_constants, constants_match,
                           parse_constants)
@@ -290,8 +290,7 @@ class Integrator(LinearBlock):
     def start_batch(self, t0, runs):
         m = len(runs)
         work = _IntegratorModes((m, self.n_states), (m, self.n_triggers))
-        work.limits = tuple(np.array([getattr(r, n) for r in runs], dtype=float)
-                            for n in ("lower", "upper"))
+        work.limits = tuple(run_rows(runs, n, self.n_states) for n in ("lower", "upper"))
         work.x0 = np.array([r.x0 for r in runs], dtype=float)
         return work
 

@@ -8,7 +8,7 @@ from bisect import bisect_right
 import numpy as np
 
 from ..errors import DiagramError
-from .base import Block, Param, register
+from .base import Block, Param, register, run_rows
 from .checks import as_int, as_positive, as_vector
 
 __all__ = ["Delay"]
@@ -200,7 +200,7 @@ class Delay(Block):
         if self.tau == 0:
             return None
         w = self.outputs["out"]
-        initial = np.array([np.broadcast_to(r.initial, (w,)) for r in runs], dtype=float)
+        initial = run_rows(runs, "initial", w)
         work = _DelayMemory(max(r.capacity for r in runs), (len(runs), w), t0 + self.tau,
                             initial)
         taus = np.array([r.tau for r in runs])

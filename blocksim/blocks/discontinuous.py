@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DiagramError
-from .base import Block, Param, register
+from .base import Block, Param, register, run_rows
 from .checks import as_float, as_vector
 from .modes import BatchModes, Modes, at_least, at_least_line, check_width, run_values
 from .rate_limiter_kernel import rate_limiter_kernel
@@ -104,8 +104,7 @@ class Saturation(Block):
     def start_batch(self, t0, runs):
         w = self.inputs["in"]
         work = _BatchLimits((len(runs), w))
-        work.lower = np.array([np.broadcast_to(r.lower, (w,)) for r in runs], dtype=float)
-        work.upper = np.array([np.broadcast_to(r.upper, (w,)) for r in runs], dtype=float)
+        work.lower, work.upper = run_rows(runs, "lower", w), run_rows(runs, "upper", w)
         return work
 
     def _limits(self, work):
@@ -436,8 +435,7 @@ class RateLimiter(Block):
     def start_batch(self, t0, runs):
         w = self.outputs["out"]
         names = ("rising", "falling") + (() if self.initial is None else ("initial",))
-        return _RateMemory((len(runs), w), {n: np.array(
-            [np.broadcast_to(getattr(r, n), (w,)) for r in runs], dtype=float) for n in names})
+        return _RateMemory((len(runs), w), {n: run_rows(runs, n, w) for n in names})
 
     def _rates(self, work):
         """``(rising, falling)``: the block's, or in a batch the runs' rows."""

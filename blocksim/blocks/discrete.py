@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DiagramError
-from .base import REQUIRED, Block, Param, register
+from .base import REQUIRED, Block, Param, register, run_rows
 from .checks import as_float, as_positive, as_proper_tf, as_state_space, as_vector, show_value
 from .linear import tf_to_ss
 
@@ -38,11 +38,6 @@ class _Held:
         self.y = y
         self.x = x
         self.values = values
-
-
-def _rows(runs, name, width):
-    """Attribute ``name`` of each run broadcast to ``width``: shape ``(M, width)``."""
-    return np.array([np.broadcast_to(getattr(r, name), (width,)) for r in runs], dtype=float)
 
 
 def _mv(matrix, v):
@@ -107,7 +102,7 @@ class ZeroOrderHold(Block):
         return _Held(np.broadcast_to(self.initial, (w,)).astype(float), None)
 
     def start_batch(self, t0, runs):
-        return _Held(_rows(runs, "initial", self.outputs["out"]), None)
+        return _Held(run_rows(runs, "initial", self.outputs["out"]), None)
 
     def on_sample(self, t, tick, u, work):
         work.y[:] = u[0]
@@ -187,7 +182,7 @@ class UnitDelay(Block):
         return _Held(x.copy(), x)
 
     def start_batch(self, t0, runs):
-        x = _rows(runs, "initial", self.outputs["out"])
+        x = run_rows(runs, "initial", self.outputs["out"])
         return _Held(x.copy(), x)
 
     def on_sample(self, t, tick, u, work):
@@ -531,10 +526,10 @@ class DiscreteIntegrator(Block):
 
     def start_batch(self, t0, runs):
         w = self.outputs["out"]
-        x = _rows(runs, "x_init", w)
+        x = run_rows(runs, "x_init", w)
         kt = np.array([[r.gain * r.sample_time[0]] for r in runs])
-        return _Held(x.copy(), x, {"lower": _rows(runs, "lower", w),
-                                   "upper": _rows(runs, "upper", w), "kt": kt})
+        return _Held(x.copy(), x, {"lower": run_rows(runs, "lower", w),
+                                   "upper": run_rows(runs, "upper", w), "kt": kt})
 
     def _gain_limits(self, work):
         """``K T``, ``lower`` and ``upper``: the runs' rows in a batch."""

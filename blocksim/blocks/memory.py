@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DiagramError
-from .base import Block, Param, register
+from .base import Block, Param, register, run_rows
 from .checks import as_vector
 
 __all__ = ["Memory"]
@@ -80,7 +80,7 @@ class Memory(Block):
 
     def start_batch(self, t0, runs):
         w = self.inputs["in"]
-        return _Steps(np.array([np.broadcast_to(r.initial, (w,)) for r in runs], dtype=float))
+        return _Steps(run_rows(runs, "initial", w))
 
     def output(self, t, x, u, y, work):
         # at the last accepted time itself the previous step's input

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DiagramError
+from .base import run_rows
 
 __all__ = ["Modes", "BatchModes", "run_values", "at_least", "at_least_line", "check_width"]
 
@@ -49,8 +50,7 @@ class BatchModes(Modes):
 
     def __init__(self, runs, width, names=(), dtype=np.int8):
         self.m = np.zeros((len(runs), width), dtype=dtype)
-        self.values = {n: np.array([np.broadcast_to(getattr(r, n), (width,)) for r in runs],
-                                   dtype=float) for n in names}
+        self.values = {n: run_rows(runs, n, width) for n in names}
 
 
 def run_values(block, work, *names):

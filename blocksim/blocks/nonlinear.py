@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DiagramError
-from .base import Block, Param, register
+from .base import Block, Param, register, run_rows
 from .checks import as_port_count, as_vector
 from .modes import BatchModes, Modes, at_least, at_least_line, check_width, run_values
 
@@ -518,9 +518,7 @@ class Backlash(Block):
 
     def start_batch(self, t0, runs):
         w = self.inputs["in"]
-        rows = [np.array([np.broadcast_to(getattr(r, n), (w,)) for r in runs], dtype=float)
-                for n in ("initial", "half")]
-        return _Backlash(*rows)
+        return _Backlash(run_rows(runs, "initial", w), run_rows(runs, "half", w))
 
     def _half(self, work):
         return self.half if work.half is None else work.half
